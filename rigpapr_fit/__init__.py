@@ -1,0 +1,1 @@
+"""rigpapr_fit: authoring. Turns a static PAPR cloud and a video into a rigged asset."""
