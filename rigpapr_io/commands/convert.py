@@ -1,0 +1,28 @@
+"""``rigpapr convert IN OUT``: between every supported suffix."""
+from __future__ import annotations
+
+
+def add_arguments(p):
+    p.add_argument("input", help="source asset (.usdc/.usda/.usdz/.glb/.gltf)")
+    p.add_argument("output", help="destination; the format follows the suffix")
+    p.add_argument("--mesh-proxy", dest="mesh_proxy", action="store_true", default=None,
+                   help="USD: also write the skinned mesh proxy (for DCCs that do not skin Points, e.g. Blender)")
+    p.add_argument("--no-proxy", dest="proxy", action="store_false", default=None,
+                   help="glTF: do not write the skinned triangle proxy")
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from rigpapr_io import load, save
+
+    asset = load(args.input)
+    opts = {}
+    suffix = Path(args.output).suffix.lower()
+    if suffix.startswith(".usd") and args.mesh_proxy:
+        opts["mesh_proxy"] = True
+    if suffix in (".glb", ".gltf") and args.proxy is False:
+        opts["proxy"] = False
+    save(asset, args.output, **opts)
+    print(f"wrote {args.output} ({asset.num_points} points, {asset.num_joints} joints, {len(asset.animations)} clips)")
+    return 0
