@@ -484,11 +484,9 @@ class RiggedPointAsset:
         return self._skin(world @ np.linalg.inv(self.skeleton.bind_matrices))
 
     def _skin(self, skin_mats: np.ndarray) -> np.ndarray:
-        from .kinematics import lbs
+        from .lbs_numba import lbs_numpy
 
-        out = lbs(torch.as_tensor(self.points.positions), torch.as_tensor(self.skin.joint_indices),
-                  torch.as_tensor(self.skin.joint_weights), torch.as_tensor(skin_mats, dtype=torch.float32))
-        return out.numpy()
+        return lbs_numpy(self.points.positions, self.skin.joint_indices, self.skin.joint_weights, skin_mats)
 
     # ------------------------------------------------------------------ comparison
     def differences(self, other: "RiggedPointAsset", *, exact: bool = True, weight_tol: float = 0.0) -> list[str]:

@@ -137,3 +137,13 @@ def test_shape_errors_are_clear():
         K.lbs(torch.zeros(4, 2), torch.zeros(4, 1, dtype=torch.long), torch.ones(4, 1), torch.eye(4)[None])
     with pytest.raises(ValueError, match="joint_indices"):
         K.lbs(torch.zeros(4, 3), torch.zeros(3, 1, dtype=torch.long), torch.ones(4, 1), torch.eye(4)[None])
+
+
+def test_compiled_lbs_matches_torch_twin():
+    from rigpapr_io.lbs_numba import lbs_numpy
+    pts, idx, w, mats = _lbs_setup(n=500, b=6, k=4, seed=3)
+    w[:, -1] = 0  # an empty slot
+    w = w / w.sum(1, keepdim=True)
+    got = lbs_numpy(pts.float().numpy(), idx.numpy(), w.float().numpy(), mats.numpy())
+    ref = K.lbs(pts.float().double(), idx, w.float().double(), mats).numpy()
+    assert got.dtype == np.float32 and np.abs(got - ref).max() < 1e-6 * np.abs(ref).max()
