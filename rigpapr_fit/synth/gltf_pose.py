@@ -1,0 +1,784 @@
+"""A glTF 2.0 skinned-mesh poser in numpy float64: the ground truth of synthetic subjects.
+
+``pose_gltf(path)`` reads one skinned triangle mesh (all its triangle primitives), the
+node hierarchy, the skin and every animation, and evaluates the skinned vertices and the
+joints' world transforms at any clip time. It is an independent glTF evaluation (it does
+not use the project's asset model or kinematics), so it can serve as the oracle for them.
+
+glTF facts implemented (glTF 2.0 spec, sections 3.5 "nodes", 3.7 "skins", 3.11 "animations"):
+
+- node local transform: ``matrix`` if given, else ``T @ R @ S`` from translation /
+  rotation (glTF ``x, y, z, w``, reordered to the project's ``w, x, y, z`` here) / scale;
+  animation channels replace the targeted T, R or S (they are not deltas);
+- world transforms: ``world(child) = world(parent) @ local(child)``, column vectors;
+- skinning: ``joint_matrix_j = world(joint_j) @ inverse_bind_matrix_j`` and
+  ``v' = sum_k w_k joint_matrix_{J_k} @ [v, 1]``; the skinned mesh node's own transform
+  (and its parents') is ignored, as the spec requires;
+- samplers: LINEAR (spherical linear for rotations, shortest arc), STEP, CUBICSPLINE
+  (Hermite with tangents scaled by the key interval; rotations renormalised); times
+  before the first key take the first value, after the last key the last value.
+
+Not supported (a clear FormatError, never silently wrong): morph targets that are
+animated or have non-zero default weights, non-triangle primitives (points/lines),
+accessors of MAT2/MAT3 with 1- or 2-byte components (column padding).
+
+Times: ``t`` is always in seconds on the glTF animation's own time axis (the key times
+of its samplers); ``clip_range(clip)`` gives the first and the last key time.
+"""
+from __future__ import annotations
+
+import base64
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rigpapr_io.errors import FormatError
+
+__all__ = ["Material", "Channel", "GltfPoser", "pose_gltf", "quat_slerp", "quat_to_matrix", "trs_matrix"]
+
+_COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+_NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+_NORM_DIV = {np.int8: 127.0, np.uint8: 255.0, np.int16: 32767.0, np.uint16: 65535.0}
+_WRAP_REPEAT, _WRAP_CLAMP, _WRAP_MIRROR = 10497, 33071, 33648
+# extensions that change what the data means; without them the pose or the colours would be wrong
+_UNSUPPORTED_EXTENSIONS = {"KHR_draco_mesh_compression", "EXT_meshopt_compression", "KHR_texture_basisu",
+                           "KHR_texture_transform", "EXT_mesh_gpu_instancing"}
+
+
+# ----------------------------------------------------------------------------- small maths
+def quat_to_matrix(q) -> np.ndarray:
+    """Rotation matrices [..., 3, 3] (column vectors) of quaternions q [..., 4] (w, x, y, z), normalised first."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def trs_matrix(t, q, s) -> np.ndarray:
+    """4x4 matrices [..., 4, 4] = T @ R @ S from t [..., 3], q [..., 4] (wxyz), s [..., 3]."""
+    t, s = np.asarray(t, dtype=np.float64), np.asarray(s, dtype=np.float64)
+    r = quat_to_matrix(q)
+    m = np.zeros(r.shape[:-2] + (4, 4))
+    m[..., :3, :3] = r * s[..., None, :]
+    m[..., :3, 3] = t
+    m[..., 3, 3] = 1.0
+    return m
+
+
+def quat_slerp(q0, q1, s) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions (w, x, y, z) [..., 4] at fraction s,
+    along the shorter arc (q1 is negated when dot(q0, q1) < 0), as the glTF spec's appendix does."""
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    q0 = q0 / np.linalg.norm(q0, axis=-1, keepdims=True)
+    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
+    s = np.asarray(s, dtype=np.float64)[..., None]
+    d = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(d < 0, -q1, q1)
+    d = np.abs(d)
+    theta = np.arccos(np.clip(d, -1.0, 1.0))
+    sin_t = np.sin(theta)
+    near = sin_t < 1e-9
+    safe = np.where(near, 1.0, sin_t)
+    a = np.where(near, 1.0 - s, np.sin((1.0 - s) * theta) / safe)
+    b = np.where(near, s, np.sin(s * theta) / safe)
+    out = a * q0 + b * q1
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def _xyzw_to_wxyz(q):
+    q = np.asarray(q, dtype=np.float64)
+    return q[..., [3, 0, 1, 2]]
+
+
+# ----------------------------------------------------------------------------- typed parts
+@dataclass
+class Material:
+    """What the unlit albedo of a primitive needs (glTF pbrMetallicRoughness base colour only).
+
+    base_color_factor: [4] RGBA multiplier. texture: [H, W, 4] float32 in [0, 1] (sRGB values
+    as stored, not linearised) or None. tex_coord: which TEXCOORD_n set the texture uses.
+    wrap_s / wrap_t: glTF sampler wrap modes (10497 REPEAT, 33071 CLAMP, 33648 MIRRORED).
+    mip: box-filtered mip pyramid of ``texture`` (level 0 = the texture), built on demand.
+    """
+
+    name: str = "default"
+    base_color_factor: np.ndarray = field(default_factory=lambda: np.ones(4))
+    texture: np.ndarray | None = None
+    tex_coord: int = 0
+    wrap_s: int = _WRAP_REPEAT
+    wrap_t: int = _WRAP_REPEAT
+    mip: list = field(default_factory=list, repr=False)
+
+    def mip_levels(self) -> list:
+        """Mip pyramid [level][H_l, W_l, 4] float32: each level is the 2x2 box average of the previous."""
+        if self.texture is None:
+            return []
+        if not self.mip:
+            levels = [self.texture.astype(np.float32)]
+            while max(levels[-1].shape[:2]) > 1:
+                a = levels[-1]
+                h, w = a.shape[:2]
+                if h % 2:
+                    a = np.concatenate([a, a[-1:]], axis=0)
+                if w % 2:
+                    a = np.concatenate([a, a[:, -1:]], axis=1)
+                a = 0.25 * (a[0::2, 0::2] + a[1::2, 0::2] + a[0::2, 1::2] + a[1::2, 1::2])
+                levels.append(a.astype(np.float32))
+            self.mip = levels
+        return self.mip
+
+
+@dataclass
+class Channel:
+    """One animation channel: node index, path ('translation'|'rotation'|'scale'), sampler data.
+
+    times: [K] float64 key times (s). values: [K, C] (or [3K, C] for CUBICSPLINE: in-tangent,
+    value, out-tangent per key), rotations already reordered to (w, x, y, z).
+    """
+
+    node: int
+    path: str
+    interpolation: str
+    times: np.ndarray
+    values: np.ndarray
+
+    def sample(self, t: float) -> np.ndarray:
+        """Value [C] at time t (clamped at both ends)."""
+        times, vals, interp = self.times, self.values, self.interpolation
+        k_n = len(times)
+        if interp == "CUBICSPLINE":
+            vals = vals.reshape(k_n, 3, -1)
+            key_val = vals[:, 1]
+        else:
+            key_val = vals
+        if k_n == 1 or t <= times[0]:
+            out = key_val[0]
+        elif t >= times[-1]:
+            out = key_val[-1]
+        else:
+            k = int(np.searchsorted(times, t, side="right") - 1)
+            k = min(max(k, 0), k_n - 2)
+            td = times[k + 1] - times[k]
+            s = (t - times[k]) / td if td > 0 else 0.0
+            if interp == "STEP":
+                out = key_val[k]
+            elif interp == "LINEAR":
+                if self.path == "rotation":
+                    out = quat_slerp(key_val[k], key_val[k + 1], s)
+                else:
+                    out = (1.0 - s) * key_val[k] + s * key_val[k + 1]
+            else:  # CUBICSPLINE
+                v0, b0 = vals[k, 1], vals[k, 2]
+                v1, a1 = vals[k + 1, 1], vals[k + 1, 0]
+                s2, s3 = s * s, s * s * s
+                out = ((2 * s3 - 3 * s2 + 1) * v0 + td * (s3 - 2 * s2 + s) * b0
+                       + (-2 * s3 + 3 * s2) * v1 + td * (s3 - s2) * a1)
+        out = np.asarray(out, dtype=np.float64)
+        if self.path == "rotation":
+            out = out / np.linalg.norm(out)
+        return out
+
+
+# ----------------------------------------------------------------------------- reader helpers
+class _Reader:
+    def __init__(self, path: Path):
+        import pygltflib
+
+        self.path = path
+        if not path.exists():
+            raise FormatError(path, "file does not exist")
+        if path.suffix.lower() not in (".glb", ".gltf"):
+            raise FormatError(path, f"expected a glTF 2.0 file (.glb or .gltf), got suffix '{path.suffix}'")
+        try:
+            self.g = pygltflib.GLTF2().load(str(path))
+        except Exception as exc:  # pygltflib raises assorted errors on garbage
+            raise FormatError(path, f"not a readable glTF 2.0 file ({type(exc).__name__}: {exc})") from None
+        if self.g is None or self.g.asset is None or not str(self.g.asset.version).startswith("2"):
+            raise FormatError(path, "not a glTF 2.0 file", field="asset.version")
+        self._buffers: dict[int, bytes] = {}
+        required = set(self.g.extensionsRequired or [])
+        unsupported = sorted(required & _UNSUPPORTED_EXTENSIONS)
+        if unsupported:
+            raise FormatError(path, f"requires glTF extensions this reader cannot decode: {', '.join(unsupported)}",
+                              field="extensionsRequired")
+
+    def buffer(self, i: int) -> bytes:
+        if i not in self._buffers:
+            b = self.g.buffers[i]
+            if b.uri is None:
+                data = self.g.binary_blob()
+                if data is None:
+                    raise FormatError(self.path, "buffer without uri and no GLB binary chunk", field=f"buffers/{i}")
+            elif b.uri.startswith("data:"):
+                try:
+                    data = base64.b64decode(b.uri.split(",", 1)[1])
+                except Exception:
+                    raise FormatError(self.path, "bad base64 data URI", field=f"buffers/{i}/uri") from None
+            else:
+                from urllib.parse import unquote
+
+                f = self.path.parent / unquote(b.uri)
+                if not f.exists():
+                    raise FormatError(self.path, f"external buffer {f} does not exist", field=f"buffers/{i}/uri")
+                data = f.read_bytes()
+            if len(data) < b.byteLength:
+                raise FormatError(self.path, f"buffer holds {len(data)} bytes, byteLength says {b.byteLength}",
+                                  field=f"buffers/{i}")
+            self._buffers[i] = data
+        return self._buffers[i]
+
+    def view_bytes(self, vi: int) -> tuple[bytes, int, int | None]:
+        bv = self.g.bufferViews[vi]
+        data = self.buffer(bv.buffer)
+        off = bv.byteOffset or 0
+        return data[off: off + bv.byteLength], bv.byteLength, bv.byteStride
+
+    def _dense(self, vi, byte_offset, ctype, ncomp, count, field_name):
+        dt = np.dtype(_COMPONENT[ctype]).newbyteorder("<")
+        raw, _, stride = self.view_bytes(vi)
+        elem = dt.itemsize * ncomp
+        stride = stride or elem
+        need = byte_offset + stride * (count - 1) + elem if count else 0
+        if need > len(raw):
+            raise FormatError(self.path, f"accessor reads past the end of its bufferView ({need} > {len(raw)} bytes)",
+                              field=field_name)
+        if stride == elem:
+            arr = np.frombuffer(raw, dtype=dt, count=count * ncomp, offset=byte_offset).reshape(count, ncomp)
+        else:
+            buf = np.frombuffer(raw, dtype=np.uint8)
+            rows = np.stack([buf[byte_offset + i * stride: byte_offset + i * stride + elem] for i in range(count)]) \
+                if count else np.zeros((0, elem), np.uint8)
+            arr = rows.view(dt).reshape(count, ncomp)
+        return arr.copy()
+
+    def accessor(self, ai: int, field_name: str = "") -> np.ndarray:
+        """Accessor data as float64 (normalized ints scaled) or integers, shape [count, ncomp]."""
+        field_name = field_name or f"accessors/{ai}"
+        if ai is None or ai < 0 or ai >= len(self.g.accessors):
+            raise FormatError(self.path, f"accessor index {ai} out of range", field=field_name)
+        a = self.g.accessors[ai]
+        if a.componentType not in _COMPONENT or a.type not in _NCOMP:
+            raise FormatError(self.path, f"unsupported accessor {a.componentType}/{a.type}", field=field_name)
+        ncomp = _NCOMP[a.type]
+        ctype = _COMPONENT[a.componentType]
+        if a.type in ("MAT2", "MAT3") and np.dtype(ctype).itemsize < 4:
+            raise FormatError(self.path, "MAT2/MAT3 accessors of 1- or 2-byte components are not supported",
+                              field=field_name)
+        if a.bufferView is None:
+            arr = np.zeros((a.count, ncomp), dtype=ctype)
+        else:
+            arr = self._dense(a.bufferView, a.byteOffset or 0, a.componentType, ncomp, a.count, field_name)
+        if a.sparse is not None and a.sparse.count:
+            sp = a.sparse
+            idx = self._dense(sp.indices.bufferView, sp.indices.byteOffset or 0, sp.indices.componentType, 1,
+                              sp.count, field_name + "/sparse/indices")[:, 0].astype(np.int64)
+            val = self._dense(sp.values.bufferView, sp.values.byteOffset or 0, a.componentType, ncomp, sp.count,
+                              field_name + "/sparse/values")
+            arr = arr.copy()
+            arr[idx] = val
+        if a.normalized and ctype in _NORM_DIV:
+            arr = np.maximum(arr.astype(np.float64) / _NORM_DIV[ctype], -1.0)
+        elif ctype == np.float32:
+            arr = arr.astype(np.float64)
+        return arr
+
+    def image(self, ii: int, field_name: str) -> np.ndarray:
+        from PIL import Image
+
+        im = self.g.images[ii]
+        if im.bufferView is not None:
+            data, _, _ = self.view_bytes(im.bufferView)
+        elif im.uri and im.uri.startswith("data:"):
+            data = base64.b64decode(im.uri.split(",", 1)[1])
+        elif im.uri:
+            from urllib.parse import unquote
+
+            f = self.path.parent / unquote(im.uri)
+            if not f.exists():
+                raise FormatError(self.path, f"image file {f} does not exist", field=field_name)
+            data = f.read_bytes()
+        else:
+            raise FormatError(self.path, "image has neither bufferView nor uri", field=field_name)
+        try:
+            with Image.open(io.BytesIO(data)) as pil:
+                rgba = np.asarray(pil.convert("RGBA"), dtype=np.float32) / 255.0
+        except Exception as exc:
+            raise FormatError(self.path, f"cannot decode image ({exc})", field=field_name) from None
+        return rgba
+
+
+def _triangles(mode: int, idx: np.ndarray, field_name: str, path) -> np.ndarray:
+    if mode == 4:
+        if len(idx) % 3:
+            raise FormatError(path, f"TRIANGLES primitive with {len(idx)} indices (not a multiple of 3)", field=field_name)
+        return idx.reshape(-1, 3)
+    if mode == 5:  # strip: keep winding consistent
+        tris = [(idx[i], idx[i + 1], idx[i + 2]) if i % 2 == 0 else (idx[i + 1], idx[i], idx[i + 2])
+                for i in range(len(idx) - 2)]
+        return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    if mode == 6:  # fan
+        return np.asarray([(idx[0], idx[i], idx[i + 1]) for i in range(1, len(idx) - 1)], dtype=np.int64).reshape(-1, 3)
+    raise FormatError(path, f"primitive mode {mode} is not triangles (4, 5 or 6); only triangle meshes can be posed",
+                      field=field_name)
+
+
+# ----------------------------------------------------------------------------- the poser
+class GltfPoser:
+    """A posed view of one skinned triangle mesh of a glTF 2.0 file (float64 numpy).
+
+    Attributes (V vertices, F triangles, J joints of the skin, N nodes of the file):
+
+    - ``path``: the file; ``mesh_node``: index of the skinned mesh node, ``mesh_node_name``.
+    - ``bind_vertices`` [V, 3]: POSITION as stored (the bind pose, in the mesh's space).
+    - ``faces`` [F, 3] int64: triangle vertex indices (all triangle primitives concatenated).
+    - ``uv`` [V, 2]: TEXCOORD_0 (zeros if absent), glTF convention (origin top-left of the image).
+    - ``uv_sets`` list of [V, 2]: every TEXCOORD_n set found (index n).
+    - ``vertex_color`` [V, 4]: COLOR_0 (ones if absent).
+    - ``face_material`` [F] int: index into ``materials`` (list of ``Material``).
+    - ``texture``: [H, W, 4] float32 base colour texture of the first material (None if none).
+    - ``skin_joints`` [V, 4*S] int64, ``skin_weights`` [V, 4*S] float64: JOINTS_n/WEIGHTS_n
+      (S sets), indices into the skin's joints; weights renormalised to sum to 1 per vertex.
+    - ``joint_nodes`` [J] node indices, ``joint_names`` list[str] (unique; unnamed joints get
+      ``joint_<j>``), ``parents`` [J] int64: the index of the nearest ancestor that is a
+      joint, -1 for a root of the skeleton (skin order kept; ``parents_sorted`` says whether
+      every parent precedes its child, as docs/conventions.md requires of assets).
+    - ``inverse_bind_matrices`` [J, 4, 4] float64 (column vectors).
+    - ``clip_names`` list[str] (unnamed animations are called ``animation_<i>``).
+    """
+
+    def __init__(self, path, mesh_node: str | int | None = None):
+        self.path = Path(path)
+        r = _Reader(self.path)
+        g = r.g
+        self._reader = r
+        n_nodes = len(g.nodes)
+        self.node_names = [nd.name or f"node_{i}" for i, nd in enumerate(g.nodes)]
+        # --- hierarchy
+        parent = np.full(n_nodes, -1, dtype=np.int64)
+        for i, nd in enumerate(g.nodes):
+            for c in nd.children or []:
+                if not (0 <= c < n_nodes):
+                    raise FormatError(self.path, f"child index {c} out of range", field=f"nodes/{i}/children")
+                if parent[c] != -1:
+                    raise FormatError(self.path, f"node {c} has two parents", field=f"nodes/{i}/children")
+                parent[c] = i
+        order, seen = [], np.zeros(n_nodes, bool)
+        stack = [i for i in range(n_nodes) if parent[i] == -1][::-1]
+        while stack:
+            i = stack.pop()
+            if seen[i]:
+                raise FormatError(self.path, "node hierarchy has a cycle", field=f"nodes/{i}")
+            seen[i] = True
+            order.append(i)
+            stack.extend((g.nodes[i].children or [])[::-1])
+        if not seen.all():
+            raise FormatError(self.path, "node hierarchy has a cycle", field="nodes")
+        self.node_parents = parent
+        self._order = np.asarray(order, dtype=np.int64)
+        # --- rest local TRS (or fixed matrix) per node
+        self._rest_t = np.zeros((n_nodes, 3))
+        self._rest_q = np.tile([1.0, 0, 0, 0], (n_nodes, 1))
+        self._rest_s = np.ones((n_nodes, 3))
+        self._matrix = [None] * n_nodes
+        for i, nd in enumerate(g.nodes):
+            if nd.matrix is not None and len(nd.matrix) == 16 and not np.allclose(nd.matrix, np.eye(4).ravel()):
+                self._matrix[i] = np.asarray(nd.matrix, dtype=np.float64).reshape(4, 4).T  # column-major
+            if nd.translation is not None:
+                self._rest_t[i] = nd.translation
+            if nd.rotation is not None:
+                self._rest_q[i] = _xyzw_to_wxyz(nd.rotation)
+            if nd.scale is not None:
+                self._rest_s[i] = nd.scale
+        # --- the skinned mesh node
+        cands = [i for i, nd in enumerate(g.nodes) if nd.mesh is not None and nd.skin is not None]
+        if not cands:
+            raise FormatError(self.path, "not a skinned glTF: no node has both a 'mesh' and a 'skin'", field="nodes")
+        if mesh_node is None:
+            mi = cands[0]
+        elif isinstance(mesh_node, int):
+            if mesh_node not in cands:
+                raise FormatError(self.path, f"node {mesh_node} is not a skinned mesh node (candidates: {cands})",
+                                  field="nodes")
+            mi = mesh_node
+        else:
+            named = [i for i in cands if g.nodes[i].name == mesh_node]
+            if not named:
+                raise FormatError(self.path, f"no skinned mesh node named '{mesh_node}' (available: "
+                                  f"{[g.nodes[i].name for i in cands]})", field="nodes")
+            mi = named[0]
+        self.mesh_node, self.mesh_node_name = mi, self.node_names[mi]
+        skin = g.skins[g.nodes[mi].skin]
+        if not skin.joints:
+            raise FormatError(self.path, "skin has no joints", field=f"skins/{g.nodes[mi].skin}/joints")
+        self.joint_nodes = np.asarray(skin.joints, dtype=np.int64)
+        n_j = len(self.joint_nodes)
+        if skin.inverseBindMatrices is None:
+            self.inverse_bind_matrices = np.tile(np.eye(4), (n_j, 1, 1))
+        else:
+            ibm = r.accessor(skin.inverseBindMatrices, f"skins/{g.nodes[mi].skin}/inverseBindMatrices")
+            if ibm.shape != (n_j, 16):
+                raise FormatError(self.path, f"expected {n_j} MAT4 inverse bind matrices, got {ibm.shape}",
+                                  field=f"skins/{g.nodes[mi].skin}/inverseBindMatrices")
+            self.inverse_bind_matrices = ibm.reshape(n_j, 4, 4).transpose(0, 2, 1).copy()
+        jset = {int(n): j for j, n in enumerate(self.joint_nodes)}
+        names, used = [], set()
+        for j, n in enumerate(self.joint_nodes):
+            nm = g.nodes[n].name or f"joint_{j}"
+            while nm in used:
+                nm = nm + f"_{j}"
+            used.add(nm)
+            names.append(nm)
+        self.joint_names = names
+        par = np.full(n_j, -1, dtype=np.int64)
+        for j, n in enumerate(self.joint_nodes):
+            p = parent[n]
+            while p != -1 and int(p) not in jset:
+                p = parent[p]
+            par[j] = jset[int(p)] if p != -1 else -1
+        self.parents = par
+        self.parents_sorted = bool(all(par[j] < j for j in range(n_j)))
+        # --- mesh primitives
+        mesh = g.meshes[g.nodes[mi].mesh]
+        pos_l, f_l, uvs_l, col_l, jl, wl, fm_l = [], [], [], [], [], [], []
+        materials: list[Material] = []
+        mat_map: dict = {}
+        n_sets = None
+        base = 0
+        animated_weights = any(ch.target.path == "weights" and ch.target.node == mi
+                               for an in g.animations for ch in an.channels)
+        for pi, prim in enumerate(mesh.primitives):
+            fld = f"meshes/{g.nodes[mi].mesh}/primitives/{pi}"
+            mode = 4 if prim.mode is None else prim.mode
+            if mode in (0, 1, 2, 3):
+                raise FormatError(self.path, f"primitive mode {mode} is not triangles; only triangle meshes can be "
+                                  "posed and rendered", field=fld + "/mode")
+            if prim.targets and (animated_weights or any(w != 0 for w in (mesh.weights or []))):
+                raise FormatError(self.path, "morph targets in use (non-zero or animated weights) are not supported",
+                                  field=fld + "/targets")
+            att = prim.attributes
+            for req in ("POSITION", "JOINTS_0", "WEIGHTS_0"):
+                if getattr(att, req, None) is None:
+                    raise FormatError(self.path, f"not a skinned glTF: the primitive has no {req}",
+                                      field=fld + "/attributes")
+            pos = r.accessor(att.POSITION, fld + "/attributes/POSITION").astype(np.float64)
+            if pos.shape[1] != 3:
+                raise FormatError(self.path, "POSITION must be VEC3", field=fld + "/attributes/POSITION")
+            nv = len(pos)
+            js, ws = [], []
+            s = 0
+            while True:
+                ja = getattr(att, f"JOINTS_{s}", None)
+                wa = getattr(att, f"WEIGHTS_{s}", None)
+                if ja is None or wa is None:
+                    break
+                js.append(r.accessor(ja, fld + f"/attributes/JOINTS_{s}").astype(np.int64))
+                ws.append(r.accessor(wa, fld + f"/attributes/WEIGHTS_{s}").astype(np.float64))
+                s += 1
+            if n_sets is None:
+                n_sets = s
+            elif s != n_sets:
+                raise FormatError(self.path, f"primitives disagree on the number of JOINTS_n sets ({s} vs {n_sets})",
+                                  field=fld + "/attributes")
+            jj, ww = np.concatenate(js, 1), np.concatenate(ws, 1)
+            if jj.shape[0] != nv or ww.shape[0] != nv:
+                raise FormatError(self.path, "JOINTS/WEIGHTS count differs from POSITION count", field=fld + "/attributes")
+            if jj.size and (jj.min() < 0 or jj.max() >= n_j):
+                raise FormatError(self.path, f"JOINTS_n index out of range [0, {n_j})", field=fld + "/attributes/JOINTS_0")
+            if np.any(ww < 0) or not np.all(np.isfinite(ww)):
+                raise FormatError(self.path, "negative or non-finite skin weights", field=fld + "/attributes/WEIGHTS_0")
+            ssum = ww.sum(1, keepdims=True)
+            if np.any(ssum <= 0):
+                raise FormatError(self.path, "a vertex has all-zero skin weights", field=fld + "/attributes/WEIGHTS_0")
+            ww = ww / ssum
+            uv_sets = []
+            for k in range(8):
+                ta = getattr(att, f"TEXCOORD_{k}", None)
+                if ta is None:
+                    break
+                uv_sets.append(r.accessor(ta, fld + f"/attributes/TEXCOORD_{k}")[:, :2].astype(np.float64))
+            col = np.ones((nv, 4))
+            if getattr(att, "COLOR_0", None) is not None:
+                c = r.accessor(att.COLOR_0, fld + "/attributes/COLOR_0")
+                col[:, : c.shape[1]] = c
+            if prim.indices is not None:
+                idx = r.accessor(prim.indices, fld + "/indices")[:, 0].astype(np.int64)
+                if idx.size and (idx.min() < 0 or idx.max() >= nv):
+                    raise FormatError(self.path, "index out of range of the vertices", field=fld + "/indices")
+            else:
+                idx = np.arange(nv, dtype=np.int64)
+            tris = _triangles(mode, idx, fld + "/mode", self.path)
+            key = prim.material
+            if key not in mat_map:
+                mat_map[key] = len(materials)
+                materials.append(self._material(key))
+            pos_l.append(pos)
+            f_l.append(tris + base)
+            uvs_l.append(uv_sets)
+            col_l.append(col)
+            jl.append(jj)
+            wl.append(ww)
+            fm_l.append(np.full(len(tris), mat_map[key], dtype=np.int64))
+            base += nv
+        self.bind_vertices = np.concatenate(pos_l, 0)
+        self.faces = np.concatenate(f_l, 0).astype(np.int64)
+        n_uv = min(len(u) for u in uvs_l)
+        self.uv_sets = [np.concatenate([u[k] for u in uvs_l], 0) for k in range(n_uv)]
+        self.uv = self.uv_sets[0] if self.uv_sets else np.zeros((len(self.bind_vertices), 2))
+        self.vertex_color = np.concatenate(col_l, 0)
+        self.skin_joints = np.concatenate(jl, 0)
+        self.skin_weights = np.concatenate(wl, 0)
+        self.face_material = np.concatenate(fm_l, 0)
+        self.materials = materials
+        self.texture = materials[0].texture if materials else None
+        if len(self.faces) == 0:
+            raise FormatError(self.path, "the skinned mesh has no triangles", field=f"meshes/{g.nodes[mi].mesh}")
+        # --- animations
+        self._clips: dict[str, list[Channel]] = {}
+        for ai, an in enumerate(g.animations):
+            name = an.name or f"animation_{ai}"
+            while name in self._clips:
+                name += f"_{ai}"
+            chans = []
+            for ci, ch in enumerate(an.channels):
+                fld = f"animations/{ai}/channels/{ci}"
+                if ch.target is None or ch.target.node is None or ch.target.path == "weights":
+                    continue  # morph weights (checked above for the skinned mesh) or extension targets
+                if ch.target.path not in ("translation", "rotation", "scale"):
+                    raise FormatError(self.path, f"unknown channel path '{ch.target.path}'", field=fld + "/target/path")
+                smp = an.samplers[ch.sampler]
+                interp = smp.interpolation or "LINEAR"
+                if interp not in ("LINEAR", "STEP", "CUBICSPLINE"):
+                    raise FormatError(self.path, f"unknown interpolation '{interp}' (expected LINEAR, STEP or "
+                                      "CUBICSPLINE)", field=f"animations/{ai}/samplers/{ch.sampler}/interpolation")
+                times = r.accessor(smp.input, f"animations/{ai}/samplers/{ch.sampler}/input")[:, 0].astype(np.float64)
+                vals = r.accessor(smp.output, f"animations/{ai}/samplers/{ch.sampler}/output").astype(np.float64)
+                if len(times) == 0 or np.any(np.diff(times) < 0):
+                    raise FormatError(self.path, "key times must be non-empty and non-decreasing",
+                                      field=f"animations/{ai}/samplers/{ch.sampler}/input")
+                need = len(times) * (3 if interp == "CUBICSPLINE" else 1)
+                if len(vals) != need:
+                    raise FormatError(self.path, f"sampler output has {len(vals)} values, expected {need}",
+                                      field=f"animations/{ai}/samplers/{ch.sampler}/output")
+                ncomp = 4 if ch.target.path == "rotation" else 3
+                if vals.shape[1] != ncomp:
+                    raise FormatError(self.path, f"{ch.target.path} output must have {ncomp} components",
+                                      field=f"animations/{ai}/samplers/{ch.sampler}/output")
+                if ch.target.path == "rotation":
+                    vals = _xyzw_to_wxyz(vals)
+                chans.append(Channel(int(ch.target.node), ch.target.path, interp, times, vals))
+            self._clips[name] = chans
+
+    # ------------------------------------------------------------------ materials
+    def _material(self, mi) -> Material:
+        g, r = self._reader.g, self._reader
+        if mi is None:
+            return Material()
+        m = g.materials[mi]
+        pbr = m.pbrMetallicRoughness
+        mat = Material(name=m.name or f"material_{mi}")
+        if pbr is not None:
+            if pbr.baseColorFactor is not None:
+                mat.base_color_factor = np.asarray(pbr.baseColorFactor, dtype=np.float64)
+            ti = pbr.baseColorTexture
+            if ti is not None and "KHR_texture_transform" in (ti.extensions or {}):
+                raise FormatError(self.path, "KHR_texture_transform on the base colour texture is not supported",
+                                  field=f"materials/{mi}/pbrMetallicRoughness/baseColorTexture/extensions")
+            if ti is not None and ti.index is not None:
+                tex = g.textures[ti.index]
+                if tex.source is not None:
+                    mat.texture = r.image(tex.source, f"images/{tex.source}")
+                mat.tex_coord = ti.texCoord or 0
+                if tex.sampler is not None:
+                    smp = g.samplers[tex.sampler]
+                    mat.wrap_s = smp.wrapS or _WRAP_REPEAT
+                    mat.wrap_t = smp.wrapT or _WRAP_REPEAT
+        return mat
+
+    # ------------------------------------------------------------------ clips
+    @property
+    def clip_names(self) -> list[str]:
+        """Names of the file's animations, in file order."""
+        return list(self._clips)
+
+    def _channels(self, clip: str | None) -> list[Channel]:
+        if clip is None:
+            return []
+        if clip not in self._clips:
+            raise FormatError(self.path, f"unknown clip '{clip}' (available: {', '.join(self._clips) or 'none'})",
+                              field="animations")
+        return self._clips[clip]
+
+    def clip_range(self, clip: str) -> tuple[float, float]:
+        """(first key time, last key time) in seconds over all channels of ``clip``."""
+        ch = self._channels(clip)
+        if not ch:
+            return 0.0, 0.0
+        return float(min(c.times[0] for c in ch)), float(max(c.times[-1] for c in ch))
+
+    def duration(self, clip: str) -> float:
+        """Length of ``clip`` in seconds (last key time minus first key time)."""
+        a, b = self.clip_range(clip)
+        return b - a
+
+    def channels(self, clip: str) -> list[Channel]:
+        """The clip's T/R/S channels (rotations in wxyz)."""
+        return list(self._channels(clip))
+
+    # ------------------------------------------------------------------ evaluation
+    def node_local_trs(self, clip: str | None = None, t: float = 0.0):
+        """Local (translations [N, 3], rotations [N, 4] wxyz, scales [N, 3]) of every node at time t
+        of ``clip`` (None: the rest pose, i.e. the nodes' own TRS)."""
+        tr, q, s = self._rest_t.copy(), self._rest_q.copy(), self._rest_s.copy()
+        for ch in self._channels(clip):
+            v = ch.sample(float(t))
+            if ch.path == "translation":
+                tr[ch.node] = v
+            elif ch.path == "rotation":
+                q[ch.node] = v
+            else:
+                s[ch.node] = v
+        return tr, q, s
+
+    def node_world(self, clip: str | None = None, t: float = 0.0) -> np.ndarray:
+        """World matrices [N, 4, 4] of every node (column vectors) at time t of ``clip``."""
+        tr, q, s = self.node_local_trs(clip, t)
+        local = trs_matrix(tr, q, s)
+        animated = {ch.node for ch in self._channels(clip)}
+        for i, m in enumerate(self._matrix):
+            if m is not None and i not in animated:
+                local[i] = m
+        world = np.empty_like(local)
+        for i in self._order:
+            p = self.node_parents[i]
+            world[i] = local[i] if p == -1 else world[p] @ local[i]
+        return world
+
+    def joint_local_trs(self, clip: str | None = None, t: float = 0.0):
+        """Local (translations [J, 3], rotations [J, 4] wxyz, scales [J, 3]) of the skin's joints."""
+        tr, q, s = self.node_local_trs(clip, t)
+        return tr[self.joint_nodes], q[self.joint_nodes], s[self.joint_nodes]
+
+    def joint_world_matrices(self, clip: str | None = None, t: float = 0.0) -> np.ndarray:
+        """World transforms [J, 4, 4] of the skin's joints at time t of ``clip``."""
+        return self.node_world(clip, t)[self.joint_nodes]
+
+    def joint_world(self, clip: str | None = None, t: float = 0.0) -> np.ndarray:
+        """World positions [J, 3] of the skin's joints at time t of ``clip`` (None: rest pose)."""
+        return self.joint_world_matrices(clip, t)[:, :3, 3].copy()
+
+    def joint_matrices(self, clip: str | None = None, t: float = 0.0) -> np.ndarray:
+        """Skinning matrices [J, 4, 4] = world(joint) @ inverse_bind_matrix."""
+        return self.joint_world_matrices(clip, t) @ self.inverse_bind_matrices
+
+    def skinned_vertices(self, clip: str | None = None, t: float = 0.0) -> np.ndarray:
+        """Skinned vertex positions [V, 3] (world space, float64) at time t of ``clip``.
+
+        ``clip=None`` gives the rest pose (the nodes' own TRS, no animation)."""
+        a = self.joint_matrices(clip, t)  # [J, 4, 4]
+        m = np.einsum("vk,vkij->vij", self.skin_weights, a[self.skin_joints])  # [V, 4, 4]
+        return np.einsum("vij,vj->vi", m[:, :3, :3], self.bind_vertices) + m[:, :3, 3]
+
+    # ------------------------------------------------------------------ shading
+    def face_texel_area(self) -> np.ndarray:
+        """[F] area of each triangle in texels of its material's base colour texture (UV area x W x H;
+        0 for untextured faces): the input of ``raycast.face_lod``."""
+        out = np.zeros(len(self.faces))
+        for mi, mat in enumerate(self.materials):
+            if mat.texture is None:
+                continue
+            sel = self.face_material == mi
+            uvs = self.uv_sets[mat.tex_coord] if mat.tex_coord < len(self.uv_sets) else np.zeros_like(self.uv)
+            t = uvs[self.faces[sel]]
+            e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+            h, w = mat.texture.shape[:2]
+            out[sel] = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) * w * h
+        return out
+
+    def albedo(self, face_index, barycentric, lod=None) -> np.ndarray:
+        """Unlit albedo RGB [R, 3] float64 at surface points given by face_index [R] and
+        barycentric [R, 3] (weights of the face's three vertices): base colour factor x
+        vertex colour x base colour texture (bilinear, or trilinear mip if ``lod`` [R] is given).
+
+        UVs follow glTF: (0, 0) is the top-left corner of the image, u right, v down; texel
+        (i, j) covers [i, i+1) x [j, j+1) in u*W, v*H and its value sits at the texel centre.
+        """
+        face_index = np.asarray(face_index, dtype=np.int64)
+        bc = np.asarray(barycentric, dtype=np.float64)
+        if face_index.ndim != 1 or bc.shape != (len(face_index), 3):
+            raise ValueError(f"albedo: face_index must be [R], barycentric [R, 3]; got {face_index.shape}, {bc.shape}")
+        out = np.zeros((len(face_index), 3))
+        if len(face_index) == 0:
+            return out
+        fv = self.faces[face_index]  # [R, 3]
+        col = np.einsum("rk,rkc->rc", bc, self.vertex_color[fv])
+        mats = self.face_material[face_index]
+        for mi in np.unique(mats):
+            sel = mats == mi
+            mat = self.materials[mi]
+            c = col[sel] * mat.base_color_factor[None]
+            if mat.texture is not None:
+                uvs = self.uv_sets[mat.tex_coord] if mat.tex_coord < len(self.uv_sets) else np.zeros_like(self.uv)
+                uv = np.einsum("rk,rkc->rc", bc[sel], uvs[fv[sel]])
+                tex = sample_texture(mat, uv, None if lod is None else np.asarray(lod)[sel])
+                c = c * tex
+            out[sel] = c[:, :3]
+        return out
+
+
+def _wrap(i: np.ndarray, n: int, mode: int) -> np.ndarray:
+    if mode == _WRAP_CLAMP:
+        return np.clip(i, 0, n - 1)
+    if mode == _WRAP_MIRROR:
+        p = np.mod(i, 2 * n)
+        return np.where(p < n, p, 2 * n - 1 - p)
+    return np.mod(i, n)
+
+
+def _bilinear(img: np.ndarray, uv: np.ndarray, wrap_s: int, wrap_t: int) -> np.ndarray:
+    h, w = img.shape[:2]
+    x = uv[:, 0] * w - 0.5
+    y = uv[:, 1] * h - 0.5
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
+    xa, xb = _wrap(x0, w, wrap_s), _wrap(x0 + 1, w, wrap_s)
+    ya, yb = _wrap(y0, h, wrap_t), _wrap(y0 + 1, h, wrap_t)
+    return ((1 - fy) * ((1 - fx) * img[ya, xa] + fx * img[ya, xb])
+            + fy * ((1 - fx) * img[yb, xa] + fx * img[yb, xb])).astype(np.float64)
+
+
+def sample_texture(mat: Material, uv, lod=None) -> np.ndarray:
+    """RGBA [R, 4] of ``mat.texture`` at glTF UVs uv [R, 2]: bilinear at level 0 when ``lod`` is
+    None, else trilinear between the two mip levels around lod [R] (log2 of the footprint in texels)."""
+    uv = np.asarray(uv, dtype=np.float64)
+    if lod is None:
+        return _bilinear(mat.texture, uv, mat.wrap_s, mat.wrap_t)
+    levels = mat.mip_levels()
+    lod = np.clip(np.asarray(lod, dtype=np.float64), 0.0, len(levels) - 1)
+    lo = np.floor(lod).astype(np.int64)
+    fr = (lod - lo)[:, None]
+    out = np.zeros((len(uv), 4))
+    for lv in np.unique(lo):
+        sel = lo == lv
+        a = _bilinear(levels[lv], uv[sel], mat.wrap_s, mat.wrap_t)
+        if lv + 1 < len(levels):
+            b = _bilinear(levels[lv + 1], uv[sel], mat.wrap_s, mat.wrap_t)
+            a = (1 - fr[sel]) * a + fr[sel] * b
+        out[sel] = a
+    return out
+
+
+def pose_gltf(path, mesh_node: str | int | None = None) -> GltfPoser:
+    """Open a skinned glTF 2.0 file (.glb/.gltf) for posing; see ``GltfPoser``.
+
+    ``mesh_node`` picks the skinned mesh node by name or index (default: the first node
+    with both a mesh and a skin). Raises FormatError for files that are not skinned glTF."""
+    return GltfPoser(path, mesh_node)
