@@ -1,0 +1,58 @@
+"""Small image/video writers shared by every command that leaves pictures for a person."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_path
+
+
+def to_uint8(img) -> np.ndarray:
+    """[H, W, C] float in [0, 1] (numpy or torch) -> uint8."""
+    if hasattr(img, "detach"):
+        img = img.detach().cpu().numpy()
+    img = np.asarray(img)
+    if img.dtype == np.uint8:
+        return img
+    return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
+def save_png(path, img) -> None:
+    from PIL import Image
+
+    with atomic_path(path) as tmp:
+        Image.fromarray(to_uint8(img)).save(tmp, format="PNG")
+
+
+def contact_sheet(images: list, cols: int | None = None, pad: int = 2, bg: int = 255) -> np.ndarray:
+    """Tile uint8/float images [H, W, 3] (same size) into one sheet."""
+    ims = [to_uint8(i)[..., :3] for i in images]
+    if not ims:
+        raise ValueError("contact_sheet: no images")
+    h, w = ims[0].shape[:2]
+    cols = cols or int(np.ceil(np.sqrt(len(ims))))
+    rows = int(np.ceil(len(ims) / cols))
+    sheet = np.full((rows * (h + pad) + pad, cols * (w + pad) + pad, 3), bg, np.uint8)
+    for i, im in enumerate(ims):
+        r, c = divmod(i, cols)
+        sheet[pad + r * (h + pad): pad + r * (h + pad) + h, pad + c * (w + pad): pad + c * (w + pad) + w] = im
+    return sheet
+
+
+def save_mp4(path, frames: list, fps: float = 12.0) -> None:
+    """Write an H.264 MP4 (imageio-ffmpeg); frame sizes are padded to even numbers."""
+    import imageio.v2 as imageio
+
+    ims = [to_uint8(f)[..., :3] for f in frames]
+    h, w = ims[0].shape[:2]
+    ph, pw = h + (h % 2), w + (w % 2)
+    ims = [np.pad(i, ((0, ph - h), (0, pw - w), (0, 0)), mode="edge") for i in ims]
+    with atomic_path(path) as tmp:
+        writer = imageio.get_writer(str(tmp), format="FFMPEG", fps=fps, codec="libx264", macro_block_size=1,
+                                    ffmpeg_log_level="error", output_params=["-pix_fmt", "yuv420p"])
+        try:
+            for im in ims:
+                writer.append_data(im)
+        finally:
+            writer.close()
