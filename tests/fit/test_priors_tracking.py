@@ -1,0 +1,193 @@
+"""The built-in OpenCV tracker on a known synthetic flow, and CoTracker-style .npz I/O."""
+import cv2
+import numpy as np
+import pytest
+
+from rigpapr_fit.priors.tracking import (TrackerSettings, Tracks, load_tracks, save_tracks, track_points,
+                                         validate_tracks)
+from rigpapr_io.errors import FormatError, InputError
+
+W = 80
+T = 8
+
+
+def _texture(h, w, seed):
+    rng = np.random.default_rng(seed)
+    img = np.zeros((h, w))
+    for s, a in ((1.5, 0.5), (3.0, 1.0), (6.0, 1.0)):
+        n = cv2.GaussianBlur(rng.standard_normal((h, w)), (0, 0), s)
+        img += a * n / n.std()
+    img = (img - img.min()) / (img.max() - img.min())
+    return (np.stack([img, np.roll(img, 7, 0), np.roll(img, 5, 1)], -1) * 255).astype(np.float32)
+
+
+def _disp(y, t):
+    """Smooth time-varying displacement (pixels, project convention): translation + rotation + waves."""
+    c = np.array([W / 2, W / 2])
+    a = 0.12 * t / T
+    r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    rel = y - c
+    wav = 0.6 * np.stack([np.sin(2 * np.pi * y[..., 1] / 40 + 0.7 * t), np.cos(2 * np.pi * y[..., 0] / 50 + 0.5 * t)],
+                         -1) * (t / T)
+    return np.array([2.2 * t, 1.1 * t]) + rel @ r.T - rel + wav
+
+
+def _sequence():
+    """Frames I_t(y) = I_0(y - d_t(y)) of a padded texture, plus an occluder sliding in from the right."""
+    pad = 64
+    tex = _texture(W + 2 * pad, W + 2 * pad, 0)
+    occ_tex = _texture(W, W, 9)
+    v, u = np.meshgrid(np.arange(W) + 0.5, np.arange(W) + 0.5, indexing="ij")
+    y = np.stack([u, v], -1)
+    frames, occ = [], np.zeros((T, W, W), bool)
+    for t in range(T):
+        src = y - _disp(y, t) + pad - 0.5  # OpenCV sampling coordinates (pixel centres at integers)
+        f = cv2.remap(tex, src[..., 0].astype(np.float32), src[..., 1].astype(np.float32), cv2.INTER_CUBIC)
+        x0 = W - 8 * t
+        occ[t, 8:36, max(x0, 0):] = x0 < W
+        f[occ[t]] = occ_tex[occ[t]]
+        frames.append(f)
+    return np.clip(np.stack(frames), 0, 255).astype(np.uint8), occ
+
+
+def _truth(q):
+    out = np.zeros((T, len(q), 2))
+    for t in range(T):
+        y = q.copy()
+        for _ in range(200):  # y = x0 + d_t(y), a contraction here
+            y = q + _disp(y, t)
+        out[t] = y
+    return out
+
+
+@pytest.fixture(scope="module")
+def seq():
+    frames, occ = _sequence()
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(10, 62, (250, 2))
+    xy = xy[~((xy[:, 1] > 4) & (xy[:, 1] < 40) & (xy[:, 0] > W - 14))]  # not under the occluder at frame 0
+    q = np.concatenate([np.zeros((len(xy), 1)), xy], 1)
+    gt = _truth(xy)
+    dist = np.stack([cv2.distanceTransform((~o).astype(np.uint8), cv2.DIST_L2, 5) for o in occ])
+    ui = np.clip(gt[..., 0].astype(int), 0, W - 1)
+    vi = np.clip(gt[..., 1].astype(int), 0, W - 1)
+    d_occ = dist[np.arange(T)[:, None], vi, ui]  # 0 under the occluder
+    border = np.minimum.reduce([gt[..., 0], W - gt[..., 0], gt[..., 1], W - gt[..., 1]])
+    return frames, q, gt, d_occ, border
+
+
+def test_sub_pixel_on_known_flow(seq):
+    frames, q, gt, d_occ, border = seq
+    tr, vis = track_points(frames, q, TrackerSettings())
+    assert tr.shape == (T, len(q), 2) and vis.shape == (T, len(q))
+    np.testing.assert_allclose(tr[0], q[:, 1:], atol=1e-5)
+    err = np.linalg.norm(tr - gt, axis=-1)
+    clear = (d_occ > 10) & (border > 10)  # well away from the occluder and the image border
+    clear[0] = False
+    assert clear.sum() > 500
+    assert np.median(err[clear]) < 0.25, np.median(err[clear])
+    assert np.percentile(err[clear], 90) < 1.0
+    # clearly visible points are kept with high weight
+    assert np.mean(vis[clear] > 0.5) > 0.9
+
+
+def test_occluded_and_out_of_frame_are_not_visible(seq):
+    frames, q, gt, d_occ, border = seq
+    tr, vis = track_points(frames, q, TrackerSettings())
+    hidden = d_occ == 0
+    deep = np.zeros_like(hidden)
+    deep[1:] = hidden[1:]
+    # deep inside the occluder (its texture differs): at least 90 % flagged
+    assert deep.sum() > 50
+    assert np.mean(vis[deep] < 0.5) > 0.9, np.mean(vis[deep] < 0.5)
+    # a point that leaves the image has weight exactly 0
+    q2 = np.array([[0, 76.0, 50.0]])
+    tr2, vis2 = track_points(frames, q2, TrackerSettings())
+    gt2 = _truth(q2[:, 1:])
+    out = gt2[:, 0, 0] > W + 1
+    assert out.any()
+    assert np.all(vis2[out, 0] == 0.0)
+
+
+def test_backward_from_a_middle_query_frame(seq):
+    frames, q, gt, d_occ, border = seq
+    mid = 4
+    sel = np.flatnonzero((d_occ[mid] > 10) & (border[mid] > 10) & (d_occ.min(0) > 6) & (border.min(0) > 6))[:60]
+    qm = np.concatenate([np.full((len(sel), 1), mid), gt[mid, sel]], 1)
+    tr, vis = track_points(frames, qm, TrackerSettings())
+    err = np.linalg.norm(tr - gt[:, sel], axis=-1)
+    np.testing.assert_allclose(tr[mid], gt[mid, sel], atol=1e-4)
+    assert np.median(err[:mid]) < 0.3 and np.median(err[mid + 1:]) < 0.3
+
+
+def test_float_frames_and_masks(seq):
+    frames, q, gt, d_occ, border = seq
+    a = track_points(frames, q[:30], TrackerSettings.preset("quick"))
+    b = track_points(frames.astype(np.float32) / 255.0, q[:30], TrackerSettings.preset("quick"))
+    np.testing.assert_allclose(a[0], b[0], atol=1e-4)
+    masks = np.ones((T, W, W), bool)
+    masks[:, :, :40] = False
+    _, vis = track_points(frames, q[:30], TrackerSettings.preset("quick"), masks=masks)
+    left = b[0][..., 0] < 40
+    assert np.all(vis[left] == 0)
+
+
+def test_bad_tracker_inputs(seq):
+    frames, q, *_ = seq
+    with pytest.raises(InputError, match="queries"):
+        track_points(frames, q[:, :2])
+    with pytest.raises(InputError, match="frames"):
+        track_points(frames, np.array([[T, 5.0, 5.0]]))
+    with pytest.raises(InputError, match="inside"):
+        track_points(frames, np.array([[0, -3.0, 5.0]]))
+    with pytest.raises(InputError, match="flow"):
+        track_points(frames, q[:2], TrackerSettings(flow="rlof"))
+    with pytest.raises(InputError, match="masks"):
+        track_points(frames, q[:2], masks=np.ones((T, 4, 4), bool))
+
+
+def test_npz_round_trip_and_cotracker_batch_axis(tmp_path):
+    rng = np.random.default_rng(0)
+    t = Tracks(rng.random((5, 7, 2)).astype(np.float32) * 30, rng.random((5, 7)).astype(np.float32),
+               np.concatenate([np.zeros((7, 1)), rng.random((7, 2)) * 30], 1).astype(np.float32),
+               np.arange(7) * 3)
+    p = tmp_path / "t.npz"
+    save_tracks(p, t)
+    u = load_tracks(p, num_frames=5, size=(32, 32))
+    for k in ("tracks", "visibility", "queries", "point_ids"):
+        np.testing.assert_array_equal(getattr(u, k), getattr(t, k))
+    # CoTracker's own output: a leading batch axis, boolean visibility
+    np.savez(tmp_path / "c.npz", tracks=t.tracks[None], visibility=(t.visibility > 0.5)[None], queries=t.queries[None])
+    c = load_tracks(tmp_path / "c.npz")
+    assert c.tracks.shape == (5, 7, 2) and c.visibility.dtype == np.float32
+    np.testing.assert_array_equal(c.visibility, (t.visibility > 0.5).astype(np.float32))
+
+
+def test_npz_validation_names_file_and_field(tmp_path):
+    good = dict(tracks=np.zeros((4, 3, 2), np.float32), visibility=np.ones((4, 3)), queries=np.zeros((3, 3)))
+    cases = {
+        "tracks": dict(good, tracks=np.zeros((4, 3, 3))),
+        "visibility": dict(good, visibility=np.ones((4, 2))),
+        "queries": dict(good, queries=np.zeros((3, 2))),
+    }
+    for field, arrays in cases.items():
+        p = tmp_path / f"bad_{field}.npz"
+        np.savez(p, **arrays)
+        with pytest.raises(InputError) as e:
+            load_tracks(p)
+        assert str(p) in str(e.value) and f"[{field}]" in str(e.value)
+    p = tmp_path / "missing.npz"
+    np.savez(p, tracks=good["tracks"], queries=good["queries"])
+    with pytest.raises(FormatError, match="visibility"):
+        load_tracks(p)
+    p = tmp_path / "range.npz"
+    np.savez(p, **dict(good, visibility=np.full((4, 3), 1.5)))
+    with pytest.raises(InputError, match=r"\[0, 1\]"):
+        load_tracks(p)
+    with pytest.raises(InputError, match="frames"):
+        validate_tracks(good["tracks"], good["visibility"], good["queries"], num_frames=5)
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(FormatError, match="junk.npz"):
+        load_tracks(tmp_path / "junk.npz")
+    with pytest.raises(FormatError, match="does not exist"):
+        load_tracks(tmp_path / "nope.npz")
