@@ -1,0 +1,182 @@
+"""Settings of the auto-rig: one dataclass, a docstring per field, named presets.
+
+Lengths are given relative to something the cloud defines (voxels of the proxy grid, the
+local medial radius, the bounding-box diagonal) so the same settings work at any scale.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from rigpapr_io.errors import InputError
+
+
+@dataclass
+class RigSettings:
+    """How a static point cloud is turned into a skeleton and skinning weights."""
+
+    # ---------------------------------------------------------------- input
+    min_points: int = 200
+    """Clouds with fewer points are refused (the proxy and the heat solve need a surface)."""
+
+    outlier_neighbors: int = 8
+    """Statistical outlier removal: k of the mean k-nearest-neighbour distance."""
+
+    outlier_std: float = 3.0
+    """A point is an outlier when its mean k-NN distance exceeds mean + outlier_std * std."""
+
+    outlier_ratio: float = 1.5
+    """... or when it exceeds this multiple of the median of its neighbours' mean k-NN distances
+    (a local test that keeps sparse but genuine regions)."""
+
+    # ---------------------------------------------------------------- proxy
+    grid: int = 128
+    """Voxels along the longest side of the (outlier-free) bounding box of the cloud."""
+
+    close_radius_voxels: float = 2.5
+    """Smallest closing radius, in voxels."""
+
+    close_radius_spacing: float = 1.5
+    """Closing radius as a multiple of the median 6th-neighbour spacing of the points (the larger wins)."""
+
+    interior_fraction: float = 0.02
+    """Hole filling must enclose an interior of at least this fraction of the solid; else the
+    closing radius grows (sparse clouds would otherwise give hollow shells)."""
+
+    seal_factor: float = 2.0
+    """Interiors enclosed only at seal_factor x the closing radius (a limb whose sampled shell has a
+    gap) are filled too, without bridging the gaps between limbs. 1 disables it."""
+
+    close_growth: tuple = (1.0, 1.5, 2.0, 3.0, 4.0)
+    """Successive multipliers of the closing radius tried until an interior is enclosed."""
+
+    # ---------------------------------------------------------------- skeleton
+    prune_radius_factor: float = 1.5
+    """Leaf branches shorter than this many medial radii (at their junction) are spurs and are pruned."""
+
+    prune_diag_fraction: float = 0.04
+    """... or shorter than this fraction of the bounding-box diagonal (the larger threshold wins)."""
+
+    merge_radius_factor: float = 1.0
+    """Junction-to-junction branches shorter than this many medial radii are contracted to one junction."""
+
+    rdp_radius_factor: float = 0.5
+    """Joints at bends: Ramer-Douglas-Peucker tolerance as a multiple of the median medial radius ..."""
+
+    rdp_diag_fraction: float = 0.015
+    """... or as a fraction of the diagonal (the larger wins)."""
+
+    split_diag_fraction: float = 0.12
+    """Bones longer than this fraction of the diagonal are split into equal parts (when ``num_bones`` is None)."""
+
+    num_bones: int | None = None
+    """Target number of bones (= joints - 1). None: decided by ``split_diag_fraction``. Otherwise the
+    longest bones are split, or the least bent in-chain joints removed, until the count is met (never
+    below the joints that carry the topology: root, junctions, leaves)."""
+
+    branch_bases: bool = True
+    """Give every branch leaving a junction its own first joint (near the junction), so sibling limbs
+    rotate independently (a bone's weight belongs to its parent joint)."""
+
+    base_radius_factor: float = 1.0
+    """Distance of a branch's base joint from its junction, in medial radii at the junction (at most
+    half the branch's first bone)."""
+
+    skeleton_smoothing: float = 1.0
+    """Gaussian sigma (voxels) applied to the solid's distance field before thinning, so bumps of a
+    noisy surface do not grow spurs. 0 thins the solid as it is."""
+
+    smooth_window: int = 5
+    """Moving-average window (skeleton voxels) applied to each branch before placing joints."""
+
+    # ---------------------------------------------------------------- weights
+    weights_method: str = "points"
+    """"points": bone heat solved directly on the points (point-cloud Laplacian); "proxy": bone heat
+    on the proxy mesh, transferred to the points by k-NN inverse-distance weighting (the paper's transfer)."""
+
+    heat_c: float = 1.0
+    """Bone heat attachment strength c in H_jj = c / d_j^2 (Baran & Popovic 2007 use 1)."""
+
+    laplacian_neighbors: int = 30
+    """Neighbours of the point-cloud Laplacian (robust-laplacian's tufted Delaunay)."""
+
+    max_solve_points: int = 30000
+    """The direct per-point solve runs on at most this many points (an even subsample); the
+    others get their weights by IDW from the solved points. 0: no limit."""
+
+    visibility_samples: int = 8
+    """Samples along the segment from a point to a bone when testing that the bone is visible
+    (the segment stays inside the proxy solid)."""
+
+    blend_hops: int = 2
+    """A point may only be influenced by bones within this many bones (in the skeleton tree) of
+    the bone it is attached to: no weight leaks to limbs that touch in space but not in the tree."""
+
+    leaf_tips: bool = True
+    """The region beyond a leaf joint (past the end of its bone) is weighted to the leaf joint itself,
+    as artists weight heads, hands and tail tips; False: every weight goes to a bone's parent joint."""
+
+    idw_k: int = 6
+    """k of the inverse-distance-weighted transfer (the paper uses 6)."""
+
+    idw_power: float = 1.0
+    """Exponent p of the IDW weights 1 / d^p."""
+
+    top_k: int = 4
+    """Influences per point kept in the asset's skin."""
+
+    logit_eps: float = 1e-6
+    """logits = log(w + logit_eps), the dense parametrisation the fit refines."""
+
+    seed: int = 0
+    """Seed of the random subsampling."""
+
+    def __post_init__(self):
+        def need(cond, name, what):
+            if not cond:
+                raise InputError(f"RigSettings.{name}: expected {what}, got {getattr(self, name)!r}")
+
+        need(isinstance(self.grid, int) and 24 <= self.grid <= 1024, "grid", "an int in [24, 1024]")
+        need(self.min_points >= 10, "min_points", ">= 10")
+        need(self.outlier_neighbors >= 1, "outlier_neighbors", ">= 1")
+        need(self.outlier_ratio > 1, "outlier_ratio", "> 1")
+        need(self.seal_factor >= 1, "seal_factor", ">= 1")
+        need(self.close_radius_voxels >= 1, "close_radius_voxels", ">= 1")
+        need(len(self.close_growth) >= 1 and all(g >= 1 for g in self.close_growth), "close_growth", "multipliers >= 1")
+        need(self.num_bones is None or (isinstance(self.num_bones, int) and self.num_bones >= 1), "num_bones",
+             "None or an int >= 1")
+        need(self.split_diag_fraction > 0, "split_diag_fraction", "> 0")
+        need(self.weights_method in ("points", "proxy"), "weights_method", "'points' or 'proxy'")
+        need(self.heat_c > 0, "heat_c", "> 0")
+        need(self.idw_k >= 1, "idw_k", ">= 1")
+        need(self.top_k >= 1, "top_k", ">= 1")
+        need(self.blend_hops >= 0, "blend_hops", ">= 0")
+        need(self.visibility_samples >= 1, "visibility_samples", ">= 1")
+        need(self.logit_eps > 0, "logit_eps", "> 0")
+        need(self.max_solve_points == 0 or self.max_solve_points >= 100, "max_solve_points", "0 or >= 100")
+        need(self.smooth_window >= 1, "smooth_window", ">= 1")
+
+    def replace(self, **changes) -> "RigSettings":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["close_growth"] = list(self.close_growth)
+        return d
+
+
+PRESETS: dict[str, RigSettings] = {
+    # fast previews and tests: coarser grid, smaller direct solve
+    "quick": RigSettings(grid=96, max_solve_points=20000, laplacian_neighbors=20),
+    # the defaults
+    "default": RigSettings(),
+    # a finer proxy for thin or touching limbs (closing bridges gaps narrower than ~2 closing radii)
+    "fine": RigSettings(grid=192, max_solve_points=0),
+}
+
+
+def preset(name: str) -> RigSettings:
+    """A copy of the named preset ('quick', 'default', 'fine')."""
+    if name not in PRESETS:
+        raise InputError(f"rig preset: unknown name {name!r}; expected one of {sorted(PRESETS)}")
+    return dataclasses.replace(PRESETS[name])
