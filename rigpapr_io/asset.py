@@ -198,12 +198,13 @@ class Skin:
         if w.min() < 0:
             i = int(np.argwhere(w < 0)[0][0])
             raise AssetError("skin.joint_weights", f"weights must be non-negative (point {i})")
-        s = w.astype(np.float64).sum(1)
+        s = w.sum(1, dtype=np.float64)
         bad = np.flatnonzero(np.abs(s - 1) > WEIGHT_SUM_TOL)
         if len(bad):
             raise AssetError("skin.joint_weights", f"weights must sum to 1 per point; point {bad[0]} sums to {s[bad[0]]:.6g}")
-        if np.any(np.diff(w, axis=1) > 0):
-            i = int(np.argwhere(np.diff(w, axis=1) > 0)[0][0])
+        unsorted = w[:, 1:] > w[:, :-1]
+        if unsorted.any():
+            i = int(np.argwhere(unsorted)[0][0])
             raise AssetError("skin.joint_weights", f"weights must be sorted by decreasing weight (point {i})")
         if self.joint_indices.min() < 0:
             raise AssetError("skin.joint_indices", "joint indices must be >= 0")
