@@ -1,0 +1,806 @@
+"""glTF 2.0 writer, reader and validator for RiggedPointAsset.
+
+Layout of a written file (described for readers in ``extras.RIGPAPR_point_cloud``, whose JSON
+Schema is ``schemas/gltf_extension.schema.json``):
+
+- node j = joint j (rest TRS, rotation xyzw), one skin over them, inverse bind matrices
+  ``inv(bind)`` as float32 with an exact last row; the float64 bind matrices also as raw bytes of
+  buffer 0 (the reader prefers them when they agree with ``inv(IBM)`` to float32 precision);
+- a POINTS (mode 0) primitive with POSITION (bind space), JOINTS_n / WEIGHTS_n (K padded to a
+  multiple of 4 with joint 0 / weight 0), ``_FEATURE_k`` VEC4 float (D padded to a multiple of 4),
+  ``_INFLUENCE`` VEC4 = (tau, 0, 0, 0), COLOR_0 when the cloud has colours;
+- a skinned triangle proxy (mode 4, on by default): one octahedron per point (6 vertices, half-size
+  ``proxy_scale * points.radius``), top-4 influences renormalized, ``_POINT_INDEX`` VEC4 float =
+  (i mod 2^24, i div 2^24, 0, 0), COLOR_0, an unlit material. For clouds over
+  ``proxy_max_points`` the proxy covers a deterministic random subset (the link says which);
+- one animation per clip (primary first): rotation channels for every joint, translation channels
+  for the root and any joint whose track differs from its rest, scale channels only where scales
+  differ from rest; LINEAR, key times frame / fps;
+- the cameras as glTF perspective cameras (yfov, aspectRatio) on nodes with the camera pose
+  (glTF cameras look down -Z like ours); the exact intrinsics in the extras;
+- renderer weights as raw little-endian byte ranges of buffer 0 with (name, dtype, shape,
+  byteOffset, byteLength) descriptors; settings and provenance as JSON.
+
+Why extras and raw byte ranges rather than an ``extensions`` entry and bufferViews: the Khronos
+validator reports an unknown extension (UNSUPPORTED_EXTENSION) and every bufferView no accessor
+uses (UNUSED_OBJECT) as infos; extras and unreferenced buffer bytes give 0 errors, 0 warnings,
+0 infos.
+
+``load`` reads these files back exactly and also ordinary skinned-mesh glTF files (see
+``_load_generic``). ``validate`` runs the Khronos validator (Node, ``tests/js``) plus an
+independent numeric evaluation (``rigpapr_io.gltf_check``).
+"""
+from __future__ import annotations
+
+import dataclasses
+import io
+import os
+import shutil
+import subprocess
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .asset import Animation, PointCloud, Provenance, RendererState, RiggedPointAsset, Skeleton, Skin
+from .camera import Camera, validate_json
+from .errors import AssetError, FormatError, InputError
+from .gltf_container import GltfContainer, read_container
+from .gltf_write import EXTRAS_KEY, POINT_INDEX_ATTR, POINT_INDEX_BASE, proxy_subset, proxy_weights  # noqa: F401
+from .validation import ValidationReport
+
+__all__ = ["GltfSettings", "PRESETS", "EXTRAS_KEY", "save", "load", "validate", "pose_at_time",
+           "run_khronos_validator", "js_dir"]
+
+SCHEMA_FILE = "gltf_extension.schema.json"
+
+
+# ----------------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class GltfSettings:
+    """Options of the glTF writer."""
+
+    proxy: bool = True
+    """Write the skinned triangle proxy (one octahedron per point) that every engine animates."""
+    proxy_max_points: int | None = 65536
+    """The proxy covers at most this many points (a deterministic random subset, linked back by
+    ``_POINT_INDEX``); None = every point. 65536 points = 393k vertices, which viewers handle;
+    a full proxy of a 1M-point cloud would be 6M vertices and larger than the cloud itself."""
+    proxy_scale: float = 1.0
+    """Octahedron half-size as a multiple of ``points.radius``."""
+    gltf_buffer: str = "sidecar"
+    """For ``.gltf`` only: 'sidecar' (a ``<stem>.<hash>.bin`` written beside it, atomically) or
+    'embed' (a base64 data URI, 4/3 larger)."""
+
+    def __post_init__(self):
+        if self.proxy_max_points is not None and int(self.proxy_max_points) < 1:
+            raise InputError(f"GltfSettings.proxy_max_points: must be >= 1 or None, got {self.proxy_max_points}")
+        if not (np.isfinite(self.proxy_scale) and self.proxy_scale > 0):
+            raise InputError(f"GltfSettings.proxy_scale: must be > 0, got {self.proxy_scale}")
+        if self.gltf_buffer not in ("sidecar", "embed"):
+            raise InputError(f"GltfSettings.gltf_buffer: expected 'sidecar' or 'embed', got {self.gltf_buffer!r}")
+
+
+PRESETS = {
+    "default": GltfSettings(),
+    "full_proxy": GltfSettings(proxy_max_points=None),
+    "no_proxy": GltfSettings(proxy=False),
+    "embedded": GltfSettings(gltf_buffer="embed"),
+}
+
+
+def resolve_settings(settings=None, **options) -> GltfSettings:
+    """A GltfSettings from a preset name / instance / None, with keyword overrides."""
+    if settings is None:
+        settings = PRESETS["default"]
+    elif isinstance(settings, str):
+        if settings not in PRESETS:
+            raise InputError(f"unknown glTF preset {settings!r}; presets: {sorted(PRESETS)}")
+        settings = PRESETS[settings]
+    elif not isinstance(settings, GltfSettings):
+        raise InputError(f"settings: expected GltfSettings or a preset name, got {type(settings).__name__}")
+    names = {f.name for f in dataclasses.fields(GltfSettings)}
+    unknown = sorted(set(options) - names)
+    if unknown:
+        raise InputError(f"unknown glTF writer option(s) {unknown}; options: {sorted(names)}")
+    return dataclasses.replace(settings, **options) if options else settings
+
+
+# ----------------------------------------------------------------------------- save
+def save(asset: RiggedPointAsset, path, settings: GltfSettings | str | None = None, **options) -> Path:
+    """Write ``asset`` as ``.glb`` or ``.gltf`` (atomically). ``options`` override ``settings`` fields,
+    e.g. ``save(asset, "a.glb", proxy=False)``."""
+    from .gltf_write import save as _save
+
+    return _save(asset, path, resolve_settings(settings, **options))
+
+
+# ----------------------------------------------------------------------------- small math
+def _quat_xyzw_to_wxyz(q):
+    q = np.asarray(q, dtype=np.float64)
+    return q[..., [3, 0, 1, 2]]
+
+
+def _unit(q: np.ndarray) -> np.ndarray:
+    """Renormalize quaternions [..., 4] whose norm is off by more than 1e-6 (the writer's rule), so
+    unit quaternions read back bit-for-bit and sloppy ones (e.g. 3-digit JSON) become unit."""
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(np.abs(n - 1) > 1e-6, q / np.maximum(n, 1e-300), q)
+
+
+def _compose(t, q_wxyz, s) -> np.ndarray:
+    """[..., 4, 4] float64 T*R*S (project kinematics)."""
+    from .kinematics import compose_trs
+
+    f = torch.float64
+    return compose_trs(torch.as_tensor(np.asarray(t, np.float64), dtype=f), torch.as_tensor(np.asarray(q_wxyz, np.float64), dtype=f),
+                       torch.as_tensor(np.asarray(s, np.float64), dtype=f)).numpy()
+
+
+def _decompose(m: np.ndarray, c: GltfContainer, where: str):
+    """[..., 4, 4] -> (t [...,3], q wxyz [...,4], s [...,3]) float64; refuses shear / projection."""
+    from .kinematics import matrix_to_quat
+
+    m = np.asarray(m, np.float64)
+    if np.abs(m[..., 3, :] - [0, 0, 0, 1]).max() > 1e-9:
+        c.fail("transform is projective (last row is not 0 0 0 1)", where)
+    r = m[..., :3, :3]
+    s = np.linalg.norm(r, axis=-2)
+    if np.any(s < 1e-12):
+        c.fail("transform has a zero scale", where)
+    det = np.linalg.det(r)
+    s[..., 0] = np.where(det < 0, -s[..., 0], s[..., 0])
+    rn = r / s[..., None, :]
+    err = np.abs(np.swapaxes(rn, -1, -2) @ rn - np.eye(3)).max()
+    if err > 1e-5:
+        c.fail(f"transform has shear (|R^T R - I| = {err:.2g}); it cannot be a joint's TRS", where)
+    q = matrix_to_quat(torch.as_tensor(rn)).numpy()
+    return m[..., :3, 3].copy(), q, s
+
+
+def _node_rest(c: GltfContainer, i: int):
+    """Node i's local TRS (t, q wxyz, s) as float32 arrays (glTF stores either TRS or a matrix)."""
+    node = c.items("nodes")[i]
+    where = f"/nodes/{i}"
+    try:
+        if "matrix" in node:
+            m = np.asarray(node["matrix"], np.float64)
+            if m.shape != (16,) or not np.all(np.isfinite(m)):
+                c.fail("matrix must be 16 finite numbers", where + "/matrix")
+            t, q, s = _decompose(m.reshape(4, 4).T, c, where + "/matrix")
+        else:
+            t = np.asarray(node.get("translation", [0, 0, 0]), np.float64)
+            q = _quat_xyzw_to_wxyz(node.get("rotation", [0, 0, 0, 1]))
+            s = np.asarray(node.get("scale", [1, 1, 1]), np.float64)
+    except (TypeError, ValueError):
+        c.fail("translation/rotation/scale must be arrays of numbers", where)
+    if t.shape != (3,) or q.shape != (4,) or s.shape != (3,) or not all(np.all(np.isfinite(v)) for v in (t, q, s)):
+        c.fail("translation [3], rotation [4], scale [3] must be finite numbers", where)
+    if abs(np.linalg.norm(q) - 1) > 1e-3:
+        c.fail(f"rotation is not a unit quaternion (norm {np.linalg.norm(q):.6g})", where + "/rotation")
+    return t.astype(np.float32), _unit(q).astype(np.float32), s.astype(np.float32)
+
+
+# ----------------------------------------------------------------------------- the rig
+@dataclass
+class _Rig:
+    nodes: list  # asset joint j -> glTF node
+    names: list
+    parents: np.ndarray
+    fold: list  # non-joint ancestors of the root joint, top first
+    skin_map: np.ndarray  # skin joint slot -> asset joint
+    ibm: np.ndarray  # [J_skin, 4, 4] float64 (from float32)
+    synthetic_root: bool
+
+
+def _build_rig(c: GltfContainer, skin_index: int) -> _Rig:
+    skin = c.item("skins", skin_index, "/skins")
+    where = f"/skins/{skin_index}"
+    joints = skin.get("joints")
+    nodes = c.items("nodes")
+    if not isinstance(joints, list) or not joints or not all(isinstance(j, int) and 0 <= j < len(nodes) for j in joints):
+        c.fail("joints must be a non-empty array of node indices", where + "/joints")
+    if len(set(joints)) != len(joints):
+        c.fail("a node is listed twice in the skin's joints", where + "/joints")
+    parent = c.node_parents()
+
+    def chain(n):
+        out = []
+        while n != -1:
+            out.append(int(n))
+            n = parent[n]
+        return out
+
+    chains = [chain(j) for j in joints]
+    common = set(chains[0])
+    for ch in chains[1:]:
+        common &= set(ch)
+    lca = next((n for n in chains[0] if n in common), None)
+    members = set(joints)
+    for ch in chains:
+        for n in ch:
+            if n == lca:
+                break
+            members.add(n)
+    if lca is not None:
+        members.add(lca)
+    root = lca
+    # order: keep the skin's when it is already parents-first with the root first
+    order = None
+    if members == set(joints) and joints[0] == root:
+        pos = {n: k for k, n in enumerate(joints)}
+        if all(pos[int(parent[n])] < pos[n] for n in joints[1:]):
+            order = list(joints)
+    if order is None:  # depth-first from the root over the member set
+        kids: dict = {}
+        for n in sorted(members):
+            if n != root:
+                kids.setdefault(int(parent[n]) if parent[n] in members else None, []).append(n)
+        order, stack = [], ([root] if root is not None else list(reversed(kids.get(None, []))))
+        while stack:
+            n = stack.pop()
+            order.append(n)
+            stack.extend(reversed(kids.get(n, [])))
+    synthetic = root is None
+    if synthetic:
+        order = [-1] + order
+    index = {n: k for k, n in enumerate(order)}
+    parents = np.array([-1 if k == 0 else index.get(int(parent[n]), 0) for k, n in enumerate(order)], np.int32)
+    fold = [] if synthetic else list(reversed(chain(root)[1:]))
+    names, seen = [], set()
+    for n in order:
+        nm = "__root__" if n == -1 else nodes[n].get("name")
+        nm = str(nm) if isinstance(nm, str) and nm else f"node{n}"
+        while nm in seen:
+            nm = f"{nm}_{n}"
+        seen.add(nm)
+        names.append(nm)
+    if "inverseBindMatrices" in skin:
+        ibm = c.accessor(skin["inverseBindMatrices"], where + "/inverseBindMatrices").astype(np.float64)
+        if ibm.shape != (len(joints), 4, 4):
+            c.fail(f"inverseBindMatrices must be {len(joints)} MAT4, got shape {list(ibm.shape)}", where + "/inverseBindMatrices")
+        if not np.all(np.isfinite(ibm)):
+            c.fail("inverseBindMatrices contain non-finite values", where + "/inverseBindMatrices")
+        det = np.abs(np.linalg.det(ibm[:, :3, :3]))
+        if np.any(det < 1e-12) or np.abs(ibm[:, 3] - [0, 0, 0, 1]).max() > 1e-6:
+            bad = int(np.argmax((det < 1e-12) | (np.abs(ibm[:, 3] - [0, 0, 0, 1]).max(1) > 1e-6)))
+            c.fail(f"inverse bind matrix {bad} is singular or not affine", where + "/inverseBindMatrices")
+    else:
+        ibm = np.tile(np.eye(4), (len(joints), 1, 1))
+    return _Rig(order, names, parents, fold, np.array([index[j] for j in joints], np.int64), ibm, synthetic)
+
+
+def _rig_rest(c: GltfContainer, rig: _Rig):
+    """Rest TRS of the asset joints (float32), folding the root's non-joint ancestors into the root."""
+    b = len(rig.nodes)
+    t = np.zeros((b, 3), np.float32)
+    q = np.tile(np.array([1, 0, 0, 0], np.float32), (b, 1))
+    s = np.ones((b, 3), np.float32)
+    for k, n in enumerate(rig.nodes):
+        if n >= 0:
+            t[k], q[k], s[k] = _node_rest(c, n)
+    return t, q, s
+
+
+def _fold_needed(c: GltfContainer, rig: _Rig, animated: set) -> bool:
+    for n in rig.fold:
+        if n in animated:
+            return True
+        t, q, s = _node_rest(c, n)
+        if np.any(t != 0) or np.any(q != [1, 0, 0, 0]) or np.any(s != 1):
+            return True
+    return False
+
+
+# ----------------------------------------------------------------------------- animation sampling
+def _channel_data(c: GltfContainer, anim: dict, ai: int, si, path: str):
+    where = f"/animations/{ai}/samplers/{si}"
+    samplers = anim.get("samplers", [])
+    if not isinstance(si, int) or not 0 <= si < len(samplers) or not isinstance(samplers[si], dict):
+        c.fail(f"sampler {si!r} out of range", f"/animations/{ai}/samplers")
+    smp = samplers[si]
+    interp = smp.get("interpolation", "LINEAR")
+    if interp not in ("LINEAR", "STEP", "CUBICSPLINE"):
+        c.fail(f"interpolation {interp!r} is not LINEAR, STEP or CUBICSPLINE", where + "/interpolation")
+    times = c.accessor(smp.get("input"), where + "/input").astype(np.float64)
+    if times.shape[1] != 1 or not np.all(np.isfinite(times)):
+        c.fail("input must be finite SCALAR times", where + "/input")
+    times = times[:, 0]
+    if len(times) > 1 and np.any(np.diff(times) <= 0):
+        c.fail("input times must be strictly increasing", where + "/input")
+    width = 4 if path == "rotation" else 3
+    vals = c.accessor(smp.get("output"), where + "/output", as_float=True).astype(np.float64)
+    need = len(times) * (3 if interp == "CUBICSPLINE" else 1)
+    if vals.shape != (need, width):
+        c.fail(f"output must be {need} x VEC{width} for {len(times)} keys ({interp}), got {list(vals.shape)}",
+               where + "/output")
+    if not np.all(np.isfinite(vals)):
+        c.fail("output contains non-finite values", where + "/output")
+    if path == "rotation":
+        vals = vals[:, [3, 0, 1, 2]]  # -> wxyz
+        if interp != "CUBICSPLINE":  # (cubic tangents are not unit quaternions)
+            n = np.linalg.norm(vals, axis=1)
+            if np.any(np.abs(n - 1) > 1e-2):
+                c.fail(f"rotation output is not unit quaternions (norm {n[np.argmax(np.abs(n - 1))]:.4g})", where + "/output")
+            vals = _unit(vals)
+    return times, vals, interp
+
+
+def sample_channel(times: np.ndarray, vals: np.ndarray, interp: str, query: np.ndarray, rotation: bool) -> np.ndarray:
+    """Values [Q, C] of a glTF sampler at ``query`` times (float64); exact key values at key times.
+
+    times [K]; vals [K, C] (or [3K, C] for CUBICSPLINE: in-tangent, value, out-tangent); rotations wxyz."""
+    from .kinematics import quat_normalize, quat_slerp
+
+    k = len(times)
+    if interp == "CUBICSPLINE":
+        cs = vals.reshape(k, 3, -1)
+        a_in, v, b_out = cs[:, 0], cs[:, 1], cs[:, 2]
+    else:
+        v = vals
+    query = np.asarray(query, np.float64)
+    if k == 1:
+        return np.repeat(v[:1], len(query), axis=0)
+    dt_min = np.diff(times).min()
+    tol = np.maximum(1e-3 * dt_min, 4 * np.finfo(np.float32).eps * np.abs(query))
+    near = np.clip(np.searchsorted(times, query), 0, k - 1)
+    prev = np.clip(near - 1, 0, k - 1)
+    near = np.where(np.abs(times[prev] - query) < np.abs(times[near] - query), prev, near)
+    hit = np.abs(times[near] - query) <= tol
+    i0 = np.clip(np.searchsorted(times, query, side="right") - 1, 0, k - 2)
+    u = np.clip((query - times[i0]) / (times[i0 + 1] - times[i0]), 0.0, 1.0)
+    if interp == "STEP":
+        out = v[np.where(query >= times[-1], k - 1, i0)]
+    elif interp == "LINEAR":
+        if rotation:
+            out = quat_slerp(torch.as_tensor(v[i0]), torch.as_tensor(v[i0 + 1]),
+                             torch.as_tensor(u[:, None])).numpy()
+        else:
+            out = v[i0] * (1 - u[:, None]) + v[i0 + 1] * u[:, None]
+    else:
+        d = (times[i0 + 1] - times[i0])[:, None]
+        uu = u[:, None]
+        h00, h10, h01, h11 = 2 * uu**3 - 3 * uu**2 + 1, uu**3 - 2 * uu**2 + uu, -2 * uu**3 + 3 * uu**2, uu**3 - uu**2
+        out = h00 * v[i0] + h10 * d * b_out[i0] + h01 * v[i0 + 1] + h11 * d * a_in[i0 + 1]
+        if rotation:
+            out = quat_normalize(torch.as_tensor(out)).numpy()
+    out = np.where(query[:, None] <= times[0], v[:1], out)
+    out = np.where(query[:, None] >= times[-1], v[-1:], out)
+    return np.where(hit[:, None], v[near], out)
+
+
+def _detect_fps(times_list: list) -> tuple[float, int]:
+    """Uniform frame rate of a set of key times and the frame count covering them."""
+    allt = np.unique(np.concatenate(times_list)) if times_list else np.zeros(1)
+    tmax = float(allt.max())
+    d = np.diff(allt)
+    d = d[d > 1e-6]
+    if tmax <= 0 or not len(d):
+        return 30.0, 1
+    fps = 1.0 / float(np.median(d))
+    fps = float(round(fps)) if abs(fps - round(fps)) < 1e-3 * fps else round(fps, 4)
+    return fps, int(round(tmax * fps)) + 1
+
+
+def _clip_from_gltf(c: GltfContainer, rig: _Rig, rest, ai: int, name: str, fold: bool,
+                    fps: float | None = None, frames: int | None = None, require_all_rotations: bool = False,
+                    binding_frame=None) -> Animation:
+    anim = c.items("animations")[ai]
+    where = f"/animations/{ai}"
+    index = {n: k for k, n in enumerate(rig.nodes)}
+    wanted = set(rig.nodes) | set(rig.fold)
+    chans = anim.get("channels", [])
+    if not isinstance(chans, list):
+        c.fail("channels must be an array", where + "/channels")
+    data = {}
+    for ci, ch in enumerate(chans):
+        tgt = ch.get("target", {}) if isinstance(ch, dict) else {}
+        node, path = tgt.get("node"), tgt.get("path")
+        if path not in ("translation", "rotation", "scale") or node not in wanted:
+            continue  # morph weights, pointers, or nodes outside the rig
+        if (node, path) in data:
+            c.fail(f"two channels target node {node} {path}", f"{where}/channels/{ci}")
+        data[(node, path)] = _channel_data(c, anim, ai, ch.get("sampler"), path)
+    if fps is None:
+        fps, frames = _detect_fps([d[0] for d in data.values()])
+    if frames > 100000:
+        c.fail(f"{frames} frames after resampling at {fps} fps: refusing", where)
+    query = np.arange(frames, dtype=np.float64) / fps
+    t0, q0, s0 = rest
+    tr = np.broadcast_to(t0, (frames,) + t0.shape).astype(np.float64)
+    rot = np.broadcast_to(q0, (frames,) + q0.shape).astype(np.float64)
+    sc = np.broadcast_to(s0, (frames,) + s0.shape).astype(np.float64)
+    for (node, path), (times, vals, interp) in data.items():
+        if node not in index:
+            continue
+        out = sample_channel(times, vals, interp, query, path == "rotation")
+        {"translation": tr, "rotation": rot, "scale": sc}[path][:, index[node]] = out
+    if require_all_rotations:
+        missing = [rig.names[k] for k, n in enumerate(rig.nodes) if (n, "rotation") not in data]
+        if missing:
+            c.fail(f"animation targets {len(rig.nodes) - len(missing)} of {len(rig.nodes)} joints with rotation "
+                   f"channels; missing {missing[:5]}", where + "/channels")
+    if fold:  # root local(t) = ancestors(t) @ root(t)
+        acc = np.tile(np.eye(4), (frames, 1, 1))
+        for n in rig.fold:
+            t, q, s = (np.broadcast_to(v.astype(np.float64), (frames, v.shape[-1])).copy() for v in _node_rest(c, n))
+            for path, arr in (("translation", t), ("rotation", q), ("scale", s)):
+                if (n, path) in data:
+                    arr[:] = sample_channel(*data[(n, path)], query, path == "rotation")
+            acc = acc @ _compose(t, q, s)
+        tt, qq, ss = _decompose(acc @ _compose(tr[:, 0], rot[:, 0], sc[:, 0]), c, where)
+        tr[:, 0], rot[:, 0], sc[:, 0] = tt, qq, ss
+    return Animation(name, fps, rot.astype(np.float32), tr.astype(np.float32), sc.astype(np.float32), binding_frame)
+
+
+# ----------------------------------------------------------------------------- load
+def load(path) -> RiggedPointAsset:
+    """Read a glTF/GLB: a file written by ``save`` exactly, or an ordinary skinned-mesh glTF."""
+    path = Path(path)
+    c = read_container(path)
+    extras = c.doc.get("extras")
+    ext = extras.get(EXTRAS_KEY) if isinstance(extras, dict) else None
+    try:
+        if ext is not None:
+            validate_json(ext, SCHEMA_FILE, path)
+            return _load_rigpapr(c, ext)
+        return _load_generic(c)
+    except AssetError as exc:
+        raise FormatError(path, f"the data do not form a valid asset: {exc}", field=exc.field) from None
+
+
+def _prim_attrs(c: GltfContainer, mi: int, pi: int) -> dict:
+    mesh = c.item("meshes", mi, "/meshes")
+    prims = mesh.get("primitives")
+    if not isinstance(prims, list) or not 0 <= pi < len(prims) or not isinstance(prims[pi], dict):
+        c.fail(f"primitive {pi} missing", f"/meshes/{mi}/primitives")
+    attrs = prims[pi].get("attributes")
+    if not isinstance(attrs, dict) or "POSITION" not in attrs:
+        c.fail("a primitive needs attributes with POSITION", f"/meshes/{mi}/primitives/{pi}/attributes")
+    counts = {}
+    for name, ai in attrs.items():
+        acc = c.item("accessors", ai, f"/meshes/{mi}/primitives/{pi}/attributes/{name}")
+        counts[name] = acc.get("count")
+    if len(set(counts.values())) != 1:
+        c.fail(f"attribute counts differ: {counts}", f"/meshes/{mi}/primitives/{pi}/attributes")
+    return attrs
+
+
+def _read_influences(c: GltfContainer, attrs: dict, where: str, n: int, nskin: int):
+    sets = 0
+    while f"JOINTS_{sets}" in attrs or f"WEIGHTS_{sets}" in attrs:
+        if f"JOINTS_{sets}" not in attrs or f"WEIGHTS_{sets}" not in attrs:
+            c.fail(f"JOINTS_{sets} and WEIGHTS_{sets} must come together", where)
+        sets += 1
+    if sets == 0:
+        c.fail("the skinned primitive has no JOINTS_0/WEIGHTS_0", where)
+    for s in range(sets):
+        for name in (f"JOINTS_{s}", f"WEIGHTS_{s}"):
+            acc = c.item("accessors", attrs[name], f"{where}/{name}")
+            if acc.get("type") != "VEC4" or acc.get("count") != n:
+                c.fail(f"{name} must be VEC4 with count {n}", f"{where}/{name}")
+    j = c.accessor_block([attrs[f"JOINTS_{s}"] for s in range(sets)], f"{where}/JOINTS_0")
+    w = c.accessor_block([attrs[f"WEIGHTS_{s}"] for s in range(sets)], f"{where}/WEIGHTS_0", as_float=True)
+    if j.dtype.kind != "u":
+        c.fail("JOINTS_n must be unsigned integers", f"{where}/JOINTS_0")
+    if j.size and int(j.max()) >= nskin:
+        c.fail(f"joint index {int(j.max())} out of range for a skin of {nskin} joints", f"{where}/JOINTS_0")
+    if not np.all(np.isfinite(w)) or w.min() < 0:
+        c.fail("weights must be finite and non-negative", f"{where}/WEIGHTS_0")
+    return j, w
+
+
+def _load_rigpapr(c: GltfContainer, ext: dict) -> RiggedPointAsset:
+    rig = _build_rig(c, 0)
+    skin = c.items("skins")[0]
+    if rig.synthetic_root or rig.nodes != skin["joints"] or rig.fold:
+        c.fail("the skin's joints must be exactly the joint tree, parents first, at the scene root "
+               "(as the rigpapr writer lays it out)", "/skins/0/joints")
+    b = len(rig.nodes)
+    rest = _rig_rest(c, rig)
+    pe = ext["points"]
+    attrs = _prim_attrs(c, pe["mesh"], 0)
+    pw = f"/meshes/{pe['mesh']}/primitives/0/attributes"
+    pos = c.accessor(attrs["POSITION"], pw + "/POSITION")
+    n = len(pos)
+    if pos.shape != (n, 3) or pos.dtype != np.float32 or n != pe["count"]:
+        c.fail(f"POSITION must be {pe['count']} float VEC3", pw + "/POSITION")
+    for name in pe["joints"] + pe["weights"] + pe["features"] + [pe["influence"]["attribute"]]:
+        if name not in attrs:
+            c.fail(f"attribute {name} named by the extras is missing", pw)
+    k, d = pe["influenceCount"], pe["featureDim"]
+    j, w = _read_influences(c, attrs, pw, n, b)
+    if k > j.shape[1] or 4 * len(pe["joints"]) != j.shape[1]:
+        c.fail(f"influenceCount {k} does not fit {j.shape[1]} JOINTS/WEIGHTS columns", "/extras/" + EXTRAS_KEY + "/points")
+    if len(pe["features"]) != -(-d // 4):
+        c.fail(f"featureDim {d} needs {-(-d // 4)} _FEATURE_k attributes, the extras name {len(pe['features'])}",
+               "/extras/" + EXTRAS_KEY + "/points/features")
+    feats = np.zeros((n, 0), np.float32)
+    if d:
+        feats = c.accessor_block([attrs[a] for a in pe["features"]], f"{pw}/{pe['features'][0]}")
+        feats = feats if feats.shape[1] == d else feats[:, :d]
+    inf = c.accessor(attrs[pe["influence"]["attribute"]], pw + "/" + pe["influence"]["attribute"])
+    comp = pe["influence"]["component"]
+    if comp >= inf.shape[1]:
+        c.fail(f"influence component {comp} out of range", "/extras/" + EXTRAS_KEY + "/points/influence")
+    colors = None
+    if pe.get("colors"):
+        colors = c.accessor(attrs[pe["colors"]], pw + "/" + pe["colors"], as_float=True)[:, :3]
+    points = PointCloud(pos, feats, inf[:, comp], colors, pe["radius"])
+    skin_ = Skin(j[:, :k].astype(np.int32), w[:, :k])
+
+    bind = np.linalg.inv(rig.ibm)
+    be = ext["bindMatrices"]
+    exact = c.raw_range(be["byteOffset"], be["byteLength"], be["dtype"], be["shape"], "/extras/" + EXTRAS_KEY + "/bindMatrices")
+    if exact.shape == (b, 4, 4) and np.all(np.isfinite(exact)):
+        inv_exact = np.linalg.inv(exact)
+        scale = np.maximum(1.0, np.abs(rig.ibm).max(axis=(1, 2), keepdims=True))
+        if np.all(np.abs(inv_exact - rig.ibm) <= 1e-6 * scale):
+            bind = exact.astype(np.float64)
+    bind[:, 3] = (0, 0, 0, 1)
+    skel = Skeleton(rig.names, rig.parents, *rest, bind)
+
+    clips = []
+    for ce in ext["animations"]:
+        ai = ce["animation"]
+        c.item("animations", ai, "/extras/" + EXTRAS_KEY + "/animations")
+        clip = _clip_from_gltf(c, rig, rest, ai, ce["name"], False, float(ce["fps"]), int(ce["frames"]),
+                               require_all_rotations=True, binding_frame=ce.get("bindingFrame"))
+        inp = _channel_data(c, c.items("animations")[ai], ai, c.items("animations")[ai]["channels"][0]["sampler"], "rotation")[0]
+        if len(inp) != ce["frames"] or np.abs(inp - np.arange(len(inp)) / ce["fps"]).max() > 1e-3 / ce["fps"]:
+            c.fail(f"key times are not the {ce['frames']} frames at {ce['fps']} fps the extras declare", f"/animations/{ai}")
+        clips.append(clip)
+    cams = []
+    for ce in ext["cameras"]:
+        cams.append(Camera.from_json({k_: v for k_, v in ce.items() if k_ not in ("node", "camera")}, c.path))
+    renderer = None
+    if ext.get("renderer") is not None:
+        weights = {}
+        for i, we in enumerate(ext["renderer"]["weights"]):
+            weights[we["name"]] = c.raw_range(we["byteOffset"], we["byteLength"], we["dtype"], we["shape"],
+                                              f"/extras/{EXTRAS_KEY}/renderer/weights/{i}").copy()
+        renderer = RendererState(ext["renderer"]["settings"], weights)
+    return RiggedPointAsset(points, skel, skin_, clips, renderer, cams, Provenance.from_dict(ext["provenance"]),
+                            ext["name"], ext["upAxis"], ext["metersPerUnit"])
+
+
+def _load_generic(c: GltfContainer) -> RiggedPointAsset:
+    """An ordinary skinned-mesh glTF: the first skin's mesh vertices become the points.
+
+    Joints: the skin's joints plus any node between them (zero weight) and, when they have no common
+    joint ancestor, a synthetic root; non-joint ancestors of the root joint are folded into its rest and
+    animation so the asset's FK reproduces the glTF world transforms. Colours: base colour texture at
+    TEXCOORD_n (bilinear, sampler wrap modes, sRGB values as stored) x baseColorFactor x COLOR_0; the
+    features are those colours (D = 3); influence scores are zero; there is no renderer. Each glTF
+    animation becomes a clip resampled at its detected uniform key rate (exact at keys)."""
+    skins = c.items("skins")
+    if not skins:
+        c.fail("the file has no skin: nothing to rig (a static mesh is not a rigged asset)", "/skins")
+    rig = _build_rig(c, 0)
+    nodes = c.items("nodes")
+    mesh_nodes = [i for i, nd in enumerate(nodes) if nd.get("skin") == 0 and "mesh" in nd]
+    if not mesh_nodes:
+        c.fail("no node uses skin 0 with a mesh", "/nodes")
+    pos_l, j_l, w_l, col_l = [], [], [], []
+    for ni in mesh_nodes:
+        mi = nodes[ni]["mesh"]
+        mesh = c.item("meshes", mi, f"/nodes/{ni}/mesh")
+        for pi in range(len(mesh.get("primitives", []))):
+            attrs = _prim_attrs(c, mi, pi)
+            pw = f"/meshes/{mi}/primitives/{pi}/attributes"
+            pos = c.accessor(attrs["POSITION"], pw + "/POSITION", as_float=True)
+            if pos.shape[1] != 3:
+                c.fail("POSITION must be VEC3", pw + "/POSITION")
+            j, w = _read_influences(c, attrs, pw, len(pos), len(rig.skin_map))
+            pos_l.append(pos)
+            j_l.append(rig.skin_map[j.astype(np.int64)])
+            w_l.append(w)
+            col_l.append(_vertex_colors(c, mesh["primitives"][pi], attrs, pw, len(pos)))
+    kmax = max(j.shape[1] for j in j_l)
+    j_all = np.concatenate([np.pad(j, ((0, 0), (0, kmax - j.shape[1]))) for j in j_l])
+    w_all = np.concatenate([np.pad(w, ((0, 0), (0, kmax - w.shape[1]))) for w in w_l]).astype(np.float64)
+    pos = np.concatenate(pos_l)
+    if not np.all(np.isfinite(pos)):
+        c.fail(f"POSITION contains non-finite values (vertex {int(np.flatnonzero(~np.isfinite(pos).all(1))[0])})",
+               "/accessors")
+    keff = max(1, int((w_all > 0).sum(1).max()))
+    skin = Skin.from_topk(j_all, w_all)
+    skin = Skin(skin.joint_indices[:, :keff], skin.joint_weights[:, :keff]) if keff < skin.k else skin
+    colors = np.clip(np.concatenate(col_l), 0, 1).astype(np.float32)
+    points = PointCloud(pos, colors, np.zeros(len(pos), np.float32), colors)
+
+    node_rest = _rig_rest(c, rig)  # node-local values (the clips sample on top of these, then fold)
+    rest = tuple(v.copy() for v in node_rest)
+    anims = c.items("animations")
+    animated = set()
+    for a in anims:
+        for ch in a.get("channels", []) if isinstance(a.get("channels"), list) else []:
+            if isinstance(ch, dict) and isinstance(ch.get("target"), dict):
+                animated.add(ch["target"].get("node"))
+    fold = _fold_needed(c, rig, animated)
+    if fold:
+        acc = np.eye(4)
+        for n in rig.fold:
+            acc = acc @ _compose(*_node_rest(c, n))
+        tt, qq, ss = _decompose(acc @ _compose(rest[0][0], rest[1][0], rest[2][0]), c, f"/nodes/{rig.nodes[0]}")
+        rest[0][0], rest[1][0], rest[2][0] = tt, qq, ss
+    # bind: inv(IBM) for skin joints; the rest world transform for joints the skin does not list
+    from .kinematics import forward_kinematics
+
+    world_rest = forward_kinematics(rig.parents, torch.as_tensor(_compose(*rest))).numpy()
+    bind = world_rest.copy()
+    bind[rig.skin_map] = np.linalg.inv(rig.ibm)
+    bind[:, 3] = (0, 0, 0, 1)
+    skel = Skeleton(rig.names, rig.parents, *rest, bind)
+    clips, used = [], set()
+    for ai, a in enumerate(anims):
+        name = a.get("name") if isinstance(a.get("name"), str) and a.get("name") else f"animation_{ai}"
+        while name in used:
+            name = f"{name}_{ai}"
+        used.add(name)
+        clips.append(_clip_from_gltf(c, rig, node_rest, ai, name, fold))
+    prov = Provenance(notes={"imported_from": "glTF",
+                             "generator": str((c.doc.get("asset") or {}).get("generator", ""))})
+    prov.add_source(c.path, "gltf")
+    return RiggedPointAsset(points, skel, skin, clips, None, [], prov, c.path.stem)
+
+
+def _vertex_colors(c: GltfContainer, prim: dict, attrs: dict, pw: str, n: int) -> np.ndarray:
+    factor = np.ones(4)
+    tex = None
+    if "material" in prim:
+        mat = c.item("materials", prim["material"], pw.rsplit("/", 1)[0] + "/material")
+        pbr = mat.get("pbrMetallicRoughness", {}) or {}
+        factor = np.asarray(pbr.get("baseColorFactor", [1, 1, 1, 1]), np.float64)
+        tex = pbr.get("baseColorTexture")
+    col = np.broadcast_to(factor[:3], (n, 3)).copy()
+    if isinstance(tex, dict):
+        uv_name = f"TEXCOORD_{tex.get('texCoord', 0)}"
+        if uv_name in attrs:
+            uv = c.accessor(attrs[uv_name], f"{pw}/{uv_name}", as_float=True).astype(np.float64)
+            col *= _sample_texture(c, tex.get("index"), uv)
+    if "COLOR_0" in attrs:
+        vc = c.accessor(attrs["COLOR_0"], pw + "/COLOR_0", as_float=True)
+        col *= vc[:, :3]
+    return col
+
+
+def _sample_texture(c: GltfContainer, ti, uv: np.ndarray) -> np.ndarray:
+    """Bilinear sample [N, 3] of texture ``ti`` at glTF UVs (origin top-left), honouring wrap modes."""
+    from PIL import Image
+
+    tex = c.item("textures", ti, "/textures")
+    img = c.item("images", tex.get("source"), f"/textures/{ti}/source")
+    if "bufferView" in img:
+        view = c.item("bufferViews", img["bufferView"], "/images")
+        data = bytes(c._view_bytes(view, f"/bufferViews/{img['bufferView']}"))
+    elif isinstance(img.get("uri"), str):
+        uri = img["uri"]
+        if uri.startswith("data:"):
+            import base64
+
+            data = base64.b64decode(uri.partition(",")[2])
+        else:
+            import urllib.parse
+
+            try:
+                data = (c.path.parent / urllib.parse.unquote(uri)).read_bytes()
+            except OSError as exc:
+                c.fail(f"cannot read image '{uri}': {exc}", "/images")
+    else:
+        c.fail("image has neither bufferView nor uri", "/images")
+    try:
+        im = np.asarray(Image.open(io.BytesIO(data)).convert("RGB"), np.float64) / 255.0
+    except Exception as exc:  # PIL raises many types
+        c.fail(f"cannot decode the base colour image: {exc}", "/images")
+    smp = c.items("samplers")[tex["sampler"]] if isinstance(tex.get("sampler"), int) and tex["sampler"] < len(c.items("samplers")) else {}
+    h, w = im.shape[:2]
+
+    def wrap(x, size, mode):
+        if mode == 33071:  # CLAMP_TO_EDGE
+            return np.clip(x, 0, size - 1)
+        if mode == 33648:  # MIRRORED_REPEAT
+            p = np.mod(x, 2 * size)
+            return np.where(p >= size, 2 * size - 1 - p, p)
+        return np.mod(x, size)  # REPEAT
+
+    x = uv[:, 0] * w - 0.5
+    y = uv[:, 1] * h - 0.5
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    ws, wt = smp.get("wrapS", 10497), smp.get("wrapT", 10497)
+    xa, xb = wrap(x0, w, ws).astype(np.int64), wrap(x0 + 1, w, ws).astype(np.int64)
+    ya, yb = wrap(y0, h, wt).astype(np.int64), wrap(y0 + 1, h, wt).astype(np.int64)
+    return ((1 - fx) * (1 - fy) * im[ya, xa] + fx * (1 - fy) * im[ya, xb] + (1 - fx) * fy * im[yb, xa]
+            + fx * fy * im[yb, xb])
+
+
+# ----------------------------------------------------------------------------- pose at any time
+def pose_at_time(asset: RiggedPointAsset, clip: int | str, time: float) -> np.ndarray:
+    """Skinned positions [N, 3] float32 at ``time`` seconds: the clip's frames interpolated as glTF
+    LINEAR does (lerp translations/scales, slerp rotations), then the project's FK + LBS."""
+    from .kinematics import compose_trs, forward_kinematics, lbs, quat_slerp
+
+    a = asset.clip(clip)
+    x = float(np.clip(time * a.fps, 0, a.num_frames - 1))
+    f0 = int(np.floor(x))
+    if abs(x - round(x)) < 1e-9:
+        return asset.pose(int(round(x)), clip)
+    f1, u = min(f0 + 1, a.num_frames - 1), x - f0
+    f64 = torch.float64
+    q = quat_slerp(torch.as_tensor(a.rotations[f0], dtype=f64), torch.as_tensor(a.rotations[f1], dtype=f64), u)
+    t = torch.as_tensor(a.translations[f0] * (1 - u) + a.translations[f1].astype(np.float64) * u, dtype=f64)
+    s = torch.as_tensor(a.scales[f0] * (1 - u) + a.scales[f1].astype(np.float64) * u, dtype=f64)
+    world = forward_kinematics(asset.skeleton.parents, compose_trs(t, q, s))
+    mats = world.numpy() @ np.linalg.inv(asset.skeleton.bind_matrices)
+    return lbs(torch.as_tensor(asset.points.positions), torch.as_tensor(asset.skin.joint_indices),
+               torch.as_tensor(asset.skin.joint_weights), torch.as_tensor(mats, dtype=torch.float32)).numpy()
+
+
+# ----------------------------------------------------------------------------- Khronos validator
+def js_dir() -> Path:
+    """Folder holding the Node checks and their node_modules: $RIGPAPR_JS_DIR or <repo>/tests/js."""
+    env = os.environ.get("RIGPAPR_JS_DIR")
+    return Path(env) if env else Path(__file__).resolve().parent.parent / "tests" / "js"
+
+
+def khronos_available() -> str | None:
+    """None when the validator can run, else why not (with the fix)."""
+    if shutil.which("node") is None:
+        return "Node.js ('node') is not on PATH"
+    if not (js_dir() / "node_modules" / "gltf-validator").is_dir():
+        return f"npm package gltf-validator is missing in {js_dir()}: run `npm ci --prefix tests/js`"
+    return None
+
+
+def run_khronos_validator(path, max_issues: int = 200, timeout: float = 600.0) -> dict:
+    """The Khronos glTF-Validator's report (its JSON) for ``path``; raises FormatError if it cannot run."""
+    why = khronos_available()
+    if why:
+        raise FormatError(path, f"cannot run the Khronos glTF validator: {why}")
+    proc = subprocess.run(["node", str(js_dir() / "validate.mjs"), str(Path(path).resolve()), str(max_issues)],
+                          capture_output=True, text=True, timeout=timeout)
+    if proc.returncode != 0:
+        raise FormatError(path, f"the Khronos validator failed (exit {proc.returncode}): {proc.stderr.strip()[-500:]}")
+    return json.loads(proc.stdout)
+
+
+# ----------------------------------------------------------------------------- validate
+def validate(path, *, khronos: bool | None = None, times_per_clip: int = 3, tolerance: float = 1e-5) -> ValidationReport:
+    """Khronos validator + an independent evaluation of nodes, skin and animation (``gltf_check``).
+
+    khronos: True = required (an error when it cannot run), None = run when available (a warning
+    otherwise), False = skip. The independent skinning of the file must match the project's LBS of
+    the loaded asset to ``tolerance`` relative to the cloud's size, at key times and between keys."""
+    from .gltf_check import independent_check
+
+    path = Path(path)
+    report = ValidationReport(str(path))
+    if khronos is not False:
+        why = khronos_available()
+        if why:
+            (report.error if khronos else report.warning)("", f"Khronos validator not run: {why}", "gltf-validator")
+        else:
+            res = run_khronos_validator(path)
+            sev = {0: "error", 1: "warning", 2: "info", 3: "info"}
+            issues = res.get("issues", {})
+            for m in issues.get("messages", []):
+                report.problems.append(_problem(sev.get(m.get("severity"), "error"), m.get("pointer", ""),
+                                                f"{m.get('code')}: {m.get('message')}"))
+            for k in ("numErrors", "numWarnings", "numInfos", "numHints"):
+                report.checks[f"khronos.{k}"] = issues.get(k, 0)
+    try:
+        asset = load(path)
+    except FormatError as exc:
+        report.error(exc.field or "", f"the rigpapr reader refused the file: {exc}")
+        return report
+    independent_check(path, asset, report, times_per_clip=times_per_clip, tolerance=tolerance)
+    return report
+
+
+def _problem(severity, where, message):
+    from .validation import Problem
+
+    return Problem(severity, where, message, "gltf-validator")

@@ -1,0 +1,253 @@
+"""An independent evaluation of a glTF file's skinning, for ``rigpapr_io.gltf.validate``.
+
+Written apart from the reader and the writer on purpose: it parses the file with pygltflib, reads
+accessors with its own code, samples animation channels with its own interpolation (glTF 2.0 spec:
+LINEAR = lerp / slerp, STEP, CUBICSPLINE Hermite), builds node world matrices from the scene roots
+(non-joint ancestors included), joint matrices = world @ inverseBindMatrix as an engine does, and
+skins the skinned primitive's POSITION with every JOINTS_n/WEIGHTS_n set. The result is compared with
+the project's FK + LBS of the loaded asset (``asset.pose`` at key times, ``pose_at_time`` between
+keys), relative to the size of the cloud.
+"""
+from __future__ import annotations
+
+import base64
+import urllib.parse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .validation import ValidationReport
+
+_DT = {5120: "i1", 5121: "u1", 5122: "i2", 5123: "u2", 5125: "u4", 5126: "f4"}
+_N = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+KEY = "RIGPAPR_point_cloud"
+
+
+class _File:
+    def __init__(self, path: Path):
+        import pygltflib
+
+        self.g = pygltflib.GLTF2().load(str(path))
+        self.path = path
+        self.bufs = []
+        for i, b in enumerate(self.g.buffers):
+            if b.uri is None:
+                self.bufs.append(self.g.binary_blob())
+            elif b.uri.startswith("data:"):
+                self.bufs.append(base64.b64decode(b.uri.split(",", 1)[1]))
+            else:
+                self.bufs.append((path.parent / urllib.parse.unquote(b.uri)).read_bytes())
+
+    def acc(self, i: int) -> np.ndarray:
+        """Accessor i as float64 [count, n] (MAT4: [count, 4, 4] with rows as rows)."""
+        a = self.g.accessors[i]
+        if a.sparse is not None:
+            raise NotImplementedError("sparse accessors")
+        dt = np.dtype("<" + _DT[a.componentType])
+        n = _N[a.type]
+        v = self.g.bufferViews[a.bufferView]
+        stride = v.byteStride or dt.itemsize * n
+        base = (v.byteOffset or 0) + (a.byteOffset or 0)
+        raw = np.frombuffer(self.bufs[v.buffer], np.uint8)
+        rows = base + stride * np.arange(a.count)[:, None] + np.arange(dt.itemsize * n)[None]
+        out = raw[rows].copy().view(dt).reshape(a.count, n).astype(np.float64)
+        if a.normalized and dt.kind in "iu":
+            out = np.maximum(out / np.iinfo(dt).max, -1.0)
+        if a.type == "MAT4":
+            out = out.reshape(-1, 4, 4).transpose(0, 2, 1)
+        return out
+
+
+def _qmat(q):  # q [4] xyzw -> 3x3
+    x, y, z, w = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def _slerp(a, b, u):
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)  # keys must be unit; 3-digit JSON ones are not quite
+    d = float(np.dot(a, b))
+    if d < 0:
+        b, d = -b, -d
+    if d > 1 - 1e-12:
+        r = a + u * (b - a)
+    else:
+        th = np.arccos(min(d, 1.0))
+        r = (np.sin((1 - u) * th) * a + np.sin(u * th) * b) / np.sin(th)
+    return r / np.linalg.norm(r)
+
+
+def _sample(f: _File, anim, sampler_index: int, t: float, path: str):
+    s = anim.samplers[sampler_index]
+    keys = f.acc(s.input)[:, 0]
+    out = f.acc(s.output)
+    interp = s.interpolation or "LINEAR"
+    if interp == "CUBICSPLINE":
+        out = out.reshape(len(keys), 3, -1)
+        val = out[:, 1]
+    else:
+        val = out
+    if t <= keys[0] or len(keys) == 1:
+        return val[0]
+    if t >= keys[-1]:
+        return val[-1]
+    i = int(np.searchsorted(keys, t, side="right") - 1)
+    t0, t1 = keys[i], keys[i + 1]
+    u = (t - t0) / (t1 - t0)
+    if interp == "STEP":
+        return val[i]
+    if interp == "LINEAR":
+        return _slerp(val[i], val[i + 1], u) if path == "rotation" else (1 - u) * val[i] + u * val[i + 1]
+    dt = t1 - t0
+    r = ((2 * u**3 - 3 * u**2 + 1) * val[i] + (u**3 - 2 * u**2 + u) * dt * out[i, 2]
+         + (-2 * u**3 + 3 * u**2) * val[i + 1] + (u**3 - u**2) * dt * out[i + 1, 0])
+    return r / np.linalg.norm(r) if path == "rotation" else r
+
+
+def _world(f: _File, anim, t: float | None) -> dict:
+    g = f.g
+    over: dict = {}
+    if anim is not None:
+        for ch in anim.channels:
+            if ch.target.path in ("translation", "rotation", "scale") and ch.target.node is not None:
+                over[(ch.target.node, ch.target.path)] = _sample(f, anim, ch.sampler, t, ch.target.path)
+    world: dict = {}
+
+    def local(i):
+        n = g.nodes[i]
+        if n.matrix is not None and (i, "rotation") not in over and (i, "translation") not in over:
+            return np.asarray(n.matrix, np.float64).reshape(4, 4).T
+        tr = over.get((i, "translation"), np.asarray(n.translation or [0, 0, 0], np.float64))
+        q = over.get((i, "rotation"), np.asarray(n.rotation or [0, 0, 0, 1], np.float64))
+        sc = over.get((i, "scale"), np.asarray(n.scale or [1, 1, 1], np.float64))
+        m = np.eye(4)
+        m[:3, :3] = _qmat(q) * sc[None, :]
+        m[:3, 3] = tr
+        return m
+
+    stack = [(r, np.eye(4)) for r in g.scenes[g.scene or 0].nodes]
+    while stack:
+        i, parent = stack.pop()
+        world[i] = parent @ local(i)
+        stack.extend((c, world[i]) for c in (g.nodes[i].children or []))
+    return world
+
+
+def _skin_prims(f: _File, prims, world: dict, skin) -> np.ndarray:
+    ibm = f.acc(skin.inverseBindMatrices) if skin.inverseBindMatrices is not None else np.tile(np.eye(4), (len(skin.joints), 1, 1))
+    mats = np.stack([world[j] for j in skin.joints]) @ ibm
+    out = []
+    for pos, sets in prims:
+        acc = np.zeros((len(pos), 4, 4))
+        for j, w in sets:
+            for k in range(4):
+                acc += w[:, k, None, None] * mats[j[:, k].astype(np.int64)]
+        out.append(np.einsum("nij,nj->ni", acc[:, :3, :3], pos) + acc[:, :3, 3])
+    return np.concatenate(out)
+
+
+def _attr(prim, name):
+    return getattr(prim.attributes, name, None)
+
+
+def _prim_data(f: _File, prim):
+    """(POSITION [n, 3], [(JOINTS_s [n, 4], WEIGHTS_s [n, 4]) for every set s])."""
+    sets, s = [], 0
+    while _attr(prim, f"JOINTS_{s}") is not None:
+        sets.append((f.acc(_attr(prim, f"JOINTS_{s}")), f.acc(_attr(prim, f"WEIGHTS_{s}"))))
+        s += 1
+    return f.acc(prim.attributes.POSITION), sets
+
+
+def independent_check(path, asset, report: ValidationReport, *, times_per_clip: int = 3, tolerance: float = 1e-5) -> None:
+    """Append the independent evaluation's figures (and an error when above ``tolerance``) to ``report``."""
+    from .gltf import pose_at_time
+
+    path = Path(path)
+    try:
+        f = _File(path)
+    except Exception as exc:  # pygltflib raises what it likes on broken files
+        report.error("", f"pygltflib cannot parse the file for the independent check: {exc}")
+        return
+    g = f.g
+    ext = (g.extras or {}).get(KEY) if isinstance(g.extras, dict) else None
+    skin = g.skins[0]
+    if ext is not None:
+        prim_list = [g.meshes[ext["points"]["mesh"]].primitives[0]]
+        anim_index = [c["animation"] for c in ext["animations"]]
+    else:
+        prim_list = [p for i, n in enumerate(g.nodes) if n.skin == 0 and n.mesh is not None for p in g.meshes[n.mesh].primitives]
+        anim_index = list(range(len(g.animations)))
+    try:
+        prims = [_prim_data(f, p) for p in prim_list]
+    except NotImplementedError as exc:
+        report.warning("", f"independent check skipped: {exc} not supported")
+        return
+    pos0 = asset.points.positions.astype(np.float64)
+    size = float(np.linalg.norm(pos0.max(0) - pos0.min(0))) or 1.0
+    # the rest pose (node TRS, no animation) vs the project's LBS under the skeleton's rest
+    sk = asset.skeleton
+    rest = asset.pose_with(sk.rest_rotations, sk.rest_translations[0], axis_angle=False)
+    rest_err = float(np.abs(_skin_prims(f, prims, _world(f, None, None), skin) - rest).max()) / size
+    report.checks["independent.rest_rel_err"] = rest_err
+    if rest_err > tolerance:
+        report.error("/nodes", f"independent glTF skinning of the rest pose differs from the project's LBS by "
+                     f"{rest_err:.3g} (relative to the cloud's size) > {tolerance:g}")
+    worst, n_key, n_between = 0.0, 0, 0
+    proxy_worst = None
+    for ci, (clip, ai) in enumerate(zip(asset.animations, anim_index)):
+        anim = g.animations[ai]
+        keys = np.unique(np.concatenate([f.acc(s.input)[:, 0] for s in anim.samplers])) if anim.samplers else np.zeros(1)
+        frames = sorted({0, clip.num_frames // 2, clip.num_frames - 1})[:max(1, times_per_clip)]
+        todo = [(fr / clip.fps, fr) for fr in frames]
+        for fr in frames:  # between two keys: only where no original key lies strictly inside the frame interval
+            if fr + 1 < clip.num_frames:
+                lo, hi = fr / clip.fps, (fr + 1) / clip.fps
+                if not np.any((keys > lo + 1e-6) & (keys < hi - 1e-6)):
+                    todo.append(((fr + 0.37) / clip.fps, None))
+        cw = 0.0
+        for t, fr in todo:
+            world = _world(f, anim, t)
+            ind = _skin_prims(f, prims, world, skin)
+            ours = asset.pose(fr, ci) if fr is not None else pose_at_time(asset, ci, t)
+            err = float(np.abs(ind - ours).max()) / size
+            cw = max(cw, err)
+            if fr is None:
+                n_between += 1
+            else:
+                n_key += 1
+            if ext is not None and ext.get("proxy") and fr is not None:
+                proxy_worst = max(proxy_worst or 0.0, _proxy_err(f, g, ext, world, skin, asset, ci, fr, size))
+        report.checks[f"independent.{clip.name}.max_rel_err"] = cw
+        worst = max(worst, cw)
+    report.checks["independent.max_rel_err"] = worst if asset.animations else None
+    report.checks["independent.key_times"] = n_key
+    report.checks["independent.between_key_times"] = n_between
+    if proxy_worst is not None:
+        report.checks["independent.proxy_max_rel_err"] = proxy_worst
+    if worst > tolerance:
+        report.error("/skins/0", f"independent glTF skinning differs from the project's LBS by {worst:.3g} "
+                     f"(relative to the cloud's size) > {tolerance:g}")
+    if proxy_worst is not None and proxy_worst > tolerance:
+        report.error(f"/meshes/{ext['proxy']['mesh']}", f"proxy octahedron centroids differ from the project's "
+                     f"top-4 LBS by {proxy_worst:.3g} > {tolerance:g}")
+
+
+def _proxy_err(f, g, ext, world, skin, asset, ci, fr, size) -> float:
+    """Skin the proxy independently; its octahedron centroids vs the project's LBS with the proxy's
+    top-4 renormalized weights of the linked points."""
+    from .gltf import proxy_weights
+    from .kinematics import lbs
+
+    prim = g.meshes[ext["proxy"]["mesh"]].primitives[0]
+    pos, sets = _prim_data(f, prim)
+    verts = _skin_prims(f, [(pos, sets)], world, skin)
+    link = f.acc(_attr(prim, ext["proxy"]["pointIndexAttribute"]))
+    idx = (link[::6, 0] + link[::6, 1] * (1 << 24)).astype(np.int64)
+    cent = verts.reshape(-1, 6, 3).mean(1)
+    j4, w4 = proxy_weights(asset, idx)
+    ref = lbs(torch.as_tensor(asset.points.positions[idx]), torch.as_tensor(j4), torch.as_tensor(w4),
+              torch.as_tensor(asset.skinning_matrices(fr, ci), dtype=torch.float32)).numpy()
+    return float(np.abs(cent - ref).max()) / size
