@@ -1,0 +1,90 @@
+"""The reading verbs through the real console entry point: info, convert, validate, --roundtrip."""
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rigpapr_io
+from rigpapr_fit.cli import main
+from rigpapr_io.synthetic import random_asset
+
+FOX = Path(__file__).resolve().parents[2].parent / "shared" / "assets" / "Fox.glb"
+
+
+def test_help_lists_every_verb(capsys):
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for verb in ("synth", "pretrain", "rig", "fit", "eval", "demo", "info", "validate", "convert", "render", "view"):
+        assert f"  {verb}" in out
+
+
+def test_unknown_verb_exit_2(capsys):
+    assert main(["frobnicate"]) == 2
+    assert "unknown verb" in capsys.readouterr().err
+
+
+def test_info_json_reports_counts_and_tree(tmp_path, capsys):
+    a = random_asset(n=64, k=4, b=5)
+    p = rigpapr_io.save(a, tmp_path / "a.usdc")
+    assert main(["info", str(p), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["points"] == 64 and d["joints"] == 5 and d["influences_per_point"] == 4
+    assert [c["name"] for c in d["clips"]] == ["clip0", "clip1"]
+    assert d["joint_tree"][1]["parent"] == a.skeleton.names[a.skeleton.parents[1]]
+    assert d["provenance"]["metrics"] == {"psnr": 30.5}
+
+
+@pytest.mark.parametrize("chain", [(".glb", ".usdc", ".usda", ".gltf", ".usdz", ".glb")])
+def test_convert_chain_preserves_everything(tmp_path, chain):
+    a = random_asset(n=50, k=8, b=6)
+    src = rigpapr_io.save(a, tmp_path / f"a0{chain[0]}")
+    for i, suffix in enumerate(chain[1:], 1):
+        dst = tmp_path / f"a{i}{suffix}"
+        assert main(["convert", str(src), str(dst)]) == 0
+        src = dst
+    b = rigpapr_io.load(src)
+    assert a.differences(b, weight_tol=2e-7) == []
+
+
+def test_fox_glb_to_usdc_to_glb_round_trip(tmp_path):
+    fox = rigpapr_io.load(FOX)
+    assert main(["convert", str(FOX), str(tmp_path / "fox.usdc")]) == 0
+    assert main(["convert", str(tmp_path / "fox.usdc"), str(tmp_path / "fox.glb")]) == 0
+    back = rigpapr_io.load(tmp_path / "fox.glb")
+    assert fox.differences(back) == []
+    assert np.array_equal(fox.pose(5, "Run"), back.pose(5, "Run"))
+
+
+def test_validate_exit_status(tmp_path, capsys):
+    p = rigpapr_io.save(random_asset(n=40), tmp_path / "ok.usdc")
+    assert main(["validate", str(p)]) == 0
+    assert "VALID" in capsys.readouterr().out
+    bad = tmp_path / "bad.usdc"
+    bad.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])
+    rc = main(["validate", str(bad)])
+    out = capsys.readouterr()
+    assert rc == 1 and str(bad) in (out.out + out.err)
+
+
+def test_validate_roundtrip_folder_report_and_status(tmp_path):
+    folder = tmp_path / "assets"
+    folder.mkdir()
+    rigpapr_io.save(random_asset(n=30, seed=1), folder / "a.glb")
+    rigpapr_io.save(random_asset(n=30, seed=2, k=8), folder / "b.usdc")
+    shutil.copy(FOX, folder / "fox.glb")
+    report = tmp_path / "report.json"
+    cmd = [sys.executable, "-m", "rigpapr_fit.cli", "validate", "--roundtrip", str(folder), "--json", str(report)]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    d = json.loads(report.read_text())
+    assert d["passed"] == 3 and d["failed"] == 0
+    (folder / "broken.glb").write_bytes(b"glTF" + bytes(40))
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 1
+    d = json.loads(report.read_text())
+    failed = [i for i in d["assets"] if not i["ok"]]
+    assert [Path(i["path"]).name for i in failed] == ["broken.glb"] and "broken.glb" in failed[0]["error"]
