@@ -57,6 +57,15 @@ def arrays_of(asset):
             **{f"renderer_{k}": v for k, v in asset.renderer.weights.items()}}
 
 
+def asset_from_arrays(d):
+    from rigpapr_io.asset import Animation, PointCloud, RendererState, RiggedPointAsset, Skin
+
+    ref = build_asset(10)  # the skeleton is tiny; rebuild it
+    anim = Animation("clip", 30, d["rotations"], d["translations"], d["scales"])
+    return RiggedPointAsset(PointCloud(d["positions"], d["features"], d["influence"], d["colors"]), ref.skeleton,
+                            Skin(d["joint_indices"], d["joint_weights"]), [anim], RendererState({}, {"w": d["renderer_w"]}))
+
+
 def rss_now():
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
@@ -71,6 +80,9 @@ def peak_rss():
 def child(op, n, path):
     """Runs one operation; prints JSON {seconds, base_rss, peak_rss}."""
     import rigpapr_io
+    import rigpapr_io.asset  # noqa: F401  (imports torch: keep it out of the timed region)
+    import rigpapr_io.gltf  # noqa: F401
+    import rigpapr_io.usd  # noqa: F401
 
     if op.startswith("write"):
         asset = build_asset(n)
@@ -95,6 +107,9 @@ def child(op, n, path):
         t0 = time.perf_counter()
         if fmt == "numpy":
             out = {p.stem: np.load(p) for p in Path(path).glob("*.npy")}
+        elif fmt == "numpy_asset":  # numpy.load plus building (and checking) the asset from the arrays
+            out = {p.stem: np.load(p) for p in Path(path).glob("*.npy")}
+            out = asset_from_arrays(out)
         else:
             out = rigpapr_io.load(path)
         dt = time.perf_counter() - t0
@@ -109,6 +124,12 @@ def child(op, n, path):
         for _ in range(reps):
             ours = asset.pose(3)
         ours_t = (time.perf_counter() - t0) / reps
+        from rigpapr_io.lbs_numba import lbs_numpy
+
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            lbs_numpy(asset.points.positions, asset.skin.joint_indices, asset.skin.joint_weights, mats)
+        lbs_t = (time.perf_counter() - t0) / reps
         xf = Vt.Matrix4dArray([Gf.Matrix4d(m.T.tolist()) for m in mats])
         ji = Vt.IntArray.FromNumpy(asset.skin.joint_indices.ravel())
         jw = Vt.FloatArray.FromNumpy(asset.skin.joint_weights.ravel())
@@ -121,7 +142,7 @@ def child(op, n, path):
             ts.append(time.perf_counter() - t0)
         usd_t = float(np.mean(ts))
         err = float(np.abs(np.asarray(pts) - ours).max())
-        print(json.dumps({"ours_s": ours_t, "usdskel_s": usd_t, "max_abs_diff": err}))
+        print(json.dumps({"ours_s": ours_t, "ours_lbs_s": lbs_t, "usdskel_s": usd_t, "max_abs_diff": err}))
         return
     print(json.dumps({"seconds": dt, "base_rss": base, "peak_rss": peak_rss()}))
 
@@ -153,6 +174,8 @@ def main():
             path = Path(tmp) / f"bench_{fmt}{suffix}"
             res[f"write_{fmt}"] = run_child(f"write_{fmt}", n, path)
             res[f"read_{fmt}"] = run_child(f"read_{fmt}", n, path)
+            if fmt == "numpy":
+                res["read_numpy_asset"] = run_child("read_numpy_asset", n, path)
             res[f"size_{fmt}"] = (sum(p.stat().st_size for p in path.rglob("*")) if path.is_dir() else path.stat().st_size)
             print(fmt, res[f"write_{fmt}"], res[f"read_{fmt}"], flush=True)
         res["lbs"] = run_child("lbs", n, "-")
@@ -176,7 +199,8 @@ def main():
 Command: `python benchmarks/io_bench.py --points {n}` — {datetime.date.today().isoformat()}, {machine}.
 Asset: {n:,} points, D = 32, K = 8, 64 joints, 40 frames (+ colours and a 256×256 renderer array).
 Arrays' own bytes (numpy .npy files): {arr_bytes / 1e6:.0f} MB.
-numpy baseline: write {w_np:.2f} s, read {r_np:.2f} s.
+numpy baseline: write {w_np:.2f} s, read {r_np:.2f} s (read + building the checked asset from the arrays:
+{res['read_numpy_asset']['seconds']:.2f} s — the part of every reader's time that is the asset's own invariant checks).
 Memory: peak RSS growth during the operation divided by the arrays' bytes (target ≤ 3×).
 
 | format | write (× numpy.save) | read (× numpy.load) | target | file size | peak memory write / read |
@@ -184,8 +208,9 @@ Memory: peak RSS growth during the operation divided by the arrays' bytes (targe
 {chr(10).join(rows)}
 
 LBS throughput, `asset.pose` vs `UsdSkel.SkinPointsLBS` on the same {n:,} points, K = 8 (mean of 5):
-ours {lbs['ours_s'] * 1e3:.1f} ms, UsdSkel {lbs['usdskel_s'] * 1e3:.1f} ms → **{lbs['usdskel_s'] / lbs['ours_s']:.2f}×** UsdSkel's rate
-(target ≥ 1×); max |difference| {lbs['max_abs_diff']:.2e}.
+`asset.pose` (FK + skinning matrices + LBS) {lbs['ours_s'] * 1e3:.1f} ms, its LBS alone {lbs['ours_lbs_s'] * 1e3:.1f} ms,
+UsdSkel (LBS given the matrices) {lbs['usdskel_s'] * 1e3:.1f} ms → **{lbs['usdskel_s'] / lbs['ours_s']:.2f}×** UsdSkel's rate for the whole
+`pose`, **{lbs['usdskel_s'] / lbs['ours_lbs_s']:.2f}×** for the LBS alone (target ≥ 1×); max |difference| {lbs['max_abs_diff']:.2e}.
 """
     Path(args.out).write_text(text)
     print(text)
