@@ -1,0 +1,181 @@
+"""Benchmark of the motion fit on the bundled Fox sample (issue 5).
+
+    python benchmarks/fit_bench.py [--sample samples/fox] [--frames 16] [--configs full,corrupt_depth,...]
+                                   [--threads N] [--out /tmp/fit_bench] [--write-md benchmarks/fit_results.md]
+
+Configurations (each in its own subprocess, so wall time and peak memory are per fit):
+  full             ground-truth depth + ground-truth tracks (the sample's gt/tracks.npz)
+  corrupt_depth    corrupted depth (the sample's video/depth_corrupted when present, else the priors
+                   engineer's corruption of the exact depth) + gt tracks
+  no_priors        no depth, built-in tracker off (Phase 2 without tracks)
+  phase1_only, no_depth, no_tracks, no_correction_mlp, no_weight_refinement   the ablations (on "full")
+
+Expected sample layout (``rigpapr synth`` + ``rigpapr pretrain``): SAMPLE/cloud.usdc (static cloud with
+renderer), optional SAMPLE/rig.usdc, SAMPLE/video/{frames,masks,depth}/, SAMPLE/video/camera.json,
+SAMPLE/gt/tracks.npz, SAMPLE/gt/novel/ (for novel-view PSNR and Chamfer via rigpapr_fit.evaluate).
+Targets: training-view PSNR >= 29 dB, novel-view PSNR >= 24 dB, wall <= 20 min, peak memory <= 4 GiB.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ["full", "corrupt_depth", "no_priors", "phase1_only", "no_depth", "no_tracks", "no_correction_mlp",
+           "no_weight_refinement"]
+
+
+def _find(sample: Path, *names):
+    for n in names:
+        p = sample / n
+        if p.exists():
+            return p
+    return None
+
+
+def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | None) -> dict:
+    """One fit in this process (called in a subprocess by main)."""
+    from rigpapr_io import load
+    from rigpapr_fit.fit import FitSettings, ablation, fit, load_video_inputs
+
+    cloud = load(_find(sample, "cloud.usdc", "cloud.glb", "static/cloud.usdc"))
+    rig_path = _find(sample, "rig.usdc", "rig.glb")
+    rig = load(rig_path) if rig_path else None
+    depth = _find(sample, "video/depth")
+    if config == "corrupt_depth":
+        depth = _find(sample, "video/depth_corrupted", "video/depth_noisy")
+        if depth is None:
+            raise SystemExit("corrupt_depth: the sample has no video/depth_corrupted")
+    tracks = _find(sample, "gt/tracks.npz")
+    s = FitSettings.preset_named("quick")
+    s.max_frames = frames
+    s.num_threads = threads
+    abl = {"full": "full", "corrupt_depth": "full", "no_priors": "no_priors"}.get(config, config)
+    s = ablation(s, abl)
+    bg = cloud.renderer.settings.get("bkg_colour", (1, 1, 1))
+    video = load_video_inputs(sample / "video/frames", sample / "video/camera.json", masks=_find(sample, "video/masks"),
+                              depth=None if config == "no_priors" else depth,
+                              tracks=None if config == "no_priors" else tracks, max_frames=frames, background=bg)
+    t0 = time.perf_counter()
+    res = fit(cloud, rig, video, s, out, progress=True)
+    wall = time.perf_counter() - t0
+    row = {"config": config, "wall_s": wall, "train_psnr": res.metrics["final"]["psnr_mean"],
+           "train_ssim": res.metrics["final"]["ssim_mean"], "phase1_psnr": res.metrics["phase1"]["psnr_mean"],
+           "phase1_s": res.metrics["phase1"]["seconds"], "phase2_s": res.metrics.get("phase2", {}).get("seconds"),
+           "priors": res.priors}
+    try:  # novel views and Chamfer: the evaluation engineer's scorer
+        from rigpapr_fit.evaluate import evaluate_asset  # type: ignore
+
+        ev = evaluate_asset(out / "asset.usdc", sample)
+        row.update(novel_psnr=getattr(ev, "novel_psnr", None), chamfer=getattr(ev, "chamfer", None))
+    except Exception as exc:  # noqa: BLE001 - reported in the table, never invented
+        row.update(novel_psnr=None, chamfer=None, eval_note=f"{type(exc).__name__}: {exc}")
+    row["peak_rss_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20
+    return row
+
+
+def profile(threads: int) -> None:
+    """Renderer cost per fit step (the numbers the quick preset is sized by)."""
+    import numpy as np
+    import torch
+
+    from rigpapr_io.camera import Camera
+    from rigpapr_io.render import PAPRRenderer, RendererSettings
+
+    torch.set_num_threads(threads)
+    r = PAPRRenderer(RendererSettings.preset("cpu"))
+    for prm in r.parameters():
+        prm.requires_grad_(False)
+    v = np.random.default_rng(0).normal(size=(20000, 3))
+    v = v / np.linalg.norm(v, axis=1, keepdims=True) * [1.0, 0.6, 0.4]
+    pts = torch.tensor(v, dtype=torch.float32)
+    feats, tau = torch.randn(20000, 32), torch.ones(20000)
+    cam = Camera.from_fov(Camera.look_at([0, 0.3, 4], [0, 0, 0]), 128, 128, np.deg2rad(40))
+    o, d = cam.rays()
+    for nr in (1536, 4096):
+        ts = []
+        for _ in range(6):
+            idx = torch.randint(0, 128 * 128, (nr,))
+            pp = pts.clone().requires_grad_(True)
+            t0 = time.perf_counter()
+            res = r.render_rays(pp, feats, tau, o[idx], d[idx])
+            t1 = time.perf_counter()
+            res.rgb.sum().backward()
+            ts.append((t1 - t0, time.perf_counter() - t1))
+        fw, bw = np.median(np.array(ts[1:]), 0)
+        print(f"{nr} rays, {threads} thread(s): forward {fw:.3f} s, backward {bw:.3f} s")
+    with torch.no_grad():
+        t0 = time.perf_counter()
+        r.render_image(pts, feats, tau, cam)
+        print(f"full 128x128 image, {threads} thread(s): {time.perf_counter() - t0:.2f} s")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sample", default=str(ROOT / "samples/fox"))
+    ap.add_argument("--frames", type=int, default=16)
+    ap.add_argument("--configs", default=",".join(CONFIGS))
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--out", default="/tmp/fit_bench")
+    ap.add_argument("--write-md", default=None, help="write the results table to this Markdown file")
+    ap.add_argument("--profile", action="store_true", help="only profile the renderer per fit step")
+    ap.add_argument("--one", default=None, help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.profile:
+        for t in (1, 2):
+            profile(t)
+        return 0
+    sample = Path(a.sample)
+    if a.one:
+        print("RESULT " + json.dumps(run_one(sample, a.one, a.frames, Path(a.out) / a.one, a.threads)))
+        return 0
+    if not (sample / "video/frames").exists():
+        print(f"fit_bench: no sample at {sample} (expected {sample}/video/frames); run rigpapr synth + pretrain first")
+        return 2
+    rows = []
+    for c in a.configs.split(","):
+        cmd = [sys.executable, __file__, "--sample", str(sample), "--frames", str(a.frames), "--out", a.out, "--one", c]
+        if a.threads:
+            cmd += ["--threads", str(a.threads)]
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        line = next((ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")), None)
+        if line is None:
+            rows.append({"config": c, "error": (p.stderr or p.stdout).strip().splitlines()[-1:]})
+        else:
+            rows.append(json.loads(line[7:]))
+        print(rows[-1], flush=True)
+    if a.write_md:
+        write_md(Path(a.write_md), rows, a)
+    return 0
+
+
+def write_md(path: Path, rows, a) -> None:
+    def f(v, fmt):
+        return "—" if v is None else format(v, fmt)
+
+    lines = [f"| config | train PSNR (dB) | train SSIM | Phase 1 PSNR | novel PSNR | Chamfer | wall (min) | peak RSS (GiB) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"| {r['config']} | error: {r['error']} | | | | | | |")
+            continue
+        lines.append(f"| {r['config']} | {f(r['train_psnr'], '.2f')} | {f(r['train_ssim'], '.4f')} | "
+                     f"{f(r['phase1_psnr'], '.2f')} | {f(r.get('novel_psnr'), '.2f')} | {f(r.get('chamfer'), '.3g')} | "
+                     f"{r['wall_s'] / 60:.1f} | {r['peak_rss_gib']:.2f} |")
+    head = (f"Machine: {platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}; "
+            f"date {datetime.date.today()}; command: `python benchmarks/fit_bench.py --sample {a.sample} "
+            f"--frames {a.frames}{' --threads ' + str(a.threads) if a.threads else ''}`\n\n")
+    path.write_text(path.read_text().split("<!-- results -->")[0] + "<!-- results -->\n\n" + head + "\n".join(lines) + "\n"
+                    if path.exists() else head + "\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,114 @@
+"""Atomic checkpoints and interruption handling: a fit interrupted (Ctrl-C, SIGTERM, killed)
+resumes from its last checkpoint and, because every random stream is keyed by (phase, frame,
+iteration) and the optimiser state is saved with the parameters, ends where an uninterrupted
+fit would."""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import signal
+import threading
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rigpapr_io.atomic import atomic_write_bytes
+from rigpapr_io.errors import InputError
+
+CHECKPOINT_VERSION = 1
+
+
+def fingerprint(*arrays, extra: str = "") -> str:
+    """sha256 of the given arrays' bytes (and shapes) plus ``extra``: what a checkpoint belongs to."""
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(str((a.shape, a.dtype.str)).encode())
+        h.update(a.tobytes())
+    h.update(extra.encode())
+    return h.hexdigest()
+
+
+class Checkpointer:
+    """One checkpoint file ``path`` holding a dict; written atomically (temporary file + rename)."""
+
+    def __init__(self, path, fingerprint: str):
+        self.path = Path(path)
+        self.fingerprint = fingerprint
+        self.state: dict = {"version": CHECKPOINT_VERSION, "fingerprint": fingerprint}
+        self.saves = 0
+
+    def load(self) -> bool:
+        """Load an existing checkpoint (True) or start empty (False). A checkpoint of another fit
+        (other inputs or settings) raises InputError rather than mixing the two."""
+        if not self.path.exists():
+            return False
+        try:
+            st = torch.load(self.path, map_location="cpu", weights_only=False)
+        except Exception as exc:  # a corrupt file cannot come from an atomic write, but say so clearly
+            raise InputError(f"--resume: cannot read checkpoint {self.path} ({exc})") from None
+        if not isinstance(st, dict) or st.get("version") != CHECKPOINT_VERSION:
+            raise InputError(f"--resume: {self.path} is not a fit checkpoint of version {CHECKPOINT_VERSION}")
+        if st.get("fingerprint") != self.fingerprint:
+            raise InputError(f"--resume: checkpoint {self.path} belongs to a fit with other inputs or settings; "
+                             "use the same cloud, rig, video, priors and settings (or a new --out)")
+        self.state = st
+        return True
+
+    def save(self) -> None:
+        buf = io.BytesIO()
+        torch.save(self.state, buf)
+        atomic_write_bytes(self.path, buf.getvalue())
+        self.saves += 1
+
+
+class Interrupt:
+    """While active, SIGINT/SIGTERM set a flag instead of raising mid-step; the loops check it at
+    iteration boundaries, write a checkpoint, then raise KeyboardInterrupt. A second signal raises
+    at once. Only installs handlers in the main thread."""
+
+    def __init__(self):
+        self.requested = False
+        self._old = {}
+
+    def _handler(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    @contextlib.contextmanager
+    def active(self):
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        for s in (signal.SIGINT, signal.SIGTERM):
+            self._old[s] = signal.signal(s, self._handler)
+        try:
+            yield self
+        finally:
+            for s, h in self._old.items():
+                signal.signal(s, h)
+            self._old.clear()
+
+    def check(self, ckpt: Checkpointer | None, prepare=None) -> None:
+        """At an iteration boundary: when a stop was requested, ``prepare()`` (record the current state),
+        save the checkpoint and raise KeyboardInterrupt."""
+        if self.requested:
+            if ckpt is not None:
+                if prepare is not None:
+                    prepare()
+                ckpt.save()
+            raise KeyboardInterrupt
+
+
+def to_cpu(obj):
+    """Detached CPU copies of every tensor in a nested structure (for torch.save)."""
+    if isinstance(obj, torch.Tensor):
+        return obj.detach().cpu().clone()
+    if isinstance(obj, dict):
+        return {k: to_cpu(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(to_cpu(v) for v in obj)
+    return obj

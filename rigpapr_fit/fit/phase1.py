@@ -1,0 +1,144 @@
+"""Phase 1: per-frame joint rotations and root translation with the skinning weights frozen.
+
+Frames are solved sequentially outward from the binding frame (forward to the last frame, then
+backward to the first), each warm-started from its already-solved neighbour; the binding frame
+itself is the bind pose (ω = 0, root at its bind translation) and is not optimised. Per frame:
+Adam, cosine-annealed learning rate, loss
+
+    w_l1·L1 + w_ssim·(1 − SSIM) [+ w_lpips·LPIPS]   on random ray patches
+  + w_depth · relative depth (closed-form per-frame scale, held fixed)
+  + w_rot · (1/B) Σ_b α_b ||ω_b||²  (+ optional temporal term to the neighbour's solution).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from .checkpoint import Checkpointer, Interrupt, to_cpu
+from .problem import PHASE1, FitProblem, stream
+from . import terms
+
+
+@dataclass
+class Phase1Result:
+    """omega [T, B, 3] axis-angle (relative to the bind pose, see model.py); root_t [T, 3] absolute root
+    translations; per_frame: {frame: {loss, psnr, depth_scale, ...}} at each frame's last iteration."""
+
+    omega: np.ndarray
+    root_t: np.ndarray
+    per_frame: dict = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+def frame_order(num_frames: int, binding_frame: int) -> list[tuple[int, int]]:
+    """(frame, warm-start neighbour) pairs: forward from the binding frame, then backward."""
+    fwd = [(f, f - 1) for f in range(binding_frame + 1, num_frames)]
+    bwd = [(f, f + 1) for f in range(binding_frame - 1, -1, -1)]
+    return fwd + bwd
+
+
+def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt | None = None,
+               progress: bool = True, callback=None) -> Phase1Result:
+    s = prob.settings.phase1
+    seed = prob.settings.seed
+    t_len, b = prob.num_frames, prob.rig.num_joints
+    bind = prob.settings.binding_frame
+    dev = prob.device
+    base_root = prob.rig.base_t[0].detach()
+    st = ckpt.state.setdefault("phase1", {}) if ckpt is not None else {}
+    if "omega" not in st:
+        st.update(omega=torch.zeros(t_len, b, 3), root_t=base_root.cpu().repeat(t_len, 1), done=[bind],
+                  per_frame={}, current=None, seconds=0.0)
+    omega_all, root_all = st["omega"], st["root_t"]
+    order = frame_order(t_len, bind)
+    todo = [(f, nb) for f, nb in order if f not in st["done"]]
+    total = len(order) * s.iterations
+    done_its = (len(order) - len(todo)) * s.iterations
+    cur = st.get("current")
+    if cur is not None:
+        done_its += cur["it"]
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=total, initial=done_its, desc="phase 1", unit="it", dynamic_ncols=True)
+    t0 = time.perf_counter()
+    tscale = s.translation_lr_scale * prob.extent
+    try:
+        for f, nb in todo:
+            if cur is not None and cur["frame"] == f:
+                omega = cur["omega"].to(dev).requires_grad_(True)
+                tau = cur["tau"].to(dev).requires_grad_(True)
+                start = cur["it"]
+            else:
+                cur = None
+                src = nb if s.warm_start else bind
+                omega = omega_all[src].clone().to(dev).requires_grad_(True)
+                tau = ((root_all[src].to(dev) - base_root) / tscale).clone().requires_grad_(True)
+                start = 0
+            opt = torch.optim.Adam([{"params": [omega]}, {"params": [tau]}], lr=s.lr_start)
+            if cur is not None:
+                opt.load_state_dict(cur["opt"])
+            prev = omega_all[nb].to(dev)
+            info = {}
+            for it in range(start, s.iterations):
+                lr = terms.cosine_lr(s.lr_start, s.lr_end, it, s.iterations)
+                for g in opt.param_groups:
+                    g["lr"] = lr
+                gen = stream(seed, PHASE1, f, it)
+                opt.zero_grad(set_to_none=True)
+                root = base_root + tscale * tau
+                pts = prob.rig.deform(prob.points0, prob.weights0, omega, root)
+                idx = prob.sample_patches(gen, f, s.patches, s.patch_size, s.foreground_fraction)
+                loss, parts, psnr = prob.image_terms(pts, f, idx, s.w_l1, s.w_ssim, s.w_lpips, s.w_mask)
+                info = {"image": float(loss.detach()), "psnr": psnr, **parts}
+                if s.w_depth > 0 and prob.depth is not None:
+                    dl, scale, cnt = prob.depth_terms(pts, f, gen, s.depth_points, s.depth_cell)
+                    loss = loss + s.w_depth * dl
+                    info.update(depth=float(dl.detach()), depth_scale=scale, depth_points=cnt)
+                if s.w_rot_reg > 0:
+                    rr = terms.rotation_regularizer(omega, prob.rig.alpha)
+                    loss = loss + s.w_rot_reg * rr
+                    info["rot_reg"] = float(rr.detach())
+                if s.w_temporal > 0:
+                    tl = (omega - prev).square().sum(-1).mean()
+                    loss = loss + s.w_temporal * tl
+                loss.backward()
+                opt.step()
+                info["loss"] = float(loss.detach())
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(frame=f, loss=f"{info['loss']:.4f}", psnr=f"{psnr:.2f}")
+                nxt = it + 1
+
+                def snapshot(nxt=nxt, f=f, omega=omega, tau=tau, opt=opt):
+                    st["current"] = {"frame": f, "it": nxt, "omega": omega.detach().cpu().clone(),
+                                     "tau": tau.detach().cpu().clone(), "opt": to_cpu(opt.state_dict())}
+                    st["seconds"] = st.get("seconds", 0.0) + (time.perf_counter() - t0)
+
+                if ckpt is not None and nxt < s.iterations and nxt % prob.settings.checkpoint_every == 0:
+                    snapshot()
+                    ckpt.save()
+                    t0 = time.perf_counter()
+                if callback is not None:
+                    callback(1, f, it)
+                if interrupt is not None and nxt < s.iterations:
+                    interrupt.check(ckpt, snapshot)
+            omega_all[f] = omega.detach().cpu()
+            root_all[f] = (base_root + tscale * tau).detach().cpu()
+            st["per_frame"][int(f)] = info
+            st["done"].append(f)
+            st["current"] = None
+            cur = None
+            st["seconds"] = st.get("seconds", 0.0) + (time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            if ckpt is not None:
+                ckpt.save()
+    finally:
+        if bar is not None:
+            bar.close()
+    return Phase1Result(omega_all.numpy().copy(), root_all.numpy().copy(), dict(st["per_frame"]),
+                        float(st.get("seconds", 0.0)))

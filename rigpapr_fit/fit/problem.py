@@ -1,0 +1,190 @@
+"""What both phases share: the cloud, rig, video and renderer on one device, ray patches drawn
+from deterministic per-(phase, frame, iteration) random streams, image/depth/track evaluation
+and whole-frame rendering.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from rigpapr_io.errors import InputError
+
+from .inputs import VideoInputs
+from .model import TorchRig
+from .settings import FitSettings
+from . import terms
+
+PHASE1, PHASE2, SEEDING = 1, 2, 3
+
+
+def stream(seed: int, phase: int, frame: int, it: int) -> torch.Generator:
+    """A CPU generator for one (phase, frame, iteration): the same numbers on every run and resume."""
+    state = np.random.SeedSequence([int(seed), int(phase), int(frame) + 1, int(it)]).generate_state(2, np.uint64)
+    g = torch.Generator(device="cpu")
+    g.manual_seed(int(state[0] >> np.uint64(1)))
+    return g
+
+
+def freeze_renderer(renderer, device):
+    """Move the renderer to ``device`` (when it is a module) and freeze it: no parameter takes gradients."""
+    if hasattr(renderer, "to"):
+        renderer = renderer.to(device)
+    if hasattr(renderer, "eval"):
+        renderer.eval()
+    if hasattr(renderer, "parameters"):
+        for p in renderer.parameters():
+            p.requires_grad_(False)
+    return renderer
+
+
+class FitProblem:
+    """Device tensors of one fit.
+
+    points0 [N, 3] canonical positions; features [N, D]; influence [N]; weights0 [N, B] the rig's dense
+    weights; rig: TorchRig; video: VideoInputs (masks required: given or derived before)."""
+
+    def __init__(self, points0: np.ndarray, features: np.ndarray, influence: np.ndarray, weights0: np.ndarray,
+                 rig: TorchRig, video: VideoInputs, settings: FitSettings, renderer, device, lpips_fn=None):
+        self.device = torch.device(device)
+        dev = self.device
+        f32 = torch.float32
+        n = len(points0)
+        if weights0.shape != (n, rig.num_joints):
+            raise InputError(f"rig: dense weights must be [N={n}, B={rig.num_joints}], got {list(weights0.shape)}")
+        self.points0 = torch.as_tensor(points0, dtype=f32, device=dev)
+        self.features = torch.as_tensor(features, dtype=f32, device=dev)
+        self.influence = torch.as_tensor(influence, dtype=f32, device=dev)
+        self.weights0 = torch.as_tensor(weights0, dtype=f32, device=dev)
+        self.rig = rig
+        self.video = video
+        self.settings = settings
+        self.renderer = renderer
+        self.lpips_fn = lpips_fn
+        cam = video.camera
+        self.camera = cam
+        self.width, self.height = cam.width, cam.height
+        t = video.num_frames
+        self.num_frames = t
+        hw = self.width * self.height
+        self.frames = torch.as_tensor(video.frames.reshape(t, hw, 3), dtype=f32, device=dev)
+        self.masks = torch.as_tensor(video.masks.reshape(t, self.height, self.width), device=dev)
+        self.depth = None
+        if video.depth is not None and settings.use_depth:
+            self.depth = torch.as_tensor(np.nan_to_num(video.depth, nan=0.0, posinf=0.0), dtype=f32, device=dev)
+        o, d = cam.rays(device=dev, dtype=f32)
+        self.origins, self.dirs = o, d
+        w2c = cam.world_to_cam
+        self.w2c_r = torch.as_tensor(w2c[:3, :3], dtype=f32, device=dev)
+        self.w2c_t = torch.as_tensor(w2c[:3, 3], dtype=f32, device=dev)
+        ext = points0.max(0) - points0.min(0)
+        self.extent = float(max(np.linalg.norm(ext), 1e-6))
+        # patch centres are drawn from a dilated foreground so patches straddle the silhouette
+        import cv2
+
+        ker = np.ones((5, 5), np.uint8)
+        self.fg_pixels = []
+        for f in range(t):
+            m = cv2.dilate(video.masks[f].astype(np.uint8), ker, iterations=1).reshape(-1)
+            self.fg_pixels.append(np.flatnonzero(m).astype(np.int64))
+
+    # ------------------------------------------------------------------ geometry
+    def project(self, p: torch.Tensor):
+        """p: [M, 3] world -> (uv [M, 2] pixel coords, z [M] z-depth, > 0 in front)."""
+        pc = p @ self.w2c_r.T + self.w2c_t
+        z = -pc[:, 2]
+        zs = torch.where(z.abs() < 1e-9, torch.full_like(z, 1e-9), z)
+        u = self.camera.cx + self.camera.fx * pc[:, 0] / zs
+        v = self.camera.cy - self.camera.fy * pc[:, 1] / zs
+        return torch.stack([u, v], -1), z
+
+    # ------------------------------------------------------------------ sampling
+    def sample_patches(self, gen: torch.Generator, frame: int, n: int, size: int, fraction: float) -> torch.Tensor:
+        """[n, size, size] long flat pixel indices of random square patches (row-major inside a patch)."""
+        w, h = self.width, self.height
+        size = min(size, w, h)
+        n_fg = int(round(n * fraction))
+        fg = self.fg_pixels[frame]
+        centres = torch.randint(0, w * h, (n,), generator=gen)
+        if n_fg > 0 and len(fg):
+            pick = torch.randint(0, len(fg), (n_fg,), generator=gen)
+            centres[:n_fg] = torch.as_tensor(fg)[pick]
+        cu, cv = centres % w, centres // w
+        x0 = (cu - size // 2).clamp(0, w - size)
+        y0 = (cv - size // 2).clamp(0, h - size)
+        ar = torch.arange(size)
+        idx = (y0[:, None, None] + ar[None, :, None]) * w + (x0[:, None, None] + ar[None, None, :])
+        return idx.to(self.device)
+
+    # ------------------------------------------------------------------ rendering
+    def render_rays(self, points: torch.Tensor, idx: torch.Tensor):
+        """Render the rays of flat pixel indices idx [...] with deformed points [N, 3]; RenderResult."""
+        flat = idx.reshape(-1)
+        return self.renderer.render_rays(points, self.features, self.influence, self.origins[flat], self.dirs[flat])
+
+    def image_terms(self, points: torch.Tensor, frame: int, idx: torch.Tensor, w_l1: float, w_ssim: float,
+                    w_lpips: float, w_mask: float = 0.0):
+        """(loss, parts, psnr) of the patches idx [P, S, S] at ``frame``."""
+        res = self.render_rays(points, idx)
+        pred = res.rgb.reshape(idx.shape + (3,))
+        target = self.frames[frame][idx]
+        loss, parts = terms.image_loss(pred, target, w_l1, w_ssim, self.lpips_fn, w_lpips)
+        if w_mask > 0:
+            m = self.masks[frame].reshape(-1)[idx.reshape(-1)].to(res.alpha.dtype)
+            sil = (res.alpha - m).abs().mean()
+            loss = loss + w_mask * sil
+            parts["mask"] = float(sil.detach())
+        mse = float((pred.detach() - target).square().mean())
+        return loss, parts, (-10.0 * np.log10(max(mse, 1e-12)))
+
+    def depth_terms(self, points: torch.Tensor, frame: int, gen: torch.Generator, n: int, cell: int):
+        """(loss, scale, count) of the relative-depth term on ``n`` random points (None when no depth)."""
+        if self.depth is None:
+            return None
+        sel = torch.randint(0, points.shape[0], (min(n, points.shape[0]),), generator=gen).to(self.device)
+        p = points[sel]
+        uv, z = self.project(p)
+        return terms.depth_loss(p, uv, z, self.depth[frame], self.masks[frame], self.width, self.height, cell,
+                                self.camera.near)
+
+    @torch.no_grad()
+    def render_full(self, points: torch.Tensor, batch: int | None = None, keep_attention: bool = False):
+        """Render every pixel: (rgb [H, W, 3] numpy, alpha [H, W] numpy, result fields for seeding or None)."""
+        batch = batch or self.settings.render_batch
+        hw = self.width * self.height
+        rgb, alpha, idx, wts = [], [], [], []
+        for s in range(0, hw, batch):
+            r = self.renderer.render_rays(points, self.features, self.influence, self.origins[s:s + batch],
+                                          self.dirs[s:s + batch])
+            rgb.append(r.rgb.float().cpu())
+            alpha.append(r.alpha.float().cpu())
+            if keep_attention:
+                idx.append(r.indices.cpu())
+                wts.append(r.weights.float().cpu())
+        out_rgb = torch.cat(rgb).reshape(self.height, self.width, 3).numpy()
+        out_a = torch.cat(alpha).reshape(self.height, self.width).numpy()
+        att = None
+        if keep_attention:
+            from types import SimpleNamespace
+
+            att = SimpleNamespace(indices=torch.cat(idx), weights=torch.cat(wts))
+        return out_rgb, out_a, att
+
+    @torch.no_grad()
+    def attach_queries(self, queries: np.ndarray, threshold: float) -> np.ndarray:
+        """Cloud point of each track query at the binding frame: [M] int64, -1 where no point is attended
+        with weight >= threshold (or the query is at another frame)."""
+        b = self.settings.binding_frame
+        out = np.full(len(queries), -1, np.int64)
+        at_b = np.flatnonzero(queries[:, 0] == b)
+        if len(at_b) == 0:
+            return out
+        uv = queries[at_b, 1:3].astype(np.float64)
+        o, d = self.camera.rays(uv, device=self.device, dtype=torch.float32)
+        r = self.renderer.render_rays(self.points0, self.features, self.influence, o, d)
+        w = torch.where(r.indices >= 0, r.weights.float(), torch.full_like(r.weights.float(), -1.0))
+        best = w.argmax(-1)
+        bw = w.gather(-1, best[:, None])[:, 0].cpu().numpy()
+        bi = r.indices.gather(-1, best[:, None])[:, 0].cpu().numpy().astype(np.int64)
+        ok = bw >= threshold
+        out[at_b[ok]] = bi[ok]
+        return out

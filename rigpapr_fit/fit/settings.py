@@ -1,0 +1,386 @@
+"""Settings of the motion fit: ``FitSettings`` = shared options + ``Phase1Settings`` + ``Phase2Settings``.
+
+Every loss term is a weight here (0 switches it off), so each is measurable by ablation;
+the named ablations of the issue are presets built on top (:func:`ablation`). JSON round
+trip is strict: unknown or missing keys raise ``InputError`` naming the key.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+
+from rigpapr_io.errors import InputError
+
+
+@dataclass
+class Phase1Settings:
+    """Phase 1: per-frame joint rotations and root translation, skinning weights frozen.
+
+    Rotation parametrisation (documented in docs of :mod:`rigpapr_fit.fit.model`): each joint's local
+    rotation is ``R_rest ∘ exp(ω)`` (the rest rotation first composed with the fitted axis-angle ω,
+    so ω = 0 is the rest pose); the root's translation is absolute (asset convention).
+    """
+
+    enabled: bool = True
+    """Run Phase 1 (off only makes sense when resuming from given trajectories)."""
+
+    iterations: int = 2000
+    """Adam iterations per frame (the binding frame itself is not optimized: it is the bind pose)."""
+
+    lr_start: float = 5e-3
+    """Initial learning rate (cosine-annealed to ``lr_end`` over each frame's iterations)."""
+
+    lr_end: float = 1e-4
+    """Final learning rate of the cosine schedule."""
+
+    translation_lr_scale: float = 1.0
+    """The root translation's learning rate is ``lr * translation_lr_scale * scene_extent``, so its
+    step is in the subject's own units (rotations are in radians)."""
+
+    patches: int = 8
+    """Random square ray patches rendered per iteration (SSIM needs patches)."""
+
+    patch_size: int = 16
+    """Side of each patch in pixels."""
+
+    foreground_fraction: float = 0.75
+    """Fraction of patch centres drawn inside the (dilated) foreground mask; the rest anywhere."""
+
+    w_l1: float = 0.8
+    """Weight of the L1 image loss."""
+
+    w_ssim: float = 0.2
+    """Weight of (1 - SSIM) on the patches."""
+
+    w_lpips: float = 0.01
+    """Weight of LPIPS where its weights exist on this machine (reported absent otherwise)."""
+
+    w_mask: float = 0.1
+    """Weight of L1 between the rendered alpha and the foreground mask on the patches (a silhouette term;
+    not in the paper's loss, 0 reproduces it; it widens the basin of attraction of large motions)."""
+
+    w_depth: float = 0.1
+    """Weight of the relative-depth loss (0 = the ablation "Phase 1 without relative depth")."""
+
+    depth_points: int = 4096
+    """Canonical points subsampled per iteration for the closed-form depth scale and the depth loss."""
+
+    depth_cell: int = 2
+    """Side (pixels) of the screen cells in which only the front-most subsampled point counts as
+    visible for the depth term (a coarse z-buffer, so occluded points are not pulled forward)."""
+
+    w_rot_reg: float = 1e-3
+    """Weight of (1/B) Σ_b α_b ||ω_b||² with α_b = (1 + n_desc(b)) / mean(1 + n_desc)."""
+
+    w_temporal: float = 0.0
+    """Weight of ||ω_t − ω_{t−1}||² to the previous frame's solution (0: off; the paper has none)."""
+
+    warm_start: bool = True
+    """Initialise each frame from the previous frame's solution (else from the rest pose)."""
+
+
+@dataclass
+class Phase2Settings:
+    """Phase 2: Phase 1 trajectories frozen; a temporal correction MLP and per-point skinning logits."""
+
+    enabled: bool = True
+    """Run Phase 2 (off = the ablation "Phase 1 only")."""
+
+    iterations: int = 30000
+    """Adam iterations (one random frame per iteration)."""
+
+    lr_mlp: float = 3e-4
+    """Initial learning rate of the correction MLP."""
+
+    lr_logits: float = 1e-2
+    """Initial learning rate of the skinning logits."""
+
+    lr_end: float = 1e-5
+    """Both learning rates are cosine-annealed to this over ``iterations``."""
+
+    correction_mlp: bool = True
+    """Learn the temporal correction MLP (off = ablation "no correction MLP")."""
+
+    refine_weights: bool = True
+    """Learn the per-point skinning logits (off = ablation "no weight refinement")."""
+
+    pe_frequencies: int = 11
+    """Frequency exponents 0..L-1 of the time encoding (11 -> 2·11 + 1 = 23 input dims)."""
+
+    hidden: int = 128
+    """Width of the MLP's two hidden layers."""
+
+    logit_init_temperature: float = 1.0
+    """Logits start as log(w_rig + logit_floor) / temperature, so softmax(l) reproduces the rig's weights."""
+
+    logit_floor: float = 1e-4
+    """Floor added to the rig's weights before the log (lets zero weights grow)."""
+
+    patches: int = 8
+    """Random ray patches per iteration."""
+
+    patch_size: int = 16
+    """Patch side in pixels."""
+
+    foreground_fraction: float = 0.75
+    """Fraction of patch centres drawn inside the foreground mask."""
+
+    w_l1: float = 0.8
+    """Weight of L1."""
+
+    w_ssim: float = 0.2
+    """Weight of (1 - SSIM)."""
+
+    w_lpips: float = 0.01
+    """Weight of LPIPS where available."""
+
+    w_mask: float = 0.1
+    """Weight of the silhouette term (rendered alpha vs foreground mask, L1) on the patches."""
+
+    w_depth: float = 0.05
+    """Initial weight of the relative-depth loss; decays linearly to 0 at ``prior_decay_end``."""
+
+    depth_points: int = 4096
+    """Points subsampled for the depth term."""
+
+    w_track: float = 0.05
+    """Initial weight of the 2D track loss (visibility-weighted mean pixel distance / max(W, H)); decays to 0."""
+
+    track_points: int = 1024
+    """Tracks sampled per iteration."""
+
+    prior_decay_end: float = 0.8
+    """Fraction of the iterations at which the depth and track weights reach 0 (linear decay)."""
+
+    w_arap: float = 1.0
+    """Weight of the ARAP distance preservation over each point's canonical k nearest neighbours
+    (mean squared relative change of the neighbour distances)."""
+
+    arap_k: int = 8
+    """Neighbours of the ARAP and skin-smoothness terms."""
+
+    arap_points: int = 2048
+    """Points subsampled per iteration for ARAP and smoothness."""
+
+    w_smooth: float = 0.05
+    """Weight of the skin smoothness (1/Nk) Σ_i Σ_{j∈N(i)} ||w_i − w_j||_1."""
+
+    w_sparsity: float = 0.01
+    """Weight of the entropy −Σ_b w_ib log w_ib (mean over points), favouring few influences."""
+
+    w_correction: float = 1e-2
+    """Weight of the correction regulariser (1/TB) Σ ||δ_b^t||² on the MLP's axis-angle output."""
+
+    w_composed: float = 1e-4
+    """Weight of the composed-rotation penalty (1/TB) Σ_t Σ_b α_b ||R_b^t R_b^(c,t) − I||_F²."""
+
+    top_k: int = 4
+    """Influences per point kept in the final asset (Skin.from_dense)."""
+
+
+@dataclass
+class FitSettings:
+    """The whole fit. ``preset`` names where the values came from (informational)."""
+
+    phase1: Phase1Settings = field(default_factory=Phase1Settings)
+    """Phase 1 options."""
+
+    phase2: Phase2Settings = field(default_factory=Phase2Settings)
+    """Phase 2 options."""
+
+    preset: str = "paper"
+    """Name of the preset these settings started from."""
+
+    seed: int = 0
+    """Seed of every random stream (per phase, frame and iteration, so a resumed fit is exact)."""
+
+    device: str | None = None
+    """Torch device ("cpu", "cuda", "cuda:1"); None = the cloud's default ("cuda" if available)."""
+
+    num_threads: int | None = None
+    """Torch CPU threads during the fit (None = torch's default). The fit's tensors are small; on a
+    loaded machine 1 thread can be much faster than 2 spinning OpenMP threads (restored afterwards)."""
+
+    binding_frame: int = 0
+    """Video frame in which the cloud was reconstructed (its pose is the bind pose)."""
+
+    max_frames: int | None = None
+    """Use only the first ``max_frames`` frames of the video (None = all)."""
+
+    use_depth: bool = True
+    """Use the depth prior when one is given (off = ablation "no depth")."""
+
+    use_tracks: bool = True
+    """Use 2D tracks (given, or from the built-in tracker) in Phase 2 (off = ablation "no tracks")."""
+
+    seed_threshold: float = 0.05
+    """Attention threshold of attention-guided track seeding (top-1 point weight >= this)."""
+
+    mask_threshold: float = 0.05
+    """When no masks are given: a pixel is foreground when its max |rgb − background| exceeds this."""
+
+    checkpoint_every: int = 50
+    """Write a checkpoint every this many iterations (and at every frame / phase end)."""
+
+    preview_frames: int = 16
+    """Frames shown in the contact sheet (evenly spaced)."""
+
+    preview_fps: float | None = None
+    """Frame rate of the preview MP4 (None = the video's)."""
+
+    render_batch: int = 8192
+    """Rays per renderer call when rendering whole images (previews, metrics)."""
+
+    write_preview: bool = True
+    """Write the MP4 + contact-sheet preview."""
+
+    # ------------------------------------------------------------------ presets
+    @classmethod
+    def preset_named(cls, name: str) -> "FitSettings":
+        """``"paper"`` (the published budget) or ``"quick"`` (the Fox benchmark on 2 CPU cores, ~15 min)."""
+        if name not in PRESETS:
+            raise InputError(f"fit preset: unknown preset {name!r}; known: {', '.join(PRESETS)}")
+        return PRESETS[name]()
+
+    # ------------------------------------------------------------------ JSON
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "fit settings") -> "FitSettings":
+        if not isinstance(d, dict):
+            raise InputError(f"{where}: expected an object, got {type(d).__name__}")
+        kw = _strict(cls, d, where, nested={"phase1": Phase1Settings, "phase2": Phase2Settings})
+        s = cls(**kw)
+        s.validate(where)
+        return s
+
+    @classmethod
+    def from_json(cls, text: str, where: str = "fit settings") -> "FitSettings":
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{where}: not valid JSON ({exc})") from None
+        return cls.from_dict(d, where)
+
+    def validate(self, where: str = "fit settings") -> None:
+        """Raise InputError naming the first invalid field."""
+
+        def bad(name, msg):
+            raise InputError(f"{where}.{name}: {msg}")
+
+        def num(name, v, lo=None, lo_open=False, integer=False):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+                bad(name, f"expected {'an integer' if integer else 'a number'}, got {v!r}")
+            if not math.isfinite(v):
+                bad(name, f"must be finite, got {v!r}")
+            if lo is not None and (v <= lo if lo_open else v < lo):
+                bad(name, f"must be {'>' if lo_open else '>='} {lo}, got {v!r}")
+
+        for prefix, ph in (("phase1", self.phase1), ("phase2", self.phase2)):
+            for f in fields(ph):
+                v = getattr(ph, f.name)
+                name = f"{prefix}.{f.name}"
+                if isinstance(f.default, bool):
+                    if not isinstance(v, bool):
+                        bad(name, f"expected true/false, got {v!r}")
+                elif isinstance(f.default, int):
+                    num(name, v, 0 if f.name in ("iterations",) else 1, integer=True)
+                elif isinstance(f.default, float):
+                    num(name, v, 0.0, lo_open=f.name.startswith("lr") or f.name.endswith("temperature"))
+        for n in ("foreground_fraction",):
+            for ph, p in ((self.phase1, "phase1"), (self.phase2, "phase2")):
+                if not 0 <= getattr(ph, n) <= 1:
+                    bad(f"{p}.{n}", f"must lie in [0, 1], got {getattr(ph, n)}")
+        if not 0 < self.phase2.prior_decay_end <= 1:
+            bad("phase2.prior_decay_end", f"must lie in (0, 1], got {self.phase2.prior_decay_end}")
+        if self.phase1.lr_end > self.phase1.lr_start:
+            bad("phase1.lr_end", "must not exceed lr_start")
+        num("seed", self.seed, 0, integer=True)
+        num("binding_frame", self.binding_frame, 0, integer=True)
+        if self.num_threads is not None:
+            num("num_threads", self.num_threads, 1, integer=True)
+        if self.max_frames is not None:
+            num("max_frames", self.max_frames, 1, integer=True)
+        num("seed_threshold", self.seed_threshold, 0.0)
+        num("mask_threshold", self.mask_threshold, 0.0)
+        num("checkpoint_every", self.checkpoint_every, 1, integer=True)
+        num("preview_frames", self.preview_frames, 1, integer=True)
+        num("render_batch", self.render_batch, 1, integer=True)
+        if self.preview_fps is not None:
+            num("preview_fps", self.preview_fps, 0.0, lo_open=True)
+        for n in ("use_depth", "use_tracks", "write_preview"):
+            if not isinstance(getattr(self, n), bool):
+                bad(n, f"expected true/false, got {getattr(self, n)!r}")
+        if self.device is not None and not isinstance(self.device, str):
+            bad("device", f"expected a device string or null, got {self.device!r}")
+        if not isinstance(self.preset, str):
+            bad("preset", f"expected a string, got {self.preset!r}")
+
+    def __post_init__(self):
+        if isinstance(self.phase1, dict):
+            self.phase1 = Phase1Settings(**_strict(Phase1Settings, self.phase1, "phase1"))
+        if isinstance(self.phase2, dict):
+            self.phase2 = Phase2Settings(**_strict(Phase2Settings, self.phase2, "phase2"))
+
+
+def _strict(cls, d: dict, where: str, nested: dict | None = None) -> dict:
+    if not isinstance(d, dict):
+        raise InputError(f"{where}: expected an object, got {type(d).__name__}")
+    names = [f.name for f in fields(cls)]
+    unknown = sorted(set(d) - set(names))
+    if unknown:
+        raise InputError(f"{where}.{unknown[0]}: unknown setting (known: {', '.join(names)})")
+    missing = [n for n in names if n not in d]
+    if missing:
+        raise InputError(f"{where}.{missing[0]}: missing setting")
+    kw = dict(d)
+    for k, sub in (nested or {}).items():
+        kw[k] = sub(**_strict(sub, d[k], f"{where}.{k}"))
+    return kw
+
+
+def paper() -> FitSettings:
+    """The published budget: 2,000 Phase 1 iterations per frame, 30,000 Phase 2 iterations."""
+    return FitSettings(preset="paper")
+
+
+def quick() -> FitSettings:
+    """Sized for the Fox benchmark (16 frames, 128², ~20k points, renderer preset "cpu") on 2 CPU
+    cores in about 15 minutes: see benchmarks/fit_results.md for the profile behind the numbers."""
+    return FitSettings(
+        phase1=Phase1Settings(iterations=100, lr_start=1e-2, lr_end=1e-3, patches=6, patch_size=16,
+                              depth_points=2048),
+        phase2=Phase2Settings(iterations=600, lr_mlp=1e-3, lr_logits=2e-2, lr_end=1e-4, patches=6, patch_size=16,
+                              depth_points=2048, track_points=512, arap_points=1024),
+        preset="quick", checkpoint_every=25)
+
+
+PRESETS = {"paper": paper, "quick": quick}
+
+ABLATIONS = ("full", "phase1_only", "no_depth", "no_tracks", "no_correction_mlp", "no_weight_refinement", "no_priors")
+
+
+def ablation(settings: FitSettings, name: str) -> FitSettings:
+    """A copy of ``settings`` with one of the issue's ablations applied."""
+    if name not in ABLATIONS:
+        raise InputError(f"ablation: unknown {name!r}; known: {', '.join(ABLATIONS)}")
+    s = FitSettings.from_dict(settings.to_dict())
+    if name == "phase1_only":
+        s.phase2 = replace(s.phase2, enabled=False)
+    elif name == "no_depth":
+        s.use_depth = False
+    elif name == "no_tracks":
+        s.use_tracks = False
+    elif name == "no_correction_mlp":
+        s.phase2 = replace(s.phase2, correction_mlp=False)
+    elif name == "no_weight_refinement":
+        s.phase2 = replace(s.phase2, refine_weights=False)
+    elif name == "no_priors":
+        s.use_depth = False
+        s.use_tracks = False
+    return s

@@ -1,0 +1,135 @@
+"""The loss terms and regularisers of the fit, as pure torch functions (any device/dtype).
+
+Every term is a function of tensors with documented shapes, so it can be tested against a
+float64 brute-force twin; the weights live in the settings.
+"""
+from __future__ import annotations
+
+import torch
+
+from rigpapr_fit import losses
+
+__all__ = ["image_loss", "depth_loss", "rotation_regularizer", "arap_loss", "skin_smoothness", "weight_entropy",
+           "correction_regularizer", "composed_rotation_penalty", "track_loss", "cosine_lr", "front_most"]
+
+
+def cosine_lr(start: float, end: float, it: int, total: int) -> float:
+    """Cosine annealing from ``start`` (it = 0) to ``end`` (it = total)."""
+    import math
+
+    if total <= 0:
+        return end
+    x = min(max(it / total, 0.0), 1.0)
+    return end + 0.5 * (start - end) * (1.0 + math.cos(math.pi * x))
+
+
+def image_loss(pred: torch.Tensor, target: torch.Tensor, w_l1: float, w_ssim: float,
+               lpips_fn=None, w_lpips: float = 0.0) -> tuple[torch.Tensor, dict]:
+    """pred, target: [P, S, S, 3] patches. Returns (w_l1·L1 + w_ssim·(1 − SSIM) + w_lpips·LPIPS, parts)."""
+    if pred.shape != target.shape or pred.dim() != 4 or pred.shape[-1] != 3:
+        raise ValueError(f"image_loss: expected pred and target [P, S, S, 3], got {list(pred.shape)} and "
+                         f"{list(target.shape)}")
+    parts = {}
+    l1 = losses.l1(pred, target)
+    total = w_l1 * l1
+    parts["l1"] = float(l1.detach())
+    if w_ssim > 0:
+        s = pred.shape[1]
+        win = min(11, s if s % 2 else s - 1)
+        ss = losses.ssim(pred, target, window=win)
+        total = total + w_ssim * (1.0 - ss)
+        parts["ssim"] = float(ss.detach())
+    if lpips_fn is not None and w_lpips > 0:
+        lp = lpips_fn(pred, target).mean()
+        total = total + w_lpips * lp
+        parts["lpips"] = float(lp.detach())
+    return total, parts
+
+
+def front_most(cell: torch.Tensor, z: torch.Tensor, num_cells: int) -> torch.Tensor:
+    """[M] bool: True for the point of smallest z in its screen cell (ties: all of them).
+
+    cell: [M] long cell index in [0, num_cells); z: [M] (no gradient needed)."""
+    zmin = torch.full((num_cells,), float("inf"), dtype=z.dtype, device=z.device)
+    zmin = zmin.scatter_reduce(0, cell, z, reduce="amin")
+    return z <= zmin[cell]
+
+
+def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor,
+               width: int, height: int, cell: int = 2, near: float = 1e-3) -> tuple[torch.Tensor, float, int]:
+    """Relative-depth term on a subsample of deformed points.
+
+    points: unused shape anchor [M, 3]; uv: [M, 2] projections (pixel coords, centres at +0.5); z: [M] camera
+    z-depth (> 0 in front); depth: [H, W] prior depth of any scale (0 = none); mask: [H, W] bool foreground.
+    Only points in front of the camera, inside the image, inside the mask, with a prior depth > 0 and front-most
+    in their ``cell`` x ``cell`` screen cell (a coarse z-buffer: occluded points are not pulled forward) count.
+    The per-frame scale ``s = Σ z d / Σ d²`` is closed-form and held fixed (no gradient); the loss is
+    ``mean |z − s d| / mean(z)`` (scale-free). Returns (loss, s, number of points used)."""
+    if uv.shape != (points.shape[0], 2) or z.shape != (points.shape[0],):
+        raise ValueError(f"depth_loss: uv [M, 2] and z [M] expected, got {list(uv.shape)} and {list(z.shape)}")
+    if depth.shape != (height, width) or mask.shape != (height, width):
+        raise ValueError(f"depth_loss: depth and mask must be [H={height}, W={width}]")
+    with torch.no_grad():
+        u = torch.floor(uv[:, 0]).long()
+        v = torch.floor(uv[:, 1]).long()
+        ok = (z > near) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        uc, vc = u.clamp(0, width - 1), v.clamp(0, height - 1)
+        d = depth[vc, uc]
+        ok &= mask[vc, uc] & (d > 0) & torch.isfinite(d)
+        wc = (width + cell - 1) // cell
+        cid = (vc // cell) * wc + (uc // cell)
+        zz = torch.where(ok, z.detach(), torch.full_like(z, float("inf")))
+        ok &= front_most(cid, zz, wc * ((height + cell - 1) // cell))
+        n = int(ok.sum())
+    if n == 0:
+        return z.sum() * 0.0, float("nan"), 0
+    dz, dd = z[ok], d[ok].to(z.dtype)
+    with torch.no_grad():
+        s = (dz.detach() * dd).sum() / (dd * dd).sum().clamp_min(1e-12)
+        zmean = dz.detach().mean().clamp_min(1e-12)
+    return (dz - s * dd).abs().mean() / zmean, float(s), n
+
+
+def rotation_regularizer(omega: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+    """(1/B) Σ_b α_b ||ω_b||². omega: [..., B, 3]; alpha: [B]."""
+    return (alpha * omega.square().sum(-1)).mean()
+
+
+def arap_loss(p: torch.Tensor, p_nbr: torch.Tensor, p0: torch.Tensor, p0_nbr: torch.Tensor) -> torch.Tensor:
+    """Distance preservation to canonical neighbours: Σ (|p_i − p_j| − |p0_i − p0_j|)² / Σ |p0_i − p0_j|².
+
+    p, p0: [S, 3] deformed / canonical points; p_nbr, p0_nbr: [S, k, 3] their neighbours."""
+    d = (p[:, None, :] - p_nbr).norm(dim=-1)
+    d0 = (p0[:, None, :] - p0_nbr).norm(dim=-1)
+    return (d - d0).square().sum() / d0.square().sum().clamp_min(1e-12)
+
+
+def skin_smoothness(w: torch.Tensor, w_nbr: torch.Tensor) -> torch.Tensor:
+    """(1/Sk) Σ_i Σ_{j∈N(i)} ||w_i − w_j||_1. w: [S, B]; w_nbr: [S, k, B]."""
+    return (w[:, None, :] - w_nbr).abs().sum(-1).mean()
+
+
+def weight_entropy(w: torch.Tensor) -> torch.Tensor:
+    """Mean over points of −Σ_b w_b log w_b (0 for one-hot weights). w: [S, B] rows on the simplex."""
+    return -(w * torch.log(w.clamp_min(1e-12))).sum(-1).mean()
+
+
+def correction_regularizer(delta: torch.Tensor) -> torch.Tensor:
+    """(1/TB) Σ_t Σ_b ||δ_b^t||². delta: [T, B, 3]."""
+    return delta.square().sum(-1).mean()
+
+
+def composed_rotation_penalty(r_phase1: torch.Tensor, r_corr: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+    """(1/TB) Σ_t Σ_b α_b ||R_b^t R_b^(c,t) − I||_F². r_phase1, r_corr: [T, B, 3, 3]; alpha: [B]."""
+    eye = torch.eye(3, dtype=r_corr.dtype, device=r_corr.device)
+    return (alpha * (r_phase1 @ r_corr - eye).square().sum((-1, -2))).mean()
+
+
+def track_loss(uv: torch.Tensor, target: torch.Tensor, vis: torch.Tensor, norm: float) -> torch.Tensor:
+    """Visibility-weighted mean pixel distance / ``norm``. uv, target: [M, 2]; vis: [M] weights in [0, 1]."""
+    if uv.shape != target.shape or vis.shape != uv.shape[:1]:
+        raise ValueError(f"track_loss: uv {list(uv.shape)}, target {list(target.shape)}, vis {list(vis.shape)}")
+    den = vis.sum()
+    if float(den) <= 0:
+        return uv.sum() * 0.0
+    return (vis * (uv - target).norm(dim=-1)).sum() / den / norm

@@ -1,0 +1,89 @@
+"""`rigpapr fit` end to end from files (frame folder, camera JSON, depth EXR, masks, tracks .npz)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from rigpapr_io.camera import save_camera
+from rigpapr_io.errors import InputError
+from rigpapr_fit.fit.inputs import load_video_inputs
+
+from test_fit_e2e import _small_settings, _video3
+from test_fit_fixtures import tiny_assets, tiny_camera
+
+
+def _write_inputs(tmp_path, video):
+    import OpenEXR
+    from PIL import Image
+
+    from rigpapr_fit.priors.tracking import save_tracks
+
+    (tmp_path / "frames").mkdir()
+    (tmp_path / "masks").mkdir()
+    (tmp_path / "depth").mkdir()
+    for f in range(video.num_frames):
+        Image.fromarray(np.clip(np.rint(video.frames[f] * 255), 0, 255).astype(np.uint8)).save(tmp_path / f"frames/{f:04d}.png")
+        Image.fromarray(video.masks[f].astype(np.uint8) * 255).save(tmp_path / f"masks/{f:04d}.png")
+        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+                     {"Z": video.depth[f].astype(np.float32)}).write(str(tmp_path / f"depth/{f:04d}.exr"))
+    save_camera(video.camera, tmp_path / "camera.json")
+    save_tracks(tmp_path / "tracks.npz", video.tracks)
+
+
+def test_load_video_inputs_reads_every_prior(tmp_path):
+    cloud, rig = tiny_assets()
+    video = _video3((cloud, rig, tiny_camera()))
+    _write_inputs(tmp_path, video)
+    v = load_video_inputs(tmp_path / "frames", tmp_path / "camera.json", masks=tmp_path / "masks",
+                          depth=tmp_path / "depth", tracks=tmp_path / "tracks.npz", fps=12)
+    assert v.frames.shape == video.frames.shape and v.fps == 12
+    np.testing.assert_array_equal(v.masks, video.masks)
+    np.testing.assert_array_equal(v.depth, video.depth.astype(np.float32))  # EXR float32 is exact
+    assert np.abs(v.frames - np.clip(video.frames, 0, 1)).max() <= 0.5 / 255 + 1e-6
+    np.testing.assert_array_equal(v.tracks.point_ids, video.tracks.point_ids)
+    assert [r for r, _ in v.sources] == ["video", "camera", "masks", "depth", "tracks"]
+    with pytest.raises(InputError, match="does not exist"):
+        load_video_inputs(tmp_path / "nope", tmp_path / "camera.json")
+    (tmp_path / "odd").mkdir()
+    from PIL import Image
+
+    Image.new("RGB", (40, 40)).save(tmp_path / "odd/0000.png")
+    Image.new("RGB", (30, 40)).save(tmp_path / "odd/0001.png")
+    with pytest.raises(InputError, match="all frames must have one size"):
+        load_video_inputs(tmp_path / "odd", tmp_path / "camera.json")
+
+
+def test_cli_fit_writes_outputs(tmp_path, capsys):
+    from rigpapr_io import load, save
+    from rigpapr_fit.cli import main
+
+    cloud, rig = tiny_assets()
+    video = _video3((cloud, rig, tiny_camera()))
+    _write_inputs(tmp_path, video)
+    save(cloud, tmp_path / "cloud.usdc")
+    save(rig, tmp_path / "rig.usdc")
+    s = _small_settings()
+    (tmp_path / "fit.json").write_text(s.to_json())
+    out = tmp_path / "out"
+    rc = main(["fit", "--cloud", str(tmp_path / "cloud.usdc"), "--rig", str(tmp_path / "rig.usdc"),
+               "--video", str(tmp_path / "frames"), "--camera", str(tmp_path / "camera.json"),
+               "--masks", str(tmp_path / "masks"), "--depth", str(tmp_path / "depth"),
+               "--tracks", str(tmp_path / "tracks.npz"), "--settings", str(tmp_path / "fit.json"),
+               "--out", str(out), "--quiet", "--no-preview", "--seed", "3"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "final" in text and "PSNR" in text
+    a = load(out / "asset.glb")
+    assert a.clip(0).num_frames == 3 and a.num_joints == 3
+    roles = {src["role"]: src for src in a.provenance.sources}
+    assert set(roles) >= {"video", "camera", "masks", "depth", "tracks", "cloud", "rig"}
+    assert len(roles["camera"]["sha256"]) == 64
+    assert json.loads((out / "fit_settings.json").read_text())["seed"] == 3
+    # a bad input is an error message and exit code 1, not a traceback
+    rc = main(["fit", "--cloud", str(tmp_path / "cloud.usdc"), "--video", str(tmp_path / "frames"),
+               "--camera", str(tmp_path / "camera.json"), "--masks", str(tmp_path / "masks"),
+               "--depth", str(tmp_path / "depth"), "--binding-frame", "7", "--out", str(tmp_path / "o2"), "--quiet"])
+    assert rc == 1
+    assert "binding_frame: 7 is outside" in capsys.readouterr().err

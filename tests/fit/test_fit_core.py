@@ -1,0 +1,223 @@
+"""Unit tests of the fit's pieces against independent float64 computations."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from rigpapr_io.asset import Animation, RiggedPointAsset, Skeleton, Skin
+from rigpapr_io.errors import InputError
+from rigpapr_fit.fit import ABLATIONS, FitSettings, ablation
+from rigpapr_fit.fit import terms
+from rigpapr_fit.fit.correction import CorrectionMLP
+from rigpapr_fit.fit.model import TorchRig, rotation_alphas
+from rigpapr_fit.fit.problem import stream
+
+from test_fit_fixtures import JOINTS, PARENTS, chain_points, chain_weights
+
+
+def _rodrigues(w):
+    th = np.linalg.norm(w)
+    if th < 1e-15:
+        return np.eye(3)
+    k = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]) / th
+    return np.eye(3) + np.sin(th) * k + (1 - np.cos(th)) * k @ k
+
+
+def _skeleton_with_rest_rotation():
+    # a skeleton whose rest rotations are not identity (bind = FK of the rest): exercises base_R
+    from rigpapr_io.kinematics import axis_angle_to_quat, compose_trs, forward_kinematics
+
+    q = axis_angle_to_quat(torch.tensor([[0.0, 0.0, 0.3], [0.2, -0.1, 0.0], [0.0, 0.4, 0.1]], dtype=torch.float64))
+    t = torch.tensor([[0.5, 0.1, 0.0], [1.0, 0.0, 0.0], [1.0, 0.2, 0.0]], dtype=torch.float64)
+    s = torch.ones(3, 3, dtype=torch.float64)
+    bind = forward_kinematics(PARENTS, compose_trs(t, q, s)).numpy()
+    return Skeleton(["a", "b", "c"], PARENTS, t.numpy(), q.numpy(), s.numpy(), bind)
+
+
+def test_rig_bind_pose_is_identity_and_matches_asset_lbs():
+    """ω = 0 with the base root translation gives identity skinning matrices; a random pose skins exactly like
+    the asset model's own FK/LBS of the clip the fit writes (an independent evaluation in float64)."""
+    skel = _skeleton_with_rest_rotation()
+    rig = TorchRig.from_skeleton(skel, dtype=torch.float64)
+    a = rig.skinning(torch.zeros(3, 3, dtype=torch.float64), rig.base_t[0])
+    assert torch.allclose(a, torch.eye(4, dtype=torch.float64).expand(3, 4, 4), atol=1e-12)
+    rng = np.random.default_rng(0)
+    om = rng.normal(scale=0.4, size=(3, 3))
+    de = rng.normal(scale=0.1, size=(3, 3))
+    rt = np.array([0.3, -0.2, 0.1])
+    pts = chain_points(200)
+    w = chain_weights(pts)
+    got = rig.deform(torch.as_tensor(pts, dtype=torch.float64), torch.as_tensor(w, dtype=torch.float64),
+                     torch.as_tensor(om), torch.as_tensor(rt), torch.as_tensor(de)).numpy()
+    quats = rig.quaternions(torch.as_tensor(om)[None], torch.as_tensor(de)[None]).numpy()
+    tr = np.tile(rig.base_t.numpy()[None], (1, 1, 1))
+    tr[0, 0] = rt
+    anim = Animation("fit", 10, quats, tr, np.ones((1, 3, 3)), None)
+    from rigpapr_io.asset import PointCloud
+
+    asset = RiggedPointAsset(PointCloud(pts, np.zeros((200, 0)), np.ones(200)), skel, Skin.from_dense(w, 3), [anim])
+    want = asset.pose(0)
+    assert np.abs(got - want).max() < 2e-5  # asset stores float32 quaternions
+    # and against a hand-written float64 FK: local_b = T(base_t) R(base_R exp(ω) exp(δ))
+    world = []
+    for b, p in enumerate(PARENTS):
+        m = np.eye(4)
+        m[:3, :3] = rig.base_R[b].numpy() @ _rodrigues(om[b]) @ _rodrigues(de[b])
+        m[:3, 3] = rt if p < 0 else rig.base_t[b].numpy()
+        world.append(m if p < 0 else world[p] @ m)
+    mats = np.stack(world) @ np.linalg.inv(skel.bind_matrices)
+    ref = np.einsum("nb,bij,nj->ni", w.astype(np.float64), mats[:, :3, :], np.c_[pts, np.ones(200)])
+    assert np.abs(got - ref).max() < 1e-10
+
+
+def test_rig_gradcheck():
+    skel = Skeleton.from_joint_positions(["r", "m", "t"], PARENTS, JOINTS)
+    rig = TorchRig.from_skeleton(skel, dtype=torch.float64)
+    pts = torch.as_tensor(chain_points(20), dtype=torch.float64)
+    w = torch.as_tensor(chain_weights(chain_points(20)), dtype=torch.float64)
+    om = torch.randn(3, 3, dtype=torch.float64, requires_grad=True)
+    rt = torch.randn(3, dtype=torch.float64, requires_grad=True)
+    de = torch.randn(3, 3, dtype=torch.float64, requires_grad=True) * 0.1
+    assert torch.autograd.gradcheck(lambda o, r, d: rig.deform(pts, w, o, r, d), (om, rt, de.detach().requires_grad_()))
+
+
+def test_rig_shape_errors():
+    rig = TorchRig.from_skeleton(Skeleton.from_joint_positions(["r", "m", "t"], PARENTS, JOINTS))
+    with pytest.raises(ValueError, match=r"omega: expected shape \[\.\.\., B=3, 3\]"):
+        rig.skinning(torch.zeros(2, 3), torch.zeros(3))
+    with pytest.raises(ValueError, match="root_t"):
+        rig.skinning(torch.zeros(3, 3), torch.zeros(2))
+
+
+def test_alphas_follow_descendants():
+    skel = Skeleton.from_joint_positions(["r", "m", "t"], PARENTS, JOINTS)
+    a = rotation_alphas(skel)
+    np.testing.assert_allclose(a, np.array([3.0, 2.0, 1.0]) / 2.0)
+    om = torch.tensor([[0.1, 0, 0], [0, 0.2, 0], [0, 0, 0.3]])
+    r = terms.rotation_regularizer(om, torch.as_tensor(a, dtype=torch.float32))
+    assert float(r) == pytest.approx((1.5 * 0.01 + 1.0 * 0.04 + 0.5 * 0.09) / 3, rel=1e-6)
+
+
+def test_front_most_matches_loop():
+    g = torch.Generator().manual_seed(0)
+    cell = torch.randint(0, 7, (200,), generator=g)
+    z = torch.rand(200, generator=g)
+    got = terms.front_most(cell, z, 7).numpy()
+    want = np.zeros(200, bool)
+    for c in range(7):
+        m = np.flatnonzero(cell.numpy() == c)
+        if len(m):
+            want[m[np.argmin(z.numpy()[m])]] = True
+    np.testing.assert_array_equal(got, want)
+
+
+def test_depth_loss_scale_and_visibility():
+    """The closed-form scale recovers an arbitrary prior scale; occluded points (behind the front-most one in
+    their cell) and points outside the mask are ignored; the loss is zero at the truth."""
+    h = w = 8
+    rng = np.random.default_rng(1)
+    true_depth = rng.uniform(2.0, 3.0, (h, w))
+    prior = torch.as_tensor(true_depth * 7.5, dtype=torch.float64)  # any scale
+    mask = torch.ones(h, w, dtype=torch.bool)
+    mask[0] = False
+    uv = np.stack(np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5), -1).reshape(-1, 2)
+    z_front = true_depth.reshape(-1)
+    # every pixel: one visible point exactly on the surface, one occluded point 1 unit behind
+    uv_all = torch.as_tensor(np.r_[uv, uv])
+    z_all = torch.as_tensor(np.r_[z_front, z_front + 1.0], dtype=torch.float64).requires_grad_(True)
+    pts = torch.zeros(len(z_all), 3, dtype=torch.float64)
+    loss, s, n = terms.depth_loss(pts, uv_all, z_all, prior, mask, w, h, cell=1)
+    assert s == pytest.approx(1 / 7.5, rel=1e-12)
+    assert n == h * w - w  # front points inside the mask only
+    assert float(loss) == pytest.approx(0.0, abs=1e-12)
+    # a visible point moved in front of the surface is penalized; the gradient pushes it back
+    z2 = z_all.detach().clone()
+    z2[10] -= 0.2
+    z2.requires_grad_(True)
+    loss2, _, _ = terms.depth_loss(pts, uv_all, z2, prior, mask, w, h, cell=1)
+    loss2.backward()
+    assert float(loss2) > 0 and float(z2.grad[10]) < 0
+    assert float(z2.grad[10 + h * w]) == 0.0  # its occluded twin gets no gradient
+
+
+def test_regularizers_against_brute_force():
+    rng = np.random.default_rng(2)
+    w = rng.dirichlet(np.ones(4), size=10)
+    nb = rng.integers(0, 10, (10, 3))
+    got = float(terms.skin_smoothness(torch.as_tensor(w), torch.as_tensor(w)[torch.as_tensor(nb)]))
+    want = np.mean([np.abs(w[i] - w[j]).sum() for i in range(10) for j in nb[i]])
+    assert got == pytest.approx(want, rel=1e-12)
+    ent = float(terms.weight_entropy(torch.as_tensor(w)))
+    assert ent == pytest.approx(np.mean(-(w * np.log(w)).sum(1)), rel=1e-12)
+    assert float(terms.weight_entropy(torch.eye(4, dtype=torch.float64))) == pytest.approx(0.0, abs=1e-9)
+    r1 = torch.as_tensor(np.stack([[_rodrigues(rng.normal(size=3)) for _ in range(3)] for _ in range(2)]))
+    rc = torch.as_tensor(np.stack([[_rodrigues(0.1 * rng.normal(size=3)) for _ in range(3)] for _ in range(2)]))
+    al = torch.tensor([1.5, 1.0, 0.5], dtype=torch.float64)
+    got = float(terms.composed_rotation_penalty(r1, rc, al))
+    want = np.mean([[al[b].item() * np.sum((r1[t, b].numpy() @ rc[t, b].numpy() - np.eye(3)) ** 2) for b in range(3)]
+                    for t in range(2)])
+    assert got == pytest.approx(want, rel=1e-12)
+    # ARAP: zero for a rigid motion, positive for a stretch
+    p0 = torch.as_tensor(rng.normal(size=(30, 3)))
+    nbr = torch.as_tensor(rng.integers(0, 30, (30, 4)))
+    rot = torch.as_tensor(_rodrigues(np.array([0.3, -0.2, 0.5])))
+    p = p0 @ rot.T + torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64)
+    assert float(terms.arap_loss(p, p[nbr], p0, p0[nbr])) < 1e-20
+    assert float(terms.arap_loss(1.1 * p0, 1.1 * p0[nbr], p0, p0[nbr])) == pytest.approx(0.01, rel=1e-9)
+    uv = torch.tensor([[0.0, 0.0], [3.0, 4.0]])
+    assert float(terms.track_loss(uv, torch.zeros(2, 2), torch.tensor([0.0, 1.0]), 10.0)) == pytest.approx(0.5)
+
+
+def test_cosine_lr():
+    assert terms.cosine_lr(5e-3, 1e-4, 0, 100) == pytest.approx(5e-3)
+    assert terms.cosine_lr(5e-3, 1e-4, 100, 100) == pytest.approx(1e-4)
+    assert terms.cosine_lr(5e-3, 1e-4, 50, 100) == pytest.approx(0.5 * (5e-3 + 1e-4))
+
+
+def test_correction_mlp_shape_and_zero_init():
+    m = CorrectionMLP(5, 11, 128)
+    assert m.encode(torch.zeros(4)).shape == (4, 23)
+    out = m(torch.linspace(0, 1, 4))
+    assert out.shape == (4, 5, 3) and float(out.abs().max()) == 0.0
+    assert [p.shape for p in m.body.parameters()][0] == (128, 23)
+
+
+def test_streams_are_deterministic_and_distinct():
+    a = torch.rand(5, generator=stream(3, 1, 2, 7))
+    b = torch.rand(5, generator=stream(3, 1, 2, 7))
+    c = torch.rand(5, generator=stream(3, 1, 2, 8))
+    assert torch.equal(a, b) and not torch.equal(a, c)
+
+
+def test_settings_round_trip_presets_and_errors():
+    for name in ("quick", "paper"):
+        s = FitSettings.preset_named(name)
+        assert FitSettings.from_json(s.to_json()) == s
+    assert FitSettings.preset_named("paper").phase1.iterations == 2000
+    assert FitSettings.preset_named("paper").phase2.iterations == 30000
+    q = FitSettings.preset_named("quick")
+    assert q.phase1.iterations < 2000 and q.phase2.iterations < 30000
+    d = json.loads(q.to_json())
+    d["phase1"]["bogus"] = 1
+    with pytest.raises(InputError, match=r"phase1\.bogus: unknown setting"):
+        FitSettings.from_dict(d)
+    d = json.loads(q.to_json())
+    del d["phase2"]["w_arap"]
+    with pytest.raises(InputError, match=r"phase2\.w_arap: missing"):
+        FitSettings.from_dict(d)
+    d = json.loads(q.to_json())
+    d["phase1"]["lr_start"] = -1
+    with pytest.raises(InputError, match=r"phase1\.lr_start"):
+        FitSettings.from_dict(d)
+    with pytest.raises(InputError, match="unknown preset"):
+        FitSettings.preset_named("fast")
+    assert ablation(q, "phase1_only").phase2.enabled is False
+    assert ablation(q, "no_depth").use_depth is False
+    assert ablation(q, "no_tracks").use_tracks is False
+    assert ablation(q, "no_correction_mlp").phase2.correction_mlp is False
+    assert ablation(q, "no_weight_refinement").phase2.refine_weights is False
+    assert set(ABLATIONS) >= {"phase1_only", "no_depth", "no_tracks", "no_correction_mlp", "no_weight_refinement"}
+    assert q.phase1.iterations == FitSettings.preset_named("quick").phase1.iterations  # ablation copies

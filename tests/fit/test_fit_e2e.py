@@ -1,0 +1,223 @@
+"""Acceptance tests of the fit on a tiny subject: a 3-joint chain, a small real PAPR renderer and a target
+video rendered by that same renderer under a known motion."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+from rigpapr_io.errors import InputError
+from rigpapr_fit.fit import VideoInputs, fit
+from rigpapr_fit.fit.model import TorchRig
+from rigpapr_fit.priors.tracking import Tracks
+
+from test_fit_fixtures import render_video, tiny_assets, tiny_camera, tiny_settings
+
+
+@pytest.fixture(scope="module")
+def subject():
+    cloud, rig = tiny_assets()
+    return cloud, rig, tiny_camera()
+
+
+def _truth_points(cloud, rig, omega, root):
+    tr = TorchRig.from_skeleton(rig.skeleton, dtype=torch.float64)
+    return tr.deform(torch.as_tensor(cloud.points.positions, dtype=torch.float64),
+                     torch.as_tensor(rig.skin.dense(3), dtype=torch.float64),
+                     torch.as_tensor(omega, dtype=torch.float64), torch.as_tensor(root, dtype=torch.float64)).numpy()
+
+
+def test_phase1_recovers_a_known_rotation(subject):
+    """Frame 1 bends the middle joint by 0.35 rad and shifts the root; Phase 1 alone (with a depth prior of
+    arbitrary scale) recovers the rotation, the translation and the 3D points."""
+    cloud, rig, cam = subject
+    om = np.zeros((2, 3, 3), np.float32)
+    om[1, 1] = [0.0, 0.0, 0.35]
+    roots = np.array([[0, 0, 0], [0.05, 0.03, 0.0]], np.float32)
+    video = render_video(cloud, rig, cam, om, roots, depth_scale=2.5)
+    s = tiny_settings(300)
+    res = fit(cloud, rig, video, s, None, progress=False)
+    np.testing.assert_allclose(res.omega[0], 0.0)  # the binding frame is the bind pose
+    err = res.omega[1] - om[1]
+    assert np.abs(err).max() < 0.03, res.omega[1]
+    assert np.abs(res.root_t[1] - roots[1]).max() < 0.02, res.root_t[1]
+    truth = _truth_points(cloud, rig, om[1], roots[1])
+    start = np.linalg.norm(truth - cloud.points.positions, axis=1).mean()
+    got = np.linalg.norm(truth - res.asset.pose(1), axis=1).mean()
+    assert got < 0.05 * start, (got, start)
+    assert res.metrics["phase1"]["psnr"][1] > 35.0
+    assert res.priors["depth"] == "given" and res.priors["masks"] == "given"
+
+
+def _video3(subject, with_tracks=True, point_ids=True):
+    cloud, rig, cam = subject
+    om = np.zeros((3, 3, 3), np.float32)
+    om[1, 1] = [0, 0, 0.12]
+    om[2, 1] = [0, 0, 0.2]
+    om[2, 2] = [0, 0.1, 0.1]
+    roots = np.array([[0, 0, 0], [0.02, 0, 0], [0.04, 0.01, 0]], np.float32)
+    video = render_video(cloud, rig, cam, om, roots, depth_scale=0.5)
+    if with_tracks:
+        front = np.flatnonzero(cloud.points.positions[:, 2] > 0.08)[::4]
+        tr = np.stack([cam.project(_truth_points(cloud, rig, om[f], roots[f])[front])[0] for f in range(3)])
+        q = np.c_[np.zeros(len(front)), tr[0]]
+        video.tracks = Tracks(tr.astype(np.float32), np.ones(tr.shape[:2], np.float32), q.astype(np.float32),
+                              front.astype(np.int64) if point_ids else None)
+    return video
+
+
+def _small_settings():
+    s = tiny_settings(12, 16)
+    s.checkpoint_every = 5
+    return s
+
+
+def test_resume_after_interruption_matches_uninterrupted(subject, tmp_path):
+    """Interrupted twice -- by SIGINT in Phase 1 (clean checkpoint at the iteration boundary) and by a hard
+    stop in Phase 2 (nothing saved: falls back to the last periodic checkpoint) -- then resumed: the result
+    equals an uninterrupted fit with the same seed."""
+    cloud, rig, _ = subject
+    video = _video3(subject, point_ids=False)  # tracks attached to points by attention
+    s = _small_settings()
+    ref = fit(cloud, rig, video, s, tmp_path / "ref", progress=False, write_assets=False)
+
+    out = tmp_path / "int"
+
+    def sigint(phase, frame, it):
+        if (phase, frame, it) == (1, 2, 7):
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        fit(cloud, rig, video, s, out, progress=False, write_assets=False, callback=sigint)
+    assert (out / "checkpoint.pt").exists()
+
+    class Killed(BaseException):
+        pass
+
+    def kill(phase, frame, it):
+        if phase == 2 and it == 7:  # the last periodic checkpoint was written after iteration 4
+            raise Killed
+
+    calls = []
+    with pytest.raises(Killed):
+        fit(cloud, rig, video, s, out, resume=True, progress=False, write_assets=False,
+            callback=lambda p, f, i: (calls.append((p, f, i)), kill(p, f, i)))
+    assert calls[0] == (1, 2, 8), "resume must continue right after the interrupted iteration"
+    calls.clear()
+    res = fit(cloud, rig, video, s, out, resume=True, progress=False, write_assets=False,
+              callback=lambda p, f, i: calls.append((p, f, i)))
+    assert calls[0] == (2, calls[0][1], 5), "a hard stop resumes from the last periodic checkpoint"
+    np.testing.assert_allclose(res.omega, ref.omega, atol=1e-6)
+    np.testing.assert_allclose(res.root_t, ref.root_t, atol=1e-6)
+    np.testing.assert_allclose(res.delta, ref.delta, atol=1e-6)
+    np.testing.assert_allclose(res.weights, ref.weights, atol=1e-6)
+    assert np.abs(ref.delta).max() > 0 and np.abs(ref.weights - rig.skin.dense(3)).max() > 1e-4  # Phase 2 moved
+    assert "attached to points by attention" in res.priors["tracks"]
+    # resuming with other settings is refused instead of mixing two fits
+    s2 = _small_settings()
+    s2.phase2 = dataclasses.replace(s2.phase2, w_arap=0.5)
+    with pytest.raises(InputError, match="other inputs or settings"):
+        fit(cloud, rig, video, s2, out, resume=True, progress=False, write_assets=False)
+
+
+def test_full_fit_writes_asset_reports_and_preview(subject, tmp_path):
+    """Phase 1 + Phase 2 with depth and tracks: USD and glTF assets that re-pose exactly as the fit did,
+    settings/metrics JSON, the MP4 and the contact sheet."""
+    from PIL import Image
+
+    from rigpapr_io import load
+
+    cloud, rig, cam = subject
+    video = _video3(subject)
+    s = _small_settings()
+    s.write_preview = True
+    out = tmp_path / "fit"
+    res = fit(cloud, rig, video, s, out, progress=False)
+    for name in ("asset.usdc", "asset.glb", "fit_settings.json", "metrics.json", "preview.mp4", "preview.png"):
+        assert (out / name).exists(), name
+    m = json.loads((out / "metrics.json").read_text())
+    assert set(m) >= {"phase1", "phase2", "final", "priors"} and len(m["final"]["psnr"]) == 3
+    assert m["priors"]["tracks"].startswith("given (point_ids")
+    assert json.loads((out / "fit_settings.json").read_text())["phase2"]["iterations"] == 16
+    im = np.asarray(Image.open(out / "preview.png"))
+    assert im.shape[1] == 3 * im.shape[0] // 3 * 1 or im.shape[1] > im.shape[0]  # rows of 3 panels
+    # the written assets re-pose like the fit: recompute the fitted positions independently
+    tr = TorchRig.from_skeleton(rig.skeleton, dtype=torch.float64)
+    w = torch.as_tensor(res.asset.skin.dense(3), dtype=torch.float64)
+    for path in (out / "asset.usdc", out / "asset.glb"):
+        a = load(path)
+        assert a.clip(0).binding_frame == 0 and a.cameras and a.renderer is not None
+        np.testing.assert_array_equal(a.pose(0), cloud.points.positions)
+        for f in (1, 2):
+            want = tr.deform(torch.as_tensor(cloud.points.positions, dtype=torch.float64), w,
+                             torch.as_tensor(res.omega[f], dtype=torch.float64),
+                             torch.as_tensor(res.root_t[f], dtype=torch.float64),
+                             torch.as_tensor(res.delta[f], dtype=torch.float64)).numpy()
+            assert np.abs(a.pose(f) - want).max() < 1e-4
+        srcs = a.provenance.sources
+        prov = a.provenance
+        assert prov.notes["priors"]["depth"] == "given" and "fit" in prov.settings
+        assert "final_psnr" in prov.metrics
+        assert isinstance(srcs, list)
+    # Phase 2 kept the binding frame exact and did not make the training view worse
+    assert m["final"]["psnr"][0] > 60
+    assert np.mean(m["final"]["psnr"][1:]) > np.mean(m["phase1"]["psnr"][1:]) - 0.5
+
+
+def _no_call(*a):
+    raise AssertionError("optimisation started before the inputs were validated")
+
+
+@pytest.mark.parametrize("case, match", [
+    ("camera_size", "camera is 40x40 but the video frames are 32x40"),
+    ("empty_mask", "foreground mask of frame 1 is empty"),
+    ("nan_depth", "frame 2 has non-finite depth inside the foreground mask"),
+    ("depth_shape", r"depth: expected \[T=3, H=40, W=40\]"),
+    ("looks_away", "the camera does not see the cloud"),
+    ("tracks_frames", "tracks: 2 frames of tracks for a video of 3 frames"),
+    ("binding", "binding_frame: 5 is outside"),
+    ("no_renderer", "the asset has no renderer"),
+    ("rig_points", "the rig asset has 600 points, the cloud 1200"),
+])
+def test_bad_inputs_fail_before_optimisation(subject, case, match):
+    from rigpapr_io.asset import RiggedPointAsset
+    from rigpapr_io.camera import Camera
+
+    cloud, rig, cam = subject
+    v = _video3(subject)
+    s = _small_settings()
+    if case == "camera_size":
+        v = VideoInputs(v.frames[:, :, :32], cam, v.masks[:, :, :32], None, None, 10)
+    elif case == "empty_mask":
+        v.masks[1] = False
+    elif case == "nan_depth":
+        m = v.masks[2]
+        d = v.depth.copy()
+        d[2][m] = np.nan
+        v.depth = d
+    elif case == "depth_shape":
+        v.depth = v.depth[:, :20]
+    elif case == "looks_away":
+        away = Camera.look_at([1.5, 0.4, 6.0], [1.5, 0.4, 12.0])
+        v.camera = Camera(away, cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height)
+    elif case == "tracks_frames":
+        t = v.tracks
+        v.tracks = Tracks(t.tracks[:2], t.visibility[:2], t.queries, t.point_ids)
+    elif case == "binding":
+        s.binding_frame = 5
+    elif case == "no_renderer":
+        cloud = RiggedPointAsset(cloud.points, cloud.skeleton, cloud.skin, cloud.animations, None)
+        rig = RiggedPointAsset(rig.points, rig.skeleton, rig.skin, [], None)
+    elif case == "rig_points":
+        from rigpapr_io.asset import PointCloud, Skin
+
+        p = rig.points
+        small = PointCloud(p.positions[:600], p.features[:600], p.influence[:600])
+        rig = RiggedPointAsset(small, rig.skeleton, Skin(rig.skin.joint_indices[:600], rig.skin.joint_weights[:600]))
+    with pytest.raises(InputError, match=match):
+        fit(cloud, rig, v, s, None, progress=False, callback=_no_call)
