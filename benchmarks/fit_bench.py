@@ -71,11 +71,14 @@ def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | No
            "train_ssim": res.metrics["final"]["ssim_mean"], "phase1_psnr": res.metrics["phase1"]["psnr_mean"],
            "phase1_s": res.metrics["phase1"]["seconds"], "phase2_s": res.metrics.get("phase2", {}).get("seconds"),
            "priors": res.priors}
-    try:  # novel views and Chamfer: the evaluation engineer's scorer
-        from rigpapr_fit.evaluate import evaluate_asset  # type: ignore
+    try:  # novel views and Chamfer, scored by rigpapr_fit.evaluate on the reloaded asset
+        import rigpapr_io
+        from rigpapr_fit.evaluate import evaluate
 
-        ev = evaluate_asset(out / "asset.usdc", sample)
-        row.update(novel_psnr=getattr(ev, "novel_psnr", None), chamfer=getattr(ev, "chamfer", None))
+        ev = evaluate(rigpapr_io.load(out / "asset.usdc"), sample / "gt", out_dir=out / "eval")
+        rows = {r["set"]: r for r in ev.summary()}
+        row.update(novel_psnr=rows.get("novel views", {}).get("psnr"), eval_train_psnr=rows.get("training view", {}).get("psnr"),
+                   chamfer=ev.chamfer_mean)
     except Exception as exc:  # noqa: BLE001 - reported in the table, never invented
         row.update(novel_psnr=None, chamfer=None, eval_note=f"{type(exc).__name__}: {exc}")
     row["peak_rss_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20
