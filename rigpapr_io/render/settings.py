@@ -1,0 +1,243 @@
+"""Settings of the PAPR renderer: one dataclass, named presets, strict JSON round trip.
+
+Everything needed to rebuild the network (and therefore stored in an asset next to
+the weights) is a field here. Runtime choices that do not change the output (which
+selection implementation runs, ray batch size) are arguments of the renderer, not
+settings.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+
+from ..errors import AssetError
+
+_ACTIVATIONS = ("relu", "leaky_relu")
+_SCORE_ACTIVATIONS = ("relu", "leaky_relu", "none")
+_TAU_MODES = ("multiply", "add")
+
+
+@dataclass
+class RendererSettings:
+    """How a PAPR (proximity attention point rendering) network is built and evaluated.
+
+    Lengths are in *network units* (world units multiplied by ``coord_scale``) where
+    stated; the renderer's public API always takes world units.
+    """
+
+    K: int = 20
+    """Number of points selected per ray (official ``select_k``)."""
+
+    feature_dim: int = 64
+    """Length D of each point's feature vector ``u_i`` (it enters only the value network)."""
+
+    pe_key: tuple[int, int, int] = (6, 6, 6)
+    """Positional-encoding frequencies L for the key inputs (point position p, along-ray vector s,
+    ray-to-point vector t). ``PE_L(x) = [x, sin(2^0 x), cos(2^0 x), ..., sin(2^(L-1) x), cos(2^(L-1) x)]``."""
+
+    pe_query: int = 6
+    """Positional-encoding frequencies L for the query input (the unit ray direction)."""
+
+    pe_value: tuple[int, int] = (6, 6)
+    """Positional-encoding frequencies L for the value inputs (s, t); the feature is appended un-encoded."""
+
+    coord_scale: float = 10.0
+    """World coordinates are multiplied by this before they enter the networks (official 10 for
+    object scenes normalised to about [-1, 1])."""
+
+    bkg_logit: float = 5.0
+    """Constant, not learned, logit of the background slot in the softmax over K + 1 slots."""
+
+    bkg_colour: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """RGB the background slot contributes (white, as the official recipe composites on white)."""
+
+    activation: str = "relu"
+    """Hidden activation of all MLPs: ``"relu"`` or ``"leaky_relu"`` (negative slope 0.2)."""
+
+    score_activation: str = "relu"
+    """Activation applied to ``q.k / sqrt(attn_dim)`` before tau: ``"relu"`` (official),
+    ``"leaky_relu"`` (slope 0.2) or ``"none"``."""
+
+    kq_width: int = 256
+    """Hidden width of the key and query MLPs."""
+
+    kq_depth: int = 5
+    """Number of linear layers of the key and query MLPs (ReLU between them, none after the last)."""
+
+    kq_out: int = 256
+    """Output width of the key and query MLPs (input width of the attention projections)."""
+
+    kq_layernorm: bool = True
+    """Apply the official LayerNorm (unbiased std, ``eps`` added to the std) to the key/query MLP
+    input and output."""
+
+    value_width: int = 256
+    """Hidden width of the value MLP."""
+
+    value_depth: int = 8
+    """Number of linear layers of the value MLP; the last outputs RGB (3 channels, no activation:
+    the official U-Net-free mode applies none, ``last_act: none``)."""
+
+    value_skip: int | None = None
+    """0-based index of the value-MLP linear layer whose input is re-concatenated with the MLP's
+    input (a skip connection), or None. The published network uses 5 (before the 6th layer);
+    the official code's shipped configs use none."""
+
+    attn_dim: int = 256
+    """Width of the key/query projections ``w_k``, ``w_q``; scores are divided by ``sqrt(attn_dim)``."""
+
+    tau_mode: str = "multiply"
+    """How the influence score tau enters the logit: ``"multiply"`` (official PAPR: act(score) * tau)
+    or ``"add"`` (the authors' later code: act(score) + tau)."""
+
+    renormalize: bool = True
+    """Renormalise the K point weights to sum to 1 before fusing values (official
+    ``normalize_topk_attn``). Then ``rgb = f (1 - a_bg) + bkg_colour a_bg``; otherwise
+    ``rgb = sum_i a_i v_i + bkg_colour a_bg``."""
+
+    max_ray_distance: float | None = 1.0
+    """Cut-off, in NETWORK units (compared with |t| computed from coordinates multiplied by
+    ``coord_scale``), beyond which a point is never selected for a ray; None = no cut-off (the
+    official behaviour, exact but slower for background rays). Default 1.0: with the official
+    normalisation (subject spanning ~2 world units, coord_scale 10, so ~20 network units) this is
+    5 % of the subject's extent and 5x the median distance of the 20th-nearest point on rays
+    that hit a 20k-point surface cloud (0.2 network units, measured on the Fox: see
+    benchmarks/render_results.md), so rays through the surface keep all K points; rays that
+    find fewer than K points get empty slots that the background fills, which keeps the
+    background clean and the selection fast. Changing it changes the output only on rays with
+    fewer than K points inside the cut-off."""
+
+    eps: float = 1e-6
+    """Numerical epsilon used exactly where the official code uses it: ray normalisation
+    ``d / (|d| + eps)``, the projection ``s = d (v.d) / (d.d + eps)`` and the LayerNorm."""
+
+    # ------------------------------------------------------------------ presets
+    @classmethod
+    def preset(cls, name: str) -> "RendererSettings":
+        """Named presets: ``"paper"`` (published widths), ``"official"`` (the official code's default
+        U-Net-free config: as paper without the value skip, no cut-off) and ``"cpu"`` (small, fast)."""
+        if name not in PRESETS:
+            raise AssetError("renderer.preset", f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
+        return cls(**PRESETS[name])
+
+    # ------------------------------------------------------------------ JSON
+    def to_dict(self) -> dict:
+        """JSON-able dict with every field (tuples become lists)."""
+        d = asdict(self)
+        for k, v in d.items():
+            if isinstance(v, tuple):
+                d[k] = list(v)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "renderer.settings") -> "RendererSettings":
+        """Inverse of :meth:`to_dict`. Strict: an unknown or missing key raises AssetError naming it."""
+        if not isinstance(d, dict):
+            raise AssetError(where, f"expected a dict, got {type(d).__name__}")
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(d) - set(names))
+        if unknown:
+            raise AssetError(f"{where}.{unknown[0]}", f"unknown renderer setting (known: {', '.join(names)})")
+        missing = [n for n in names if n not in d]
+        if missing:
+            raise AssetError(f"{where}.{missing[0]}", "missing renderer setting")
+        kw = {}
+        for n in names:
+            v = d[n]
+            if n in ("pe_key", "pe_value", "bkg_colour"):
+                if not isinstance(v, (list, tuple)):
+                    raise AssetError(f"{where}.{n}", f"expected a list, got {v!r}")
+                v = tuple(v)
+            kw[n] = v
+        s = cls(**kw)
+        s.validate(where)
+        return s
+
+    def validate(self, where: str = "renderer.settings") -> None:
+        """Raise AssetError naming the first invalid field."""
+
+        def bad(name, msg):
+            raise AssetError(f"{where}.{name}", msg)
+
+        def pos_int(name, v, minimum=1):
+            if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+                bad(name, f"expected an integer >= {minimum}, got {v!r}")
+
+        for n in ("K", "kq_width", "kq_out", "value_width", "attn_dim"):
+            pos_int(n, getattr(self, n))
+        pos_int("feature_dim", self.feature_dim, 0)
+        pos_int("kq_depth", self.kq_depth, 1)
+        pos_int("value_depth", self.value_depth, 1)
+        for n, length in (("pe_key", 3), ("pe_value", 2)):
+            v = getattr(self, n)
+            if not isinstance(v, tuple) or len(v) != length:
+                bad(n, f"expected {length} integers, got {v!r}")
+            for x in v:
+                pos_int(n, x, 0)
+        pos_int("pe_query", self.pe_query, 0)
+        for n in ("coord_scale", "bkg_logit", "eps"):
+            v = getattr(self, n)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                bad(n, f"expected a finite number, got {v!r}")
+        if self.coord_scale <= 0:
+            bad("coord_scale", f"must be > 0, got {self.coord_scale}")
+        if self.eps < 0:
+            bad("eps", f"must be >= 0, got {self.eps}")
+        if len(self.bkg_colour) != 3 or not all(isinstance(c, (int, float)) and math.isfinite(c) for c in self.bkg_colour):
+            bad("bkg_colour", f"expected 3 finite numbers, got {self.bkg_colour!r}")
+        if self.activation not in _ACTIVATIONS:
+            bad("activation", f"expected one of {_ACTIVATIONS}, got {self.activation!r}")
+        if self.score_activation not in _SCORE_ACTIVATIONS:
+            bad("score_activation", f"expected one of {_SCORE_ACTIVATIONS}, got {self.score_activation!r}")
+        if self.tau_mode not in _TAU_MODES:
+            bad("tau_mode", f"expected one of {_TAU_MODES}, got {self.tau_mode!r}")
+        if not isinstance(self.kq_layernorm, bool):
+            bad("kq_layernorm", f"expected a bool, got {self.kq_layernorm!r}")
+        if not isinstance(self.renormalize, bool):
+            bad("renormalize", f"expected a bool, got {self.renormalize!r}")
+        if self.value_skip is not None:
+            if isinstance(self.value_skip, bool) or not isinstance(self.value_skip, int) \
+                    or not 1 <= self.value_skip < self.value_depth:
+                bad("value_skip", f"expected None or an integer in [1, value_depth), got {self.value_skip!r}")
+        if self.max_ray_distance is not None:
+            v = self.max_ray_distance
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                bad("max_ray_distance", f"expected None or a finite number > 0, got {v!r}")
+
+    def __post_init__(self):
+        self.pe_key = tuple(self.pe_key)
+        self.pe_value = tuple(self.pe_value)
+        self.bkg_colour = tuple(float(c) for c in self.bkg_colour) if isinstance(self.bkg_colour, (list, tuple)) \
+            else self.bkg_colour
+        self.validate()
+
+    # ------------------------------------------------------------------ derived sizes
+    @property
+    def key_in_dim(self) -> int:
+        return sum(3 * (2 * L + 1) for L in self.pe_key)
+
+    @property
+    def query_in_dim(self) -> int:
+        return 3 * (2 * self.pe_query + 1)
+
+    @property
+    def value_in_dim(self) -> int:
+        return sum(3 * (2 * L + 1) for L in self.pe_value) + self.feature_dim
+
+    @property
+    def max_ray_distance_world(self) -> float | None:
+        """The cut-off in world units (``max_ray_distance / coord_scale``), or None."""
+        return None if self.max_ray_distance is None else self.max_ray_distance / self.coord_scale
+
+
+PRESETS: dict[str, dict] = {
+    # Published PAPR widths: key/query 5 x 256 with LayerNorm in/out and a 256 x 256 projection,
+    # value 8 x 256 with the input re-concatenated before the 6th layer.
+    "paper": dict(value_skip=5),
+    # The official code's default U-Net-free configuration (configs/default.yml with
+    # use_renderer false, value d_ff_out 3): no skip, no cut-off.
+    "official": dict(value_skip=None, max_ray_distance=None),
+    # Small networks for a 2-core CPU: ~40x fewer FLOPs per point than "paper".
+    "cpu": dict(feature_dim=32, kq_width=64, kq_depth=3, kq_out=64, value_width=64, value_depth=4,
+                value_skip=None, attn_dim=64),
+}
