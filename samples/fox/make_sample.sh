@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Regenerate samples/fox from ../shared/assets/Fox.glb: the Walk driving clip (16 frames, 128x128)
+# with its ground truth, and the static cloud trained with `rigpapr pretrain --preset quick`.
+#   usage (from the repository root):  bash samples/fox/make_sample.sh [--threads 1]
+# Extra arguments go to `rigpapr pretrain` (e.g. --threads 1 on a CPU shared with other jobs).
+set -euo pipefail
+HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+ROOT="$(cd "$HERE/../.." && pwd)"
+FOX="${FOX_GLB:-$ROOT/../shared/assets/Fox.glb}"
+WORK="$(mktemp -d)"
+trap 'rm -rf "$WORK"' EXIT
+
+rigpapr synth "$FOX" --clip Walk --frames 16 --size 128 --out "$WORK/fox_walk" --quiet
+rigpapr pretrain "$WORK/fox_walk/static" --out "$WORK/cloud.usdc" --preset quick "$@"
+
+# keep the sample small (a few MB): the driving clip, the static training/test views, the
+# novel-view / joint / track ground truth; the dense surface samples and the video rasters
+# are left out (re-run `rigpapr synth` for them).
+rm -rf "$HERE/video" "$HERE/static" "$HERE/gt"
+cp -r "$WORK/fox_walk/video" "$WORK/fox_walk/static" "$HERE/"
+mkdir -p "$HERE/gt"
+cp -r "$WORK/fox_walk/gt/novel" "$WORK/fox_walk/gt/joints.npz" "$WORK/fox_walk/gt/tracks.npz" "$HERE/gt/"
+cp "$WORK/fox_walk/manifest.json" "$HERE/manifest.json"
+cp "$WORK/cloud.usdc" "$HERE/cloud.usdc"
+cp "$WORK/cloud_preview.png" "$HERE/cloud_preview.png"
+cp "$WORK/cloud_curve.png" "$HERE/cloud_curve.png"
+cp "$WORK/cloud_metrics.json" "$HERE/cloud_metrics.json"
+echo "samples/fox regenerated ($(du -sh "$HERE" | cut -f1))"
