@@ -14,12 +14,20 @@ rigpapr synth "$FOX" --clip Walk --frames 16 --size 128 --out "$WORK/fox_walk" -
 rigpapr pretrain "$WORK/fox_walk/static" --out "$WORK/cloud.usdc" --preset quick "$@"
 
 # keep the sample small (a few MB): the driving clip, the static training/test views, the
-# novel-view / joint / track ground truth; the dense surface samples and the video rasters
-# are left out (re-run `rigpapr synth` for them).
+# novel-view / joint / track ground truth, the skinned surface with 4,000 samples per frame;
+# the video rasters are left out (re-run `rigpapr synth` for them).
 rm -rf "$HERE/video" "$HERE/static" "$HERE/gt"
 cp -r "$WORK/fox_walk/video" "$WORK/fox_walk/static" "$HERE/"
 mkdir -p "$HERE/gt"
 cp -r "$WORK/fox_walk/gt/novel" "$WORK/fox_walk/gt/joints.npz" "$WORK/fox_walk/gt/tracks.npz" "$HERE/gt/"
+# the skinned surface for Chamfer distance, with the first 4,000 of its 10,000 iid surface samples
+python - "$WORK/fox_walk/gt/surface.npz" "$HERE/gt/surface.npz" <<'PY'
+import sys, numpy as np
+d = dict(np.load(sys.argv[1]))
+S = 4000
+d["samples"], d["sample_face"], d["sample_barycentric"] = d["samples"][:, :S], d["sample_face"][:S], d["sample_barycentric"][:S]
+np.savez_compressed(sys.argv[2], **d)
+PY
 cp "$WORK/fox_walk/manifest.json" "$HERE/manifest.json"
 cp "$WORK/cloud.usdc" "$HERE/cloud.usdc"
 cp "$WORK/cloud_preview.png" "$HERE/cloud_preview.png"
