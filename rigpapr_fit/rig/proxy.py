@@ -28,7 +28,8 @@ class Proxy:
     field [X, Y, Z] float32: EDT of the filled dilation minus r, in voxels (> 0 inside the solid);
     solid [X, Y, Z] bool: the kept component of the closed solid; origin [3]: world position of
     voxel (0, 0, 0)'s corner; voxel: edge length; radius_voxels: the closing radius used;
-    inliers [N] bool: the points kept by outlier removal; spacing: median 6th-neighbour distance."""
+    inliers [N] bool: the points kept by outlier removal; spacing: median 6th-neighbour distance;
+    thin [X, Y, Z] bool (or None): the curve voxels of the thin limbs added to the solid as tubes."""
 
     vertices: np.ndarray
     faces: np.ndarray
@@ -39,6 +40,7 @@ class Proxy:
     radius_voxels: float
     inliers: np.ndarray
     spacing: float
+    thin: np.ndarray | None = None
 
     def to_grid(self, x: np.ndarray) -> np.ndarray:
         """World [..., 3] -> continuous voxel coordinates [..., 3] (voxel centres at integers)."""
@@ -147,14 +149,35 @@ def build_proxy(points: np.ndarray, settings: RigSettings) -> Proxy:
             if deep.any():
                 grow = ndimage.distance_transform_edt(~deep) <= big_r - r + 0.5
                 filled = ndimage.binary_fill_holes(filled | grow)
-        interior = int(filled.sum() - dil.sum())
-        if interior > settings.interior_fraction * filled.sum():
+        if settings.enclosed_fraction <= 1:
+            # a sparse shell (a trained cloud) has gaps that connect its hollow inside to the
+            # outside, so hole filling leaves it hollow and the solid would be a thin skin: fill
+            # the empty voxels that see the dilated cloud in (almost) every direction
+            need = int(np.ceil(settings.enclosed_fraction * len(_DIRECTIONS) - 1e-9))
+            pocket = ~filled & (_ray_hits(filled) >= need)
+            if pocket.any():
+                filled = ndimage.binary_fill_holes(filled | pocket)
+        # enclosed when eroding the closed solid back by r leaves a core: true for a closed shell
+        # (its filled interior) and for a volumetric cloud (a trained PAPR cloud keeps points
+        # inside the subject, so its dilation is solid before any hole filling), false for an
+        # open shell, whose dilation is a 2r-thick skin that erodes to nothing
+        edt_filled = ndimage.distance_transform_edt(filled).astype(np.float32)
+        core = int((edt_filled > r + 1.0).sum())
+        if core > settings.interior_fraction * filled.sum():
             break
     else:
         raise InputError(f"points: the cloud does not enclose a volume even with a closing radius of {r:.1f} voxels "
                          f"({r * voxel:.4g} units); is it a surface sample of a solid subject?")
-    field = (ndimage.distance_transform_edt(filled).astype(np.float32) - np.float32(r))
+    field = edt_filled - np.float32(r)
     solid = field > 0
+    thin = np.zeros(field.shape, bool)
+    if settings.thin_parts:
+        curve, thin = _thin_parts(filled, solid, r, settings)
+        if curve.any():
+            tube = np.float32(settings.thin_radius_voxels) - ndimage.distance_transform_edt(~curve).astype(np.float32)
+            field = np.maximum(field, tube)
+            thin |= tube > 0
+            solid = field > 0
     lab, n = ndimage.label(solid)
     if n == 0:
         raise InputError("points: the closed solid is empty (the cloud is too thin for the proxy grid; raise RigSettings.grid)")
@@ -170,7 +193,113 @@ def build_proxy(points: np.ndarray, settings: RigSettings) -> Proxy:
     signed_volume = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0
     if signed_volume < 0:  # outward-facing triangles
         faces = np.ascontiguousarray(faces[:, ::-1])
-    return Proxy(verts, faces, field, solid, origin, voxel, float(r), keep, spacing)
+    return Proxy(verts, faces, field, solid, origin, voxel, float(r), keep, spacing, thin & solid)
+
+
+def _thin_parts(filled: np.ndarray, solid: np.ndarray, r: float, settings: RigSettings) -> np.ndarray:
+    """(curve [X, Y, Z] bool, parts [X, Y, Z] bool): the curve voxels of the limbs that eroding the
+    closing ``filled`` by r lost, and the whole appendages they belong to (with their pieces of
+    ``solid``).
+
+    A limb thinner than the point spacing (the legs of a sparse trained cloud) dilates to a tube
+    of radius ~r, and eroding that leaves nothing or loose pieces, but the curve skeleton of
+    ``filled`` still runs along it. Its pieces outside ``solid`` are joined to the solid
+    (``bridge_curves``); of what then hangs from the solid's largest component, only the
+    appendages reaching at least ``thin_min_length`` x r away from it are kept (shorter ones are
+    the thinning's stubs at the surface and small pieces beside a limb)."""
+    from skimage.morphology import skeletonize
+
+    curve = skeletonize(filled).astype(bool)
+    added = bridge_curves(solid, curve)
+    if not added.any():
+        return added, added
+    comp, n = ndimage.label(solid)
+    sizes = np.bincount(comp.ravel())
+    sizes[0] = 0
+    main = comp == int(np.argmax(sizes))
+    hang, n_hang = ndimage.label((solid | added) & ~main, structure=np.ones((3, 3, 3), bool))
+    if n_hang == 0:
+        return np.zeros_like(added), np.zeros_like(added)
+    reach = ndimage.maximum(ndimage.distance_transform_edt(~main), hang, np.arange(1, n_hang + 1))
+    touching = np.unique(hang[ndimage.binary_dilation(main, np.ones((3, 3, 3), bool)) & (hang > 0)])
+    ok = np.zeros(n_hang + 1, bool)
+    ok[1:] = np.asarray(reach) >= settings.thin_min_length * r
+    ok[np.setdiff1d(np.arange(n_hang + 1), touching)] = False
+    keep = ok[hang]
+    return added & keep, keep
+
+
+def bridge_curves(base: np.ndarray, curve: np.ndarray, tips: bool = True) -> np.ndarray:
+    """The voxels of a curve skeleton ``curve`` [X, Y, Z] bool that join a solid ``base``'s parts.
+
+    ``curve`` runs through a region containing ``base`` (e.g. the thinned closing before its
+    erosion); ``base`` may have lost thin parts of it. Returns the pieces of ``curve`` outside
+    ``base`` that join components of ``base`` not yet joined (shortest first, so no loops are
+    made) and, with ``tips``, those that hang from a single component."""
+    free = curve & ~base
+    out = np.zeros(base.shape, bool)
+    if not free.any():
+        return out
+    seg, n_seg = ndimage.label(free, structure=np.ones((3, 3, 3), bool))
+    comp, n_comp = ndimage.label(base)
+    coords = np.argwhere(free)
+    sid = seg[coords[:, 0], coords[:, 1], coords[:, 2]]
+    shape = np.array(base.shape)
+    pairs = []
+    for d in _DIRECTIONS:
+        nb = coords + d
+        ok = np.all((nb >= 0) & (nb < shape), axis=1)
+        c = comp[nb[ok, 0], nb[ok, 1], nb[ok, 2]]
+        hit = c > 0
+        pairs.append(np.stack([sid[ok][hit], c[hit]], 1))
+    pairs = np.unique(np.concatenate(pairs), axis=0)
+    size = np.bincount(sid, minlength=n_seg + 1)
+    touches: dict[int, list] = {}
+    for a, c in pairs:
+        touches.setdefault(int(a), []).append(int(c))
+    parent = list(range(n_comp + 1))
+
+    def find(x):
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    keep = []
+    for a in sorted(touches, key=lambda a: (size[a], a)):
+        roots = {find(c) for c in touches[a]}
+        if (tips and len(touches[a]) == 1) or len(roots) >= 2:
+            keep.append(a)
+            r0 = roots.pop()
+            for r1 in roots:
+                parent[r1] = r0
+    if keep:
+        out = np.isin(seg, keep)
+    return out
+
+
+_DIRECTIONS = [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)]
+
+
+def _ray_hits(occ: np.ndarray) -> np.ndarray:
+    """[X, Y, Z] uint8: in how many of the 26 grid directions a ray from each voxel (the voxel
+    itself excluded) meets an occupied voxel. One sweep per direction: hit(x) = occ(x+d) | hit(x+d)."""
+    count = np.zeros(occ.shape, np.uint8)
+    for d in _DIRECTIONS:
+        ax = next(a for a in range(3) if d[a] != 0)  # sweep slice by slice along this axis
+        o = np.moveaxis(occ, ax, 0)
+        hit = np.zeros(o.shape, bool)
+        du, dv = (d[a] for a in range(3) if a != ax)
+        nu, nv = o.shape[1], o.shape[2]
+        # slice position (u, v) takes the value of (u + du, v + dv) in the next slice
+        dst = (slice(max(0, -du), nu - max(0, du)), slice(max(0, -dv), nv - max(0, dv)))
+        src = (slice(max(0, du), nu - max(0, -du)), slice(max(0, dv), nv - max(0, -dv)))
+        order = range(o.shape[0] - 2, -1, -1) if d[ax] > 0 else range(1, o.shape[0])
+        for s in order:
+            nxt = o[s + d[ax]] | hit[s + d[ax]]
+            hit[s][dst] = nxt[src]
+        count += np.moveaxis(hit, 0, ax)
+    return count
 
 
 def _largest_mesh_component(v: np.ndarray, f: np.ndarray):

@@ -7,7 +7,6 @@ current time into the archive).
 """
 from __future__ import annotations
 
-import hashlib
 import io
 import zipfile
 from pathlib import Path
@@ -88,8 +87,6 @@ def load_depth_exr(path) -> np.ndarray:
 
 
 def sha256_file(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    from rigpapr_io.asset import file_sha256
+
+    return file_sha256(path)

@@ -10,8 +10,11 @@ FOX="${FOX_GLB:-$ROOT/../shared/assets/Fox.glb}"
 WORK="$(mktemp -d)"
 trap 'rm -rf "$WORK"' EXIT
 
-rigpapr synth "$FOX" --clip Walk --frames 16 --size 128 --out "$WORK/fox_walk" --quiet
-rigpapr pretrain "$WORK/fox_walk/static" --out "$WORK/cloud.usdc" --preset quick "$@"
+# every camera (ring, driving, novel) at the same distance, so the static cloud is trained at
+# the scale the driving video sees it; a mildly corrupted depth for robustness measurements
+rigpapr synth "$FOX" --clip Walk --frames 16 --size 128 --camera-distance 255 --corrupt-depth mild \
+    --out "$WORK/fox_walk" --quiet
+rigpapr pretrain "$WORK/fox_walk/static" --out "$WORK/cloud.usdc" --preset quick --points 8000 "$@"
 
 # keep the sample small (a few MB): the driving clip, the static training/test views, the
 # novel-view / joint / track ground truth, the skinned surface with 4,000 samples per frame;
