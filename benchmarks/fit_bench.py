@@ -41,13 +41,14 @@ def _find(sample: Path, *names):
     return None
 
 
-def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | None) -> dict:
-    """One fit in this process (called in a subprocess by main)."""
+def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | None, rig_arg: str | None = None) -> dict:
+    """One fit in this process (called in a subprocess by main). rig_arg: a rig asset (e.g. the oracle rig made
+    from the true skeleton), else SAMPLE/rig.{usdc,glb}, else the fit auto-rigs."""
     from rigpapr_io import load
     from rigpapr_fit.fit import FitSettings, ablation, fit, load_video_inputs
 
     cloud = load(_find(sample, "cloud.usdc", "cloud.glb", "static/cloud.usdc"))
-    rig_path = _find(sample, "rig.usdc", "rig.glb")
+    rig_path = Path(rig_arg) if rig_arg else _find(sample, "rig.usdc", "rig.glb")
     rig = load(rig_path) if rig_path else None
     depth = _find(sample, "video/depth")
     if config == "corrupt_depth":
@@ -70,7 +71,7 @@ def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | No
     row = {"config": config, "wall_s": wall, "train_psnr": res.metrics["final"]["psnr_mean"],
            "train_ssim": res.metrics["final"]["ssim_mean"], "phase1_psnr": res.metrics["phase1"]["psnr_mean"],
            "phase1_s": res.metrics["phase1"]["seconds"], "phase2_s": res.metrics.get("phase2", {}).get("seconds"),
-           "priors": res.priors}
+           "priors": res.priors, "rig": str(rig_path) if rig_path else "autorig"}
     try:  # novel views and Chamfer, scored by rigpapr_fit.evaluate on the reloaded asset
         import rigpapr_io
         from rigpapr_fit.evaluate import evaluate
@@ -127,6 +128,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=16)
     ap.add_argument("--configs", default=",".join(CONFIGS))
     ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--rig", default=None, help="rig asset to fit (default: SAMPLE/rig.*, else the auto-rig)")
     ap.add_argument("--out", default="/tmp/fit_bench")
     ap.add_argument("--write-md", default=None, help="write the results table to this Markdown file")
     ap.add_argument("--profile", action="store_true", help="only profile the renderer per fit step")
@@ -138,7 +140,7 @@ def main(argv=None) -> int:
         return 0
     sample = Path(a.sample)
     if a.one:
-        print("RESULT " + json.dumps(run_one(sample, a.one, a.frames, Path(a.out) / a.one, a.threads)))
+        print("RESULT " + json.dumps(run_one(sample, a.one, a.frames, Path(a.out) / a.one, a.threads, a.rig)))
         return 0
     if not (sample / "video/frames").exists():
         print(f"fit_bench: no sample at {sample} (expected {sample}/video/frames); run rigpapr synth + pretrain first")
@@ -148,6 +150,8 @@ def main(argv=None) -> int:
         cmd = [sys.executable, __file__, "--sample", str(sample), "--frames", str(a.frames), "--out", a.out, "--one", c]
         if a.threads:
             cmd += ["--threads", str(a.threads)]
+        if a.rig:
+            cmd += ["--rig", a.rig]
         p = subprocess.run(cmd, capture_output=True, text=True)
         line = next((ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")), None)
         if line is None:
@@ -175,7 +179,8 @@ def write_md(path: Path, rows, a) -> None:
                      f"{r['wall_s'] / 60:.1f} | {r['peak_rss_gib']:.2f} |")
     head = (f"Machine: {platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}; "
             f"date {datetime.date.today()}; command: `python benchmarks/fit_bench.py --sample {a.sample} "
-            f"--frames {a.frames}{' --threads ' + str(a.threads) if a.threads else ''}`\n\n")
+            f"--frames {a.frames}{' --threads ' + str(a.threads) if a.threads else ''}"
+            f"{' --rig ' + a.rig if a.rig else ''}`\n\n")
     path.write_text(path.read_text().split("<!-- results -->")[0] + "<!-- results -->\n\n" + head + "\n".join(lines) + "\n"
                     if path.exists() else head + "\n".join(lines) + "\n")
 

@@ -189,8 +189,12 @@ def _fit(cloud_asset, rig_asset, video, settings, out_dir, resume, progress, cal
                      "joints": rig.num_joints, "size": [prob.width, prob.height]}
     with interrupt.active():
         # ------------------------------------------------------------ Phase 1
+        binding, tracks_bound = None, False
+        if settings.use_tracks and settings.phase1.enabled and settings.phase1.w_track > 0:
+            binding, priors["tracks"] = _bind_tracks(prob, video, settings, ckpt)
+            tracks_bound = True
         if settings.phase1.enabled:
-            p1 = run_phase1(prob, ckpt, interrupt, progress, callback)
+            p1 = run_phase1(prob, ckpt, interrupt, progress, callback, tracks=binding)
         else:
             t_len = video.num_frames
             p1 = Phase1Result(np.zeros((t_len, rig.num_joints, 3), np.float32),
@@ -202,17 +206,18 @@ def _fit(cloud_asset, rig_asset, video, settings, out_dir, resume, progress, cal
         delta = np.zeros_like(p1.omega)
         weights = w0
         if settings.phase2.enabled:
-            binding = None
-            if settings.use_tracks and settings.phase2.w_track > 0:
+            if not (settings.use_tracks and settings.phase2.w_track > 0):
+                binding = None
+                if not tracks_bound:
+                    priors["tracks"] = "none (disabled)"
+            elif not tracks_bound:
                 binding, priors["tracks"] = _bind_tracks(prob, video, settings, ckpt)
-            else:
-                priors["tracks"] = "none (disabled)"
             p2 = run_phase2(prob, p1.omega, p1.root_t, binding, ckpt, interrupt, progress, callback)
             delta, weights = p2.delta, p2.weights
             # Phase 2's image metrics are the final ones (rendered once, with the top-K skin the asset stores)
             metrics["phase2"] = {"seconds": p2.seconds, "iterations": settings.phase2.iterations,
                                  "last_iteration": p2.last}
-        else:
+        elif not tracks_bound:
             priors["tracks"] = "none (phase 2 disabled)"
     # ---------------------------------------------------------------- the asset
     skin = Skin.from_dense(weights, settings.phase2.top_k)

@@ -41,7 +41,8 @@ def frame_order(num_frames: int, binding_frame: int) -> list[tuple[int, int]]:
 
 
 def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt | None = None,
-               progress: bool = True, callback=None) -> Phase1Result:
+               progress: bool = True, callback=None, tracks=None) -> Phase1Result:
+    """Fit every frame's pose; ``tracks``: a phase2.TrackBinding used by ``w_track`` (None: no track term)."""
     s = prob.settings.phase1
     seed = prob.settings.seed
     t_len, b = prob.num_frames, prob.rig.num_joints
@@ -67,6 +68,7 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
         bar = tqdm(total=total, initial=done_its, desc="phase 1", unit="it", dynamic_ncols=True)
     t0 = time.perf_counter()
     tscale = s.translation_lr_scale * prob.extent
+    hw_norm = float(max(prob.width, prob.height))
     try:
         for f, nb in todo:
             if cur is not None and cur["frame"] == f:
@@ -99,6 +101,17 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                     dl, scale, cnt = prob.depth_terms(pts, f, gen, s.depth_points, s.depth_cell)
                     loss = loss + s.w_depth * dl
                     info.update(depth=float(dl.detach()), depth_scale=scale, depth_points=cnt)
+                if s.w_silhouette > 0:
+                    sl = prob.silhouette_terms(pts, f, gen, s.silhouette_points, s.silhouette_pixels)
+                    loss = loss + s.w_silhouette * sl
+                    info["silhouette"] = float(sl.detach())
+                if tracks is not None and s.w_track > 0:
+                    m = tracks.point_ids.shape[0]
+                    sel = torch.randint(0, m, (min(m, s.track_points),), generator=gen).to(dev)
+                    uv, _ = prob.project(pts[tracks.point_ids[sel]])
+                    tl = terms.track_loss(uv, tracks.tracks[f, sel], tracks.visibility[f, sel], hw_norm)
+                    loss = loss + s.w_track * tl
+                    info["track_px"] = float(tl.detach()) * hw_norm
                 if s.w_rot_reg > 0:
                     rr = terms.rotation_regularizer(omega, prob.rig.alpha)
                     loss = loss + s.w_rot_reg * rr

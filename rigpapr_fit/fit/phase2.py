@@ -131,6 +131,10 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
                 dl, scale, cnt = prob.depth_terms(pts, f, gen, s.depth_points, prob.settings.phase1.depth_cell)
                 loss = loss + k * s.w_depth * dl
                 info.update(depth=float(dl.detach()), depth_scale=scale)
+            if s.w_silhouette > 0:
+                sl = prob.silhouette_terms(pts, f, gen, s.silhouette_points, s.silhouette_pixels)
+                loss = loss + s.w_silhouette * sl
+                info["silhouette"] = float(sl.detach())
             if tracks is not None and s.w_track > 0 and k > 0:
                 m = tracks.point_ids.shape[0]
                 sel = torch.randint(0, m, (min(m, s.track_points),), generator=gen).to(dev)

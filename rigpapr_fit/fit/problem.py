@@ -86,6 +86,13 @@ class FitProblem:
         for f in range(t):
             m = cv2.dilate(video.masks[f].astype(np.uint8), ker, iterations=1).reshape(-1)
             self.fg_pixels.append(np.flatnonzero(m).astype(np.int64))
+        # silhouette Chamfer: the distance transform of each mask and its foreground pixel centres
+        self.mask_dt = torch.as_tensor(np.stack([terms.mask_distance_transform(video.masks[f]) for f in range(t)]),
+                                       dtype=f32, device=dev)
+        self.mask_uv = []
+        for f in range(t):
+            vv, uu = np.nonzero(video.masks[f])
+            self.mask_uv.append(torch.as_tensor(np.stack([uu + 0.5, vv + 0.5], -1), dtype=f32, device=dev))
 
     # ------------------------------------------------------------------ geometry
     def project(self, p: torch.Tensor):
@@ -145,6 +152,19 @@ class FitProblem:
         uv, z = self.project(p)
         return terms.depth_loss(p, uv, z, self.depth[frame], self.masks[frame], self.width, self.height, cell,
                                 self.camera.near)
+
+    def silhouette_terms(self, points: torch.Tensor, frame: int, gen: torch.Generator, n_points: int,
+                         n_pixels: int, slack: float = 1.0) -> torch.Tensor:
+        """2D Chamfer between ``n_points`` random projected points and ``n_pixels`` random foreground pixels
+        (:func:`terms.silhouette_chamfer`, in units of max(W, H))."""
+        n = points.shape[0]
+        sel = torch.randint(0, n, (min(n_points, n),), generator=gen).to(self.device)
+        uv, _ = self.project(points[sel])
+        fg = self.mask_uv[frame]
+        q = fg.shape[0]
+        if q > n_pixels:
+            fg = fg[torch.randint(0, q, (n_pixels,), generator=gen).to(self.device)]
+        return terms.silhouette_chamfer(uv, self.mask_dt[frame], fg, float(max(self.width, self.height)), slack)
 
     @torch.no_grad()
     def render_full(self, points: torch.Tensor, batch: int | None = None, keep_attention: bool = False):

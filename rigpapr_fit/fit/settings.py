@@ -34,9 +34,11 @@ class Phase1Settings:
     lr_end: float = 1e-4
     """Final learning rate of the cosine schedule."""
 
-    translation_lr_scale: float = 1.0
+    translation_lr_scale: float = 0.1
     """The root translation's learning rate is ``lr * translation_lr_scale * scene_extent``, so its
-    step is in the subject's own units (rotations are in radians)."""
+    step is in the subject's own units (rotations are in radians). The extent is the bounding-box diagonal;
+    1.0 moved the root by ~1 % of it per Adam step and made Phase 1 diverge on the Fox (measured: root off by
+    5 units after 20 iterations from a 0.5-unit start); 0.1 is stable."""
 
     patches: int = 8
     """Random square ray patches rendered per iteration (SSIM needs patches)."""
@@ -65,6 +67,25 @@ class Phase1Settings:
 
     depth_points: int = 4096
     """Canonical points subsampled per iteration for the closed-form depth scale and the depth loss."""
+
+    w_silhouette: float = 0.0
+    """Weight of the 2D silhouette Chamfer between projected points and the foreground mask (in units of
+    max(W, H); not in the paper's loss, 0 switches it off). Unlike the rendered image and alpha, whose
+    attention only sees points within ``max_ray_distance`` of a ray, it has a gradient however far a limb is
+    from its target: it is what recovers large motions."""
+
+    silhouette_points: int = 1024
+    """Points subsampled per iteration for the silhouette term."""
+
+    silhouette_pixels: int = 1024
+    """Foreground pixels subsampled per iteration for the silhouette term."""
+
+    w_track: float = 0.0
+    """Weight of the 2D track loss in Phase 1 when tracks are available (visibility-weighted mean pixel
+    distance / max(W, H); the paper uses tracks only in Phase 2, 0 reproduces it)."""
+
+    track_points: int = 1024
+    """Tracks sampled per iteration for the Phase 1 track term."""
 
     depth_cell: int = 2
     """Side (pixels) of the screen cells in which only the front-most subsampled point counts as
@@ -143,6 +164,15 @@ class Phase2Settings:
 
     depth_points: int = 4096
     """Points subsampled for the depth term."""
+
+    w_silhouette: float = 0.0
+    """Weight of the 2D silhouette Chamfer (see Phase1Settings.w_silhouette); constant (no decay)."""
+
+    silhouette_points: int = 1024
+    """Points subsampled per iteration for the silhouette term."""
+
+    silhouette_pixels: int = 1024
+    """Foreground pixels subsampled per iteration for the silhouette term."""
 
     w_track: float = 0.05
     """Initial weight of the 2D track loss (visibility-weighted mean pixel distance / max(W, H)); decays to 0."""
@@ -354,7 +384,7 @@ def quick() -> FitSettings:
     cores in about 15 minutes: see benchmarks/fit_results.md for the profile behind the numbers."""
     return FitSettings(
         phase1=Phase1Settings(iterations=100, lr_start=1e-2, lr_end=1e-3, patches=6, patch_size=16,
-                              depth_points=2048),
+                              depth_points=2048, w_track=0.5, track_points=512),
         phase2=Phase2Settings(iterations=600, lr_mlp=1e-3, lr_logits=2e-2, lr_end=1e-4, patches=6, patch_size=16,
                               depth_points=2048, track_points=512, arap_points=1024),
         preset="quick", checkpoint_every=25)

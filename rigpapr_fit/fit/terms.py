@@ -10,7 +10,8 @@ import torch
 from rigpapr_fit import losses
 
 __all__ = ["image_loss", "depth_loss", "rotation_regularizer", "arap_loss", "skin_smoothness", "weight_entropy",
-           "correction_regularizer", "composed_rotation_penalty", "track_loss", "cosine_lr", "front_most"]
+           "correction_regularizer", "composed_rotation_penalty", "track_loss", "cosine_lr", "front_most",
+           "mask_distance_transform", "sample_map", "silhouette_chamfer"]
 
 
 def cosine_lr(start: float, end: float, it: int, total: int) -> float:
@@ -133,3 +134,47 @@ def track_loss(uv: torch.Tensor, target: torch.Tensor, vis: torch.Tensor, norm: 
     if float(den) <= 0:
         return uv.sum() * 0.0
     return (vis * (uv - target).norm(dim=-1)).sum() / den / norm
+
+
+def mask_distance_transform(mask: "np.ndarray") -> "np.ndarray":
+    """[H, W] float32 distance (pixels) from each pixel centre to the nearest foreground pixel centre (0 inside).
+
+    mask: [H, W] bool. Used by :func:`silhouette_chamfer` (the point -> mask direction)."""
+    import cv2
+    import numpy as np
+
+    m = np.asarray(mask, dtype=bool)
+    if not m.any():
+        return np.zeros(m.shape, np.float32)
+    return cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, 5).astype(np.float32)
+
+
+def sample_map(img: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+    """Bilinear lookup of a [H, W] map at pixel coordinates uv [M, 2] (centres at +0.5; border-clamped) -> [M]."""
+    h, w = img.shape
+    gx = uv[:, 0] / w * 2.0 - 1.0
+    gy = uv[:, 1] / h * 2.0 - 1.0
+    grid = torch.stack([gx, gy], -1).to(img.dtype)[None, None]
+    out = torch.nn.functional.grid_sample(img[None, None], grid, mode="bilinear", padding_mode="border",
+                                          align_corners=False)
+    return out[0, 0, 0]
+
+
+def silhouette_chamfer(uv: torch.Tensor, dt: torch.Tensor, mask_uv: torch.Tensor, norm: float,
+                       slack: float = 1.0) -> torch.Tensor:
+    """2D Chamfer between the projected points and the foreground mask, in units of ``norm`` pixels.
+
+    Every surface point projects inside the silhouette whatever the occlusion, and every silhouette pixel is
+    covered by some point, so both directions hold without visibility reasoning; unlike the rendered image
+    (whose attention only sees points within ``max_ray_distance`` of a ray) the term has a gradient however far
+    a limb is from its target, which is what lets large motions be recovered.
+
+    uv: [M, 2] projected points (pixel coords); dt: [H, W] :func:`mask_distance_transform` of the mask;
+    mask_uv: [Q, 2] pixel centres of (a subsample of) the foreground. Distances below ``slack`` pixels are free
+    (the points lie ~1 px off the surface and are discrete). Returns mean(point -> mask) + mean(mask -> point)."""
+    d_out = (sample_map(dt, uv) - slack).clamp_min(0.0)
+    if mask_uv.shape[0] == 0 or uv.shape[0] == 0:
+        return d_out.mean() / norm
+    d_in = torch.cdist(mask_uv.to(uv.dtype), uv).min(dim=1).values
+    d_in = (d_in - slack).clamp_min(0.0)
+    return (d_out.mean() + d_in.mean()) / norm

@@ -221,3 +221,27 @@ def test_settings_round_trip_presets_and_errors():
     assert ablation(q, "no_weight_refinement").phase2.refine_weights is False
     assert set(ABLATIONS) >= {"phase1_only", "no_depth", "no_tracks", "no_correction_mlp", "no_weight_refinement"}
     assert q.phase1.iterations == FitSettings.preset_named("quick").phase1.iterations  # ablation copies
+
+
+def test_silhouette_chamfer_zero_inside_and_pulls_outliers_in():
+    from rigpapr_fit.fit import terms
+
+    mask = np.zeros((16, 16), bool)
+    mask[4:12, 4:12] = True
+    dt = torch.as_tensor(terms.mask_distance_transform(mask))
+    vv, uu = np.nonzero(mask)
+    fg = torch.as_tensor(np.stack([uu + 0.5, vv + 0.5], -1), dtype=torch.float32)
+    # points exactly on the foreground pixel centres: both directions are 0
+    assert float(terms.silhouette_chamfer(fg.clone(), dt, fg, 16.0)) == pytest.approx(0.0, abs=1e-6)
+    # one point far outside: a gradient that points back towards the mask, however far it is
+    uv = torch.cat([fg, torch.tensor([[15.0, 8.0]])]).requires_grad_(True)
+    loss = terms.silhouette_chamfer(uv, dt, fg, 16.0)
+    assert float(loss) > 0
+    loss.backward()
+    assert float(uv.grad[-1, 0]) > 0  # descending moves u from 15 towards the mask (u < 12)
+
+
+def test_translation_lr_scale_default_is_stable():
+    # 1.0 x the bbox diagonal per unit lr diverged on the Fox (see settings); the default must stay below it
+    assert FitSettings.preset_named("quick").phase1.translation_lr_scale <= 0.1
+    assert FitSettings.preset_named("quick").phase1.w_track > 0 and FitSettings().phase1.w_track == 0.0
