@@ -250,6 +250,8 @@ def normalize_float32(w: np.ndarray) -> np.ndarray:
     w32 = (w / w.sum(1, keepdims=True)).astype(np.float32)
     resid = (1.0 - w32.astype(np.float64).sum(1)).astype(np.float32)
     w32[:, 0] += resid
+    if w32.shape[1] > 1:  # a negative residue on a tie must not unsort the row (costs at most 1 ulp of sum)
+        np.maximum(w32[:, 0], w32[:, 1], out=w32[:, 0])
     return w32
 
 

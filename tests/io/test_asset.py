@@ -142,3 +142,14 @@ def test_static_asset_poses_to_itself():
     s = static_asset(a.points)
     assert np.array_equal(s.pose(0), a.points.positions)
     assert s.num_joints == 1 and s.skin.k == 1
+
+
+def test_normalize_float32_keeps_ties_sorted_and_sums_to_one():
+    from rigpapr_io.asset import normalize_float32
+    rng = np.random.default_rng(3)
+    w = -np.sort(-rng.random((200000, 8)), axis=1)
+    w[:, 1] = w[:, 0]  # ties between the two largest weights everywhere
+    w32 = normalize_float32(w)
+    assert not np.any(w32[:, 1:] > w32[:, :-1])
+    assert np.abs(w32.sum(1, dtype=np.float64) - 1).max() < 1e-6
+    Skin(np.tile(np.arange(8), (len(w32), 1)), w32)  # passes the asset's own invariants
