@@ -57,10 +57,9 @@ def arrays_of(asset):
             **{f"renderer_{k}": v for k, v in asset.renderer.weights.items()}}
 
 
-def asset_from_arrays(d):
+def asset_from_arrays(d, ref):
     from rigpapr_io.asset import Animation, PointCloud, RendererState, RiggedPointAsset, Skin
 
-    ref = build_asset(10)  # the skeleton is tiny; rebuild it
     anim = Animation("clip", 30, d["rotations"], d["translations"], d["scales"])
     return RiggedPointAsset(PointCloud(d["positions"], d["features"], d["influence"], d["colors"]), ref.skeleton,
                             Skin(d["joint_indices"], d["joint_weights"]), [anim], RendererState({}, {"w": d["renderer_w"]}))
@@ -103,13 +102,14 @@ def child(op, n, path):
         dt = time.perf_counter() - t0
     elif op.startswith("read"):
         fmt = op.split("_", 1)[1]
+        ref = build_asset(10)  # the (tiny) skeleton for the numpy+asset baseline, built outside the timing
         base = rss_now()
         t0 = time.perf_counter()
         if fmt == "numpy":
             out = {p.stem: np.load(p) for p in Path(path).glob("*.npy")}
         elif fmt == "numpy_asset":  # numpy.load plus building (and checking) the asset from the arrays
             out = {p.stem: np.load(p) for p in Path(path).glob("*.npy")}
-            out = asset_from_arrays(out)
+            out = asset_from_arrays(out, ref)
         else:
             out = rigpapr_io.load(path)
         dt = time.perf_counter() - t0
