@@ -15,7 +15,7 @@ def to_uint8(img) -> np.ndarray:
     img = np.asarray(img)
     if img.dtype == np.uint8:
         return img
-    return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
+    return np.clip(np.rint(np.asarray(img, dtype=np.float64) * 255.0), 0, 255).astype(np.uint8)
 
 
 def save_png(path, img) -> None:

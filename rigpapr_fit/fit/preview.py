@@ -7,10 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from rigpapr_io.atomic import atomic_path
-
-
-def to_uint8(img: np.ndarray) -> np.ndarray:
-    return np.clip(np.rint(np.asarray(img, dtype=np.float64) * 255.0), 0, 255).astype(np.uint8)
+from rigpapr_io.imageio_util import save_mp4, to_uint8
 
 
 def draw_skeleton(img: np.ndarray, joints_uv: np.ndarray, parents, scale: float = 1.0) -> np.ndarray:
@@ -50,17 +47,7 @@ def preview_row(reference: np.ndarray, fit: np.ndarray, joints_uv: np.ndarray, p
 
 def write_mp4(path, rows: list[np.ndarray], fps: float) -> Path:
     """Write rows (uint8 [H, W, 3], same size) as an H.264 MP4, atomically."""
-    import imageio.v2 as imageio
-
-    h, w = rows[0].shape[:2]
-    pad_h, pad_w = (-h) % 16, (-w) % 16  # H.264 macro blocks: pad instead of letting ffmpeg resize
-    with atomic_path(path) as tmp:
-        with imageio.get_writer(str(tmp), format="FFMPEG", fps=float(fps), codec="libx264", quality=8,
-                                macro_block_size=1, ffmpeg_log_level="error") as wr:
-            for r in rows:
-                if pad_h or pad_w:
-                    r = np.pad(r, ((0, pad_h), (0, pad_w), (0, 0)), constant_values=255)
-                wr.append_data(r)
+    save_mp4(path, rows, fps)
     return Path(path)
 
 
