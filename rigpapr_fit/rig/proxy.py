@@ -2,8 +2,11 @@
 
 Steps (docs in /work/shared/docs/autorig.md, section 1): drop statistical outliers; voxelise the
 points on a grid; dilate by a closing radius r (from the voxel size and the point spacing);
-fill holes, growing r until an interior is really enclosed; the closed solid is
-``EDT(filled) > r`` (the erosion by r), of which the largest component is kept; marching cubes
+fill holes, and the empty voxels enclosed from (almost) every direction when they add up to an
+interior (a leaky shell, e.g. a trained cloud: hole filling leaves it hollow), growing r until
+an interior is really enclosed; the closed solid is ``EDT(filled) > r`` (the erosion by r); limbs
+thinner than the point spacing, which the erosion lost, are put back as thin tubes along the
+curve skeleton of ``filled``; the largest component is kept; marching cubes
 on the smooth field ``EDT(filled) - r`` gives the surface. The proxy is only used to initialise
 the rig (skeleton, visibility, optional mesh-based heat) and is then discarded.
 """
@@ -29,7 +32,7 @@ class Proxy:
     solid [X, Y, Z] bool: the kept component of the closed solid; origin [3]: world position of
     voxel (0, 0, 0)'s corner; voxel: edge length; radius_voxels: the closing radius used;
     inliers [N] bool: the points kept by outlier removal; spacing: median 6th-neighbour distance;
-    thin [X, Y, Z] bool (or None): the curve voxels of the thin limbs added to the solid as tubes."""
+    thin [X, Y, Z] bool (or None): the thin limbs that the erosion lost, put back as tubes."""
 
     vertices: np.ndarray
     faces: np.ndarray
@@ -99,19 +102,24 @@ def check_points(points, min_points: int = 10, name: str = "points") -> np.ndarr
     return p
 
 
-def remove_outliers(points: np.ndarray, k: int, n_std: float, ratio: float):
+def remove_outliers(points: np.ndarray, k: int, n_std: float, ratio: float, sparse: bool = False):
     """(inlier mask [N], median 6th-neighbour spacing of the inliers).
 
     A point is an outlier when its mean k-NN distance is above mean + n_std * std over the cloud
     (global), or above ``ratio`` times the median of its neighbours' own mean k-NN distances
-    (local: isolated points near the surface; unaffected by uneven density)."""
+    (local: isolated points near the surface; unaffected by uneven density). With ``sparse`` (a
+    cloud coarse for the proxy grid), a local outlier must also be above ``ratio`` times the
+    cloud's median: the thin limbs of such a cloud are lines of a few points, whose local ratio
+    fluctuates past the threshold for many genuine points and would thin them out further."""
     tree = cKDTree(points)
     kk = min(max(k, 6) + 1, len(points))
     d, nb = tree.query(points, k=kk, workers=-1)
     mean_k = d[:, 1:k + 1].mean(1)
     keep = mean_k <= mean_k.mean() + n_std * mean_k.std()
-    local = np.median(mean_k[nb[:, 1:k + 1]], axis=1)
-    keep &= mean_k <= ratio * local
+    local = mean_k <= ratio * np.median(mean_k[nb[:, 1:k + 1]], axis=1)
+    if sparse:
+        local |= mean_k <= ratio * float(np.median(mean_k))
+    keep &= local
     spacing = float(np.median(d[keep, min(6, kk - 1)]))
     return keep, spacing
 
@@ -123,6 +131,13 @@ def build_proxy(points: np.ndarray, settings: RigSettings) -> Proxy:
     p = np.asarray(points, np.float64)
     keep, spacing = remove_outliers(p, settings.outlier_neighbors, settings.outlier_std, settings.outlier_ratio)
     q = p[keep]
+    voxel = float((q.max(0) - q.min(0)).max() / settings.grid)
+    sparse = settings.close_radius_spacing * spacing > settings.close_radius_voxels * voxel
+    if sparse:
+        # the points are sparse for the grid (the closing radius is set by their spacing)
+        keep, spacing = remove_outliers(p, settings.outlier_neighbors, settings.outlier_std, settings.outlier_ratio,
+                                        sparse=True)
+        q = p[keep]
     lo, hi = q.min(0), q.max(0)
     ext = hi - lo
     voxel = float(ext.max() / settings.grid)
@@ -152,10 +167,12 @@ def build_proxy(points: np.ndarray, settings: RigSettings) -> Proxy:
         if settings.enclosed_fraction <= 1:
             # a sparse shell (a trained cloud) has gaps that connect its hollow inside to the
             # outside, so hole filling leaves it hollow and the solid would be a thin skin: fill
-            # the empty voxels that see the dilated cloud in (almost) every direction
+            # the empty voxels that see the dilated cloud in (almost) every direction; only when
+            # they add up to an interior (a leaky shell), not for the odd enclosed nook of a
+            # well-sampled surface (a crotch between touching thighs), which stays as it was
             need = int(np.ceil(settings.enclosed_fraction * len(_DIRECTIONS) - 1e-9))
             pocket = ~filled & (_ray_hits(filled) >= need)
-            if pocket.any():
+            if pocket.sum() > settings.enclosed_min_fraction * filled.sum():
                 filled = ndimage.binary_fill_holes(filled | pocket)
         # enclosed when eroding the closed solid back by r leaves a core: true for a closed shell
         # (its filled interior) and for a volumetric cloud (a trained PAPR cloud keeps points
@@ -172,9 +189,19 @@ def build_proxy(points: np.ndarray, settings: RigSettings) -> Proxy:
     solid = field > 0
     thin = np.zeros(field.shape, bool)
     if settings.thin_parts:
-        curve, thin = _thin_parts(filled, solid, r, settings)
-        if curve.any():
-            tube = np.float32(settings.thin_radius_voxels) - ndimage.distance_transform_edt(~curve).astype(np.float32)
+        from skimage.morphology import skeletonize
+
+        # a limb thinner than the point spacing (the legs of a sparse trained cloud) dilates to a
+        # tube of radius ~r, and eroding that leaves nothing or loose pieces, but the curve
+        # skeleton of the closing before its erosion still runs along it
+        curve = skeletonize(filled).astype(bool)
+        added, thin = recover_thin(solid, curve, settings.thin_min_length * r)
+        if added.any():
+            # tubes along the curve through the kept appendages and into the solid they hang from,
+            # so that they are joined to it face to face (the solid's components are 6-connected)
+            near = ndimage.binary_dilation(thin, np.ones((3, 3, 3), bool), iterations=2)
+            axis = (added | (curve & solid)) & near
+            tube = np.float32(settings.thin_radius_voxels) - ndimage.distance_transform_edt(~axis).astype(np.float32)
             field = np.maximum(field, tube)
             thin |= tube > 0
             solid = field > 0
@@ -196,86 +223,46 @@ def build_proxy(points: np.ndarray, settings: RigSettings) -> Proxy:
     return Proxy(verts, faces, field, solid, origin, voxel, float(r), keep, spacing, thin & solid)
 
 
-def _thin_parts(filled: np.ndarray, solid: np.ndarray, r: float, settings: RigSettings) -> np.ndarray:
-    """(curve [X, Y, Z] bool, parts [X, Y, Z] bool): the curve voxels of the limbs that eroding the
-    closing ``filled`` by r lost, and the whole appendages they belong to (with their pieces of
-    ``solid``).
+def recover_thin(base: np.ndarray, curve: np.ndarray, min_reach: float, structure=None):
+    """(added, parts), [X, Y, Z] bool: what a solid ``base`` lost of a region that the curve
+    skeleton ``curve`` runs through, as curve voxels.
 
-    A limb thinner than the point spacing (the legs of a sparse trained cloud) dilates to a tube
-    of radius ~r, and eroding that leaves nothing or loose pieces, but the curve skeleton of
-    ``filled`` still runs along it. Its pieces outside ``solid`` are joined to the solid
-    (``bridge_curves``); of what then hangs from the solid's largest component, only the
-    appendages reaching at least ``thin_min_length`` x r away from it are kept (shorter ones are
-    the thinning's stubs at the surface and small pieces beside a limb)."""
-    from skimage.morphology import skeletonize
-
-    curve = skeletonize(filled).astype(bool)
-    added = bridge_curves(solid, curve)
-    if not added.any():
-        return added, added
-    comp, n = ndimage.label(solid)
+    The curve is followed out of the largest component of ``base`` (components by ``structure``,
+    as ``ndimage.label``; the curve by 26-connectivity) through what ``base`` lacks and its loose
+    pieces; of the appendages this makes, only those reaching at least ``min_reach`` voxels away
+    from the component are kept: a lost limb, or a part cut off at a thin neck, but not the
+    thinning's stubs at the surface or small pieces beside a limb. ``added``: their curve voxels
+    outside ``base``; ``parts``: the whole appendages (with their pieces of ``base``)."""
+    none = np.zeros(base.shape, bool)
+    comp, n = ndimage.label(base, structure=structure)
+    if n == 0 or not (curve & ~base).any():
+        return none, none
     sizes = np.bincount(comp.ravel())
     sizes[0] = 0
     main = comp == int(np.argmax(sizes))
-    hang, n_hang = ndimage.label((solid | added) & ~main, structure=np.ones((3, 3, 3), bool))
-    if n_hang == 0:
-        return np.zeros_like(added), np.zeros_like(added)
-    reach = ndimage.maximum(ndimage.distance_transform_edt(~main), hang, np.arange(1, n_hang + 1))
-    touching = np.unique(hang[ndimage.binary_dilation(main, np.ones((3, 3, 3), bool)) & (hang > 0)])
+    box = np.ones((3, 3, 3), bool)
+    hang, n_hang = ndimage.label((base | curve) & ~main, structure=box)
+    idx = np.arange(1, n_hang + 1)
+    reach = np.asarray(ndimage.maximum(ndimage.distance_transform_edt(~main), hang, idx))
     ok = np.zeros(n_hang + 1, bool)
-    ok[1:] = np.asarray(reach) >= settings.thin_min_length * r
-    ok[np.setdiff1d(np.arange(n_hang + 1), touching)] = False
+    ok[1:] = (reach >= min_reach) & (np.asarray(ndimage.sum(curve & ~base, hang, idx)) > 0)
+    # where it touches main: at one place (a limb), or at places far apart (a bridge that the
+    # closing made across a gap, e.g. between touching thighs: kept only if it reaches out twice
+    # as far, as two limbs whose ends touch do)
+    contact = hang * ndimage.binary_dilation(main, box)
+    places, n_places = ndimage.label(contact > 0, structure=box)
+    if n_places:
+        at = np.arange(1, n_places + 1)
+        owner = np.asarray(ndimage.maximum(contact, places, at)).astype(np.int64)  # a place lies in one appendage
+        centre = np.asarray(ndimage.center_of_mass(contact > 0, places, at)).reshape(-1, 3)
+        for h in np.unique(owner):
+            c = centre[owner == h]
+            if ok[h] and len(c) >= 2 and reach[h - 1] < 2 * min_reach:
+                if np.linalg.norm(c[:, None] - c[None], axis=2).max() > min_reach:
+                    ok[h] = False
+    ok[1:] &= np.asarray(ndimage.maximum(contact > 0, hang, idx)) > 0  # hangs from main
     keep = ok[hang]
-    return added & keep, keep
-
-
-def bridge_curves(base: np.ndarray, curve: np.ndarray, tips: bool = True) -> np.ndarray:
-    """The voxels of a curve skeleton ``curve`` [X, Y, Z] bool that join a solid ``base``'s parts.
-
-    ``curve`` runs through a region containing ``base`` (e.g. the thinned closing before its
-    erosion); ``base`` may have lost thin parts of it. Returns the pieces of ``curve`` outside
-    ``base`` that join components of ``base`` not yet joined (shortest first, so no loops are
-    made) and, with ``tips``, those that hang from a single component."""
-    free = curve & ~base
-    out = np.zeros(base.shape, bool)
-    if not free.any():
-        return out
-    seg, n_seg = ndimage.label(free, structure=np.ones((3, 3, 3), bool))
-    comp, n_comp = ndimage.label(base)
-    coords = np.argwhere(free)
-    sid = seg[coords[:, 0], coords[:, 1], coords[:, 2]]
-    shape = np.array(base.shape)
-    pairs = []
-    for d in _DIRECTIONS:
-        nb = coords + d
-        ok = np.all((nb >= 0) & (nb < shape), axis=1)
-        c = comp[nb[ok, 0], nb[ok, 1], nb[ok, 2]]
-        hit = c > 0
-        pairs.append(np.stack([sid[ok][hit], c[hit]], 1))
-    pairs = np.unique(np.concatenate(pairs), axis=0)
-    size = np.bincount(sid, minlength=n_seg + 1)
-    touches: dict[int, list] = {}
-    for a, c in pairs:
-        touches.setdefault(int(a), []).append(int(c))
-    parent = list(range(n_comp + 1))
-
-    def find(x):
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
-    keep = []
-    for a in sorted(touches, key=lambda a: (size[a], a)):
-        roots = {find(c) for c in touches[a]}
-        if (tips and len(touches[a]) == 1) or len(roots) >= 2:
-            keep.append(a)
-            r0 = roots.pop()
-            for r1 in roots:
-                parent[r1] = r0
-    if keep:
-        out = np.isin(seg, keep)
-    return out
+    return curve & ~base & keep, keep
 
 
 _DIRECTIONS = [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)]

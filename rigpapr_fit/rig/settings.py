@@ -27,7 +27,8 @@ class RigSettings:
 
     outlier_ratio: float = 1.5
     """... or when it exceeds this multiple of the median of its neighbours' mean k-NN distances
-    (a local test that keeps sparse but genuine regions)."""
+    (a local test that keeps sparse but genuine regions) and, in a cloud sparse for the grid (the
+    closing radius set by the spacing), also this multiple of the cloud's median."""
 
     # ---------------------------------------------------------------- proxy
     grid: int = 128
@@ -47,6 +48,32 @@ class RigSettings:
     """Interiors enclosed only at seal_factor x the closing radius (a limb whose sampled shell has a
     gap) are filled too, without bridging the gaps between limbs. 1 disables it."""
 
+    enclosed_fraction: float = 0.9
+    """Empty voxels from which at least this fraction of the 26 grid directions meets the dilated
+    cloud are enclosed and filled: the hollow body of a sparse cloud whose shell has small or
+    oblique gaps (hole filling alone leaves it hollow). Voxels between limbs see out in many
+    directions and stay empty. 1 fills only voxels enclosed in every direction; > 1 disables it."""
+
+    enclosed_min_fraction: float = 0.005
+    """... only when such voxels add up to at least this fraction of the closed volume (a leaky
+    shell: 0.8-20 % on trained clouds of the Fox); the odd enclosed nook of a well-sampled surface
+    (0.2 % at most on dense samples: a crotch between touching thighs) is left as it is."""
+
+    thin_parts: bool = True
+    """Keep the limbs that the closing's erosion loses in a cloud sparse for the grid (the closing
+    radius r set by the point spacing): a limb thinner than the spacing (the legs of a sparse
+    trained cloud) dilates to a tube of radius ~r that erodes to nothing or to loose pieces. The
+    curve skeleton of the dilated solid still runs along it; where, beyond the eroded solid, it
+    reaches at least thin_min_length x r out, it is added to the solid as a thin tube. The
+    skeleton's smoothing likewise gives back what it cuts off (see skeleton_smoothing)."""
+
+    thin_min_length: float = 2.0
+    """Shortest reach (closing radii) of a thin part beyond the solid for it to be kept (shorter:
+    the thinning's stubs at the surface, small pieces beside a limb)."""
+
+    thin_radius_voxels: float = 1.5
+    """Radius of the tube a thin part is given in the solid, in voxels."""
+
     close_growth: tuple = (1.0, 1.5, 2.0, 3.0, 4.0)
     """Successive multipliers of the closing radius tried until an interior is enclosed."""
 
@@ -54,8 +81,16 @@ class RigSettings:
     prune_radius_factor: float = 1.5
     """Leaf branches shorter than this many medial radii (at their junction) are spurs and are pruned."""
 
-    prune_diag_fraction: float = 0.04
-    """... or shorter than this fraction of the bounding-box diagonal (the larger threshold wins)."""
+    prune_diag_fraction: float = 0.08
+    """... or shorter than this fraction of the bounding-box diagonal (the larger threshold wins).
+    0.08 prunes the ears and throat of a hollow head (0.05-0.07 on sparse trained clouds of the
+    Fox, whose thin shell gives a small medial radius); limbs are 0.12 (the biped's head) and more."""
+
+    cycle_min_voxels: float = 8.0
+    """Loops of the curve skeleton longer than this (voxels) are broken by removing their thinnest
+    branch, whole (a loop runs around a tunnel of the solid, e.g. a hollow limb of a sparse shell
+    cloud; cutting it at one voxel would leave two stubs that look like limbs). 0: loops are cut
+    by the voxel graph's minimum spanning tree."""
 
     merge_radius_factor: float = 1.0
     """Junction-to-junction branches shorter than this many medial radii are contracted to one junction."""
@@ -84,7 +119,9 @@ class RigSettings:
 
     skeleton_smoothing: float = 1.0
     """Gaussian sigma (voxels) applied to the solid's distance field before thinning, so bumps of a
-    noisy surface do not grow spurs. 0 thins the solid as it is."""
+    noisy surface do not grow spurs; what it cuts off or removes that reaches thin_min_length
+    closing radii out (a limb thinner than ~sigma) is given back along the unsmoothed skeleton
+    (with thin_parts). 0 thins the solid as it is."""
 
     smooth_window: int = 5
     """Moving-average window (skeleton voxels) applied to each branch before placing joints."""
@@ -141,6 +178,10 @@ class RigSettings:
         need(self.outlier_neighbors >= 1, "outlier_neighbors", ">= 1")
         need(self.outlier_ratio > 1, "outlier_ratio", "> 1")
         need(self.seal_factor >= 1, "seal_factor", ">= 1")
+        need(self.enclosed_fraction > 0, "enclosed_fraction", "> 0")
+        need(0 <= self.enclosed_min_fraction < 1, "enclosed_min_fraction", "in [0, 1)")
+        need(self.thin_min_length >= 0, "thin_min_length", ">= 0")
+        need(self.thin_radius_voxels >= 1, "thin_radius_voxels", ">= 1")
         need(self.close_radius_voxels >= 1, "close_radius_voxels", ">= 1")
         need(len(self.close_growth) >= 1 and all(g >= 1 for g in self.close_growth), "close_growth", "multipliers >= 1")
         need(self.num_bones is None or (isinstance(self.num_bones, int) and self.num_bones >= 1), "num_bones",
@@ -155,6 +196,7 @@ class RigSettings:
         need(self.logit_eps > 0, "logit_eps", "> 0")
         need(self.max_solve_points == 0 or self.max_solve_points >= 100, "max_solve_points", "0 or >= 100")
         need(self.smooth_window >= 1, "smooth_window", ">= 1")
+        need(self.cycle_min_voxels >= 0, "cycle_min_voxels", ">= 0")
 
     def replace(self, **changes) -> "RigSettings":
         return dataclasses.replace(self, **changes)

@@ -1,18 +1,25 @@
 """From the proxy's curve skeleton to a rooted joint tree.
 
-The curve skeleton is ``skimage.morphology.skeletonize`` of the proxy solid (3D thinning). It
-is turned into a graph of skeleton voxels (26-neighbourhood), reduced to its minimum spanning
-tree, split into branches between key nodes (leaves and junctions), and cleaned:
+The curve skeleton is ``skimage.morphology.skeletonize`` of the proxy solid (3D thinning),
+smoothed first so that surface bumps grow no spurs; what the smoothing cuts off or removes and
+reaches out further than ``thin_min_length`` closing radii (a thin limb, a thin neck) is given
+back along the unsmoothed skeleton, so no part of the subject is lost. It is turned into a graph of
+skeleton voxels (26-neighbourhood), reduced to its minimum spanning tree with the loops longer than
+``cycle_min_voxels`` put back, split into branches between key nodes (leaves and junctions), and
+cleaned:
 
 1. spur pruning: leaf branches shorter than max(prune_radius_factor x medial radius at their
    junction, prune_diag_fraction x diagonal) are removed, shortest first;
-2. junction merging: junction-junction branches shorter than merge_radius_factor x the medial
+2. loops (around a tunnel of the solid: the hollow head or limb of a sparse, leaky shell cloud)
+   are broken a whole branch at a time, the thinnest (and the pieces this leaves hanging), or, for
+   a ring hanging from one node (a hollow limb), at its far point; then the spurs are pruned again;
+3. junction merging: junction-junction branches shorter than merge_radius_factor x the medial
    radius are contracted to one junction at their midpoint;
-3. joints at bends: each branch is smoothed and simplified by Ramer-Douglas-Peucker;
-4. long bones split into equal arc-length parts (or, with ``num_bones``, split/merged to a count);
-5. every branch leaving a junction starts with its own 'base' joint (so siblings rotate
+4. joints at bends: each branch is smoothed and simplified by Ramer-Douglas-Peucker;
+5. long bones split into equal arc-length parts (or, with ``num_bones``, split/merged to a count);
+6. every branch leaving a junction starts with its own 'base' joint (so siblings rotate
    independently: a bone's weight belongs to its parent joint);
-6. root: the junction whose largest geodesic distance to a leaf is smallest (the tree's centre).
+7. root: the junction whose largest geodesic distance to a leaf is smallest (the tree's centre).
 """
 from __future__ import annotations
 
@@ -119,15 +126,27 @@ class _Graph:
                 break
 
 
-def _skeleton_voxels(proxy: Proxy, sigma: float) -> np.ndarray:
+def _skeleton_voxels(proxy: Proxy, sigma: float, min_reach: float = 0.0) -> np.ndarray:
     from skimage.morphology import skeletonize
 
     solid = proxy.solid
     if sigma > 0:  # thinning follows every bump of a noisy surface: thin a smoothed solid
         from scipy import ndimage
 
+        from .proxy import recover_thin
+
+        # smoothing removes bumps but also whatever is thinner than ~sigma (the thin limbs of a
+        # sparse cloud, a thin neck): keep the proxy's thin tubes, and give back, along the curve
+        # skeleton of the unsmoothed solid, the parts the smoothing cut off or removed that reach
+        # at least min_reach voxels out (not the bumps)
+        box = np.ones((3, 3, 3), bool)  # the thinning's connectivity
         smooth = ndimage.gaussian_filter(proxy.field, sigma) > 0
-        lab, n = ndimage.label(smooth)
+        if proxy.thin is not None:
+            smooth |= proxy.thin
+        if min_reach > 0:
+            added, _ = recover_thin(smooth, skeletonize(solid).astype(bool), min_reach, structure=box)
+            smooth |= added
+        lab, n = ndimage.label(smooth, structure=box)
         if n >= 1:
             sizes = np.bincount(lab.ravel())
             sizes[0] = 0
@@ -140,8 +159,9 @@ def _skeleton_voxels(proxy: Proxy, sigma: float) -> np.ndarray:
     return vox
 
 
-def _voxel_tree(vox: np.ndarray):
-    """MST of the 26-neighbourhood graph of skeleton voxels, restricted to its largest component."""
+def _voxel_tree(vox: np.ndarray, cycle_min: float = 0.0):
+    """MST of the 26-neighbourhood graph of skeleton voxels, restricted to its largest component,
+    with the edges that close loops longer than ``cycle_min`` voxels put back."""
     m = len(vox)
     shape = vox.max(0) + 2
     lut = -np.ones(shape, np.int64)
@@ -161,15 +181,31 @@ def _voxel_tree(vox: np.ndarray):
     g = coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(m, m)).tocsr()
     t = minimum_spanning_tree(g)
     t = (t + t.T).tocsr()
+    if cycle_min > 0:
+        # the MST also cuts the skeleton's real loops (around a tunnel of the solid: a hollow limb or
+        # head of a sparse shell cloud) at an arbitrary voxel, which leaves two stubs that look like
+        # limbs. Restore the edges that close loops longer than cycle_min voxels; the loops are then
+        # broken a whole branch at a time (``_break_cycles``)
+        gu = coo_matrix(g)
+        sel = gu.row < gu.col
+        for a, b, wt in zip(gu.row[sel], gu.col[sel], gu.data[sel]):
+            if t[a, b] != 0:
+                continue
+            d = dijkstra(t, directed=False, indices=int(a), limit=cycle_min)
+            if np.isfinite(d[b]):
+                continue  # a short loop (a clump of voxels), or one already put back
+            t = t.tolil()
+            t[a, b] = t[b, a] = wt
+            t = t.tocsr()
     nc, lab = connected_components(t, directed=False)
     big = np.argmax(np.bincount(lab))
     keep = np.flatnonzero(lab == big)
     return keep, t
 
 
-def _graph_from_voxels(proxy: Proxy, sigma: float = 0.0) -> _Graph:
-    vox = _skeleton_voxels(proxy, sigma)
-    keep, t = _voxel_tree(vox)
+def _graph_from_voxels(proxy: Proxy, sigma: float = 0.0, cycle_min: float = 0.0, min_reach: float = 0.0) -> _Graph:
+    vox = _skeleton_voxels(proxy, sigma, min_reach)
+    keep, t = _voxel_tree(vox, cycle_min)
     world = proxy.to_world(vox)
     t = t[keep][:, keep].tocsr()
     world = world[keep]
@@ -201,6 +237,63 @@ def _graph_from_voxels(proxy: Proxy, sigma: float = 0.0) -> _Graph:
 
 
 # ----------------------------------------------------------------------------- cleaning
+def _break_cycles(g: _Graph, proxy: Proxy) -> None:
+    """Make the branch graph a tree: keep the strongest branches (largest mean medial radius, i.e.
+    the thickest; a loop of a curve skeleton runs around a tunnel of the solid, e.g. between the
+    two walls of a hollow part of a leaky shell, whose thinner side is the artefact) and drop,
+    whole, each branch that would close a loop, then the pieces that this left hanging. A ring
+    hanging from a single node (a hollow limb) keeps its thicker half, ending at the far point."""
+    def strength(b):
+        return float(proxy.medial_radius(g.polyline(b)).mean())
+
+    deg = g.degree()
+    ends = {n for n, d in deg.items() if d == 1}  # the skeleton's real ends
+    for b in [b for b, (u, v, _) in g.branches.items() if u == v]:
+        # a ring hanging from one node: a hollow limb whose two sides meet at its end. Keep the
+        # thicker half, from the node to the far point of the ring, which becomes the limb's end
+        poly = g.polyline(b)
+        a = _arclength(poly)
+        k = int(np.searchsorted(a, 0.5 * a[-1]))
+        halves = [poly[:k + 1], poly[k:][::-1]]
+        best = max(halves, key=lambda h: float(proxy.medial_radius(h).mean()))
+        u = g.branches.pop(b)[0]
+        tip = g.add_node(best[-1])
+        g.add_branch(u, tip, best)
+        ends.add(tip)
+    order = sorted(g.branches, key=lambda b: (-strength(b), g.length(b), b))
+    parent = {n: n for n in g.pos}
+
+    def find(x):
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for b in order:
+        u, v, _ = g.branches[b]
+        ru, rv = find(u), find(v)
+        if ru == rv:
+            del g.branches[b]
+        else:
+            parent[ru] = rv
+    # where loops overlapped, a dropped branch can leave a piece of another one hanging: an end
+    # that only the breaking made is no limb, remove it back to its junction
+    while True:
+        g.merge_degree_two()
+        deg = g.degree()
+        stubs = [b for b, (u, v, _) in g.branches.items()
+                 if len(g.branches) > 1 and ((deg[u] == 1 and u not in ends) or (deg[v] == 1 and v not in ends))]
+        if not stubs:
+            return
+        for b in stubs:
+            if b not in g.branches:
+                continue
+            u, v, _ = g.branches.pop(b)
+            for n in (u, v):
+                if n in g.pos and not any(n in (x, y) for x, y, _ in g.branches.values()):
+                    del g.pos[n]
+
+
 def _prune(g: _Graph, proxy: Proxy, diag: float, s: RigSettings) -> None:
     while True:
         deg = g.degree()
@@ -305,8 +398,11 @@ def extract_skeleton(proxy: Proxy, settings: RigSettings) -> SkeletonTree:
     s = settings
     lo, hi = proxy.vertices.min(0), proxy.vertices.max(0)
     diag = float(np.linalg.norm(hi - lo))
-    g = _graph_from_voxels(proxy, s.skeleton_smoothing)
+    min_reach = s.thin_min_length * proxy.radius_voxels if s.thin_parts else 0.0
+    g = _graph_from_voxels(proxy, s.skeleton_smoothing, s.cycle_min_voxels, min_reach)
     g.merge_degree_two()
+    _prune(g, proxy, diag, s)  # spurs first, so that each side of a loop is one branch
+    _break_cycles(g, proxy)
     _prune(g, proxy, diag, s)
     _merge_junctions(g, proxy, s)
     g.merge_degree_two()

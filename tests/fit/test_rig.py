@@ -1,6 +1,8 @@
 """Auto-rig (rigpapr_fit.rig): proxy, skeleton, weights, file rigs, CLI."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -13,6 +15,7 @@ from rigpapr_fit.rig.metrics import chamfer, sample_bones, score_skeleton, score
 from rigpapr_fit.rig.weights import bone_hops, bone_segments, heat_solve
 
 FOX = "/work/shared/assets/Fox.glb"
+SAMPLE_CLOUD = Path(__file__).resolve().parents[2] / "samples" / "fox" / "cloud.usdc"
 
 
 @pytest.fixture(scope="module")
@@ -77,6 +80,113 @@ def test_num_bones_is_a_setting():
         tree = extract_skeleton(px, RigSettings(grid=96, num_bones=n))
         assert tree.num_joints - 1 == n
         assert len(tree.leaves) == 6  # splitting/merging never changes the topology
+
+
+def test_ray_hits_match_brute_force():
+    from rigpapr_fit.rig.proxy import _DIRECTIONS, _ray_hits
+
+    occ = np.random.default_rng(3).random((9, 11, 7)) < 0.05
+    want = np.zeros(occ.shape, int)
+    for x in np.ndindex(occ.shape):
+        for d in _DIRECTIONS:
+            q = np.array(x) + d
+            while np.all(q >= 0) and np.all(q < occ.shape):
+                if occ[tuple(q)]:
+                    want[x] += 1
+                    break
+                q = q + d
+    assert np.array_equal(_ray_hits(occ), want)
+
+
+# ----------------------------------------------------------------------------- sparse, leaky clouds
+def _leaky_quadruped(seed: int, n: int = 3000, holes: int = 10, hole_r: float = 0.08, inside: float = 0.15):
+    """A trained-cloud-like sample of the quadruped: a sparse, noisy surface sample with unseen
+    patches (holes through which its hollow inside opens) and some points under the surface."""
+    c = quadruped()
+    rng = np.random.default_rng(seed)
+    p = c.sample(int(n * 1.4), noise=0.003, seed=seed)
+    centres = p[rng.choice(len(p), holes, replace=False)]
+    p = p[np.linalg.norm(p[:, None] - centres[None], axis=2).min(1) > hole_r]
+    p = p[rng.choice(len(p), min(n, len(p)), replace=False)]
+    body = c.capsules[0]
+    t = rng.uniform(0, 1, int(inside * n))[:, None]
+    q = body.a + t * (body.b - body.a) + rng.normal(scale=0.5 * body.radius, size=(len(t), 3)) * [1, 1, 0]
+    return c, np.concatenate([p, q[c.signed_distance(q) < -0.02]])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_sparse_leaky_volumetric_creature_gets_every_limb(seed):
+    # holes of 0.03 diagonal leave the body hollow for hole filling and the thin legs (0.05
+    # diagonal across, ~1.5 point spacings) erode away: the skeleton had 3-7 leaves with 1-5
+    # of the 6 limbs before the proxy filled enclosed voids and kept thin limbs
+    c, pts = _leaky_quadruped(seed)
+    s = RigSettings()
+    tree = extract_skeleton(build_proxy(check_points(pts), s), s)
+    leaves = tree.positions[tree.leaves]
+    assert len(leaves) == 6
+    for cap in c.capsules:
+        if cap.limb:
+            assert np.linalg.norm(leaves - cap.b, axis=1).min() < 0.12 * c.diagonal, cap.limb
+
+
+def _assert_whole_fox(joints: np.ndarray, leaves: np.ndarray, pts: np.ndarray):
+    """The Fox of samples/fox (Y up, body along Z, head at +Z): 6 limbs (4 feet on the ground,
+    tail, head) and joints along the whole body."""
+    lo, hi = pts.min(0), pts.max(0)
+    size = hi - lo
+    assert len(leaves) == 6, leaves
+    feet = leaves[leaves[:, 1] < lo[1] + 0.2 * size[1]]
+    assert len(feet) == 4, leaves
+    assert np.linalg.norm(feet[:, None] - feet[None], axis=2)[np.triu_indices(4, 1)].min() > 0.05 * size[2]
+    high = leaves[leaves[:, 1] > lo[1] + 0.4 * size[1]]
+    assert len(high) == 2, leaves
+    assert high[:, 2].min() < lo[2] + 0.3 * size[2]  # the tail
+    assert high[:, 2].max() > hi[2] - 0.3 * size[2]  # the head
+    # joints span the body: the front (head) half was missing (0.39 of the length covered); the
+    # artist's own rig of the Fox covers 0.67 of its mesh (its leaves are mid-head and short of
+    # the tail's tip), the auto-rig of a dense surface sample 0.75
+    assert np.ptp(joints[:, 2]) > 0.65 * size[2]
+
+
+@pytest.fixture(scope="module")
+def fox_cloud():
+    import rigpapr_io
+
+    return rigpapr_io.load(SAMPLE_CLOUD)
+
+
+def test_trained_fox_cloud_gets_a_whole_skeleton(fox_cloud):
+    # the static PAPR cloud of the product (a sparse, leaky shell with points inside and legs
+    # thinner than the point spacing); it gave half a fox or a tangle of loops before
+    asset = rig_asset(fox_cloud)
+    pts = asset.points.positions.astype(np.float64)
+    joints = asset.skeleton.bind_matrices[:, :3, 3].astype(np.float64)
+    has_child = np.zeros(asset.num_joints, bool)
+    has_child[asset.skeleton.parents[1:]] = True
+    _assert_whole_fox(joints, joints[~has_child], pts)
+    assert asset.provenance.metrics["rig_limbs"] == 6
+    w = asset.skin.dense(asset.num_joints)
+    assert np.abs(w.sum(1) - 1).max() < 1e-4
+    # each foot's points follow their own leg: the dominant joint of the lowest points near a
+    # foot is a joint of the limb that ends there
+    for leaf in np.flatnonzero(~has_child):
+        if joints[leaf, 1] > pts[:, 1].min() + 0.2 * np.ptp(pts[:, 1]):
+            continue
+        chain, j = set(), leaf
+        while j > 0 and len(chain) < 4:
+            chain.add(int(j))
+            j = int(asset.skeleton.parents[j])
+        near = np.linalg.norm(pts - joints[leaf], axis=1) < 0.05 * np.ptp(pts[:, 2])
+        assert near.sum() >= 5
+        assert np.isin(np.argmax(w[near], 1), list(chain)).mean() > 0.8
+
+
+def test_sparser_trained_fox_cloud_gets_a_whole_skeleton(fox_cloud):
+    pts = fox_cloud.points.positions.astype(np.float64)
+    pts = pts[np.random.default_rng(0).choice(len(pts), 3000, replace=False)]
+    s = RigSettings()
+    tree = extract_skeleton(build_proxy(check_points(pts), s), s)
+    _assert_whole_fox(tree.positions, tree.positions[tree.leaves], pts)
 
 
 # ----------------------------------------------------------------------------- weights
