@@ -14,6 +14,9 @@ def add_arguments(p):
                    help="a clip name of the asset, or a rigged file whose first clip is retargeted by joint names "
                         "(e.g. the Fox's Run onto a Fox fit); default: the asset's primary clip")
     p.add_argument("--clip-name", default=None, help="which clip of the --clip file (default: its first)")
+    p.add_argument("--clip-reference", default=None, metavar="CLIP:FRAME",
+                   help="the --clip file's pose that matches this asset's bind pose, e.g. Walk:0 for a fit "
+                        "bound at frame 0 of Walk (default: that file's own bind pose)")
     p.add_argument("--frame", type=int, action="append", default=None, help="frame(s) to render (default: all)")
     p.add_argument("--camera", default=None, help="camera JSON (schemas/camera.schema.json); default: the asset's driving camera")
     p.add_argument("--turntable", type=int, default=0, metavar="N",
@@ -56,7 +59,13 @@ def run(args) -> int:
     if args.clip is None:
         anim = asset.clip(0)
     elif Path(args.clip).suffix.lower() in (".usdc", ".usda", ".usdz", ".usd", ".glb", ".gltf"):
-        anim = retarget_clip(load(args.clip), asset, args.clip_name or 0)
+        ref = None
+        if args.clip_reference:
+            name, _, frame = args.clip_reference.rpartition(":")
+            if not name or not frame.isdigit():
+                raise InputError(f"--clip-reference {args.clip_reference!r}: expected CLIP:FRAME, e.g. Walk:0")
+            ref = (name, int(frame))
+        anim = retarget_clip(load(args.clip), asset, args.clip_name or 0, reference=ref)
     else:
         anim = asset.clip(args.clip)
     if not any(a is anim for a in asset.animations):  # a retargeted clip: make it posable by name
