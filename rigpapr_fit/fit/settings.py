@@ -268,7 +268,7 @@ class FitSettings:
     # ------------------------------------------------------------------ presets
     @classmethod
     def preset_named(cls, name: str) -> "FitSettings":
-        """``"paper"`` (the published budget) or ``"quick"`` (the Fox benchmark on 2 CPU cores, ~15 min)."""
+        """``"paper"`` (the published budget) or ``"quick"`` (the Fox benchmark on 2 CPU cores, ~14 min)."""
         if name not in PRESETS:
             raise InputError(f"fit preset: unknown preset {name!r}; known: {', '.join(PRESETS)}")
         return PRESETS[name]()
@@ -380,12 +380,14 @@ def paper() -> FitSettings:
 
 
 def quick() -> FitSettings:
-    """Sized for the Fox benchmark (16 frames, 128², ~20k points, renderer preset "cpu") on 2 CPU
-    cores in about 15 minutes: see benchmarks/fit_results.md for the profile behind the numbers."""
+    """Sized for the Fox benchmark (16 frames, 128², the bundled ~6.5k-point cloud, renderer preset
+    "cpu") on 2 idle CPU cores in about 14 minutes (~10 iterations/s). 100 iterations per frame and
+    600 in Phase 2 (6 patches) took 3 minutes but gave 23.5 dB at the training view; 400 / 2,400
+    (8 patches) gave 27.0 dB (benchmarks/fit_results.md)."""
     return FitSettings(
-        phase1=Phase1Settings(iterations=100, lr_start=1e-2, lr_end=1e-3, patches=6, patch_size=16,
+        phase1=Phase1Settings(iterations=400, lr_start=1e-2, lr_end=1e-3, patches=8, patch_size=16,
                               depth_points=2048, w_track=0.5, track_points=512),
-        phase2=Phase2Settings(iterations=600, lr_mlp=1e-3, lr_logits=2e-2, lr_end=1e-4, patches=6, patch_size=16,
+        phase2=Phase2Settings(iterations=2400, lr_mlp=1e-3, lr_logits=2e-2, lr_end=1e-4, patches=8, patch_size=16,
                               depth_points=2048, track_points=512, arap_points=1024),
         preset="quick", checkpoint_every=25)
 
