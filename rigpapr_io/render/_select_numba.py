@@ -141,6 +141,19 @@ def ray_cells(rgx, rgy, x0, y0, h, nx, ny):
     return out
 
 
+@nb.njit(cache=True, inline="always")
+def _footprint_cells(gx, gy, rho, x0, y0, h, nx, ny):
+    """Inclusive cell range (cx0, cx1, cy0, cy1) covered by a footprint disc's bounding square,
+    clipped to the grid; cx0 > cx1 when it misses the grid."""
+    fx0 = math.floor((gx - rho - x0) / h)
+    fx1 = math.floor((gx + rho - x0) / h)
+    fy0 = math.floor((gy - rho - y0) / h)
+    fy1 = math.floor((gy + rho - y0) / h)
+    if fx1 < 0 or fy1 < 0 or fx0 > nx - 1 or fy0 > ny - 1:
+        return 1, 0, 1, 0
+    return max(int(fx0), 0), min(int(fx1), nx - 1), max(int(fy0), 0), min(int(fy1), ny - 1)
+
+
 @nb.njit(cache=True)
 def bin_points(gx, gy, rho, flag, x0, y0, h, nx, ny, occupied):
     """Counting sort of (cell, point) pairs for the occupied cells each binned point's disc
@@ -154,16 +167,9 @@ def bin_points(gx, gy, rho, flag, x0, y0, h, nx, ny, occupied):
         if f == 2:
             ng += 1
         elif f == 1:
-            fx0 = math.floor((gx[i] - rho[i] - x0) / h)
-            fx1 = math.floor((gx[i] + rho[i] - x0) / h)
-            fy0 = math.floor((gy[i] - rho[i] - y0) / h)
-            fy1 = math.floor((gy[i] + rho[i] - y0) / h)
-            if fx1 < 0 or fy1 < 0 or fx0 > nx - 1 or fy0 > ny - 1:
+            cx0, cx1, cy0, cy1 = _footprint_cells(gx[i], gy[i], rho[i], x0, y0, h, nx, ny)
+            if cx0 > cx1:
                 continue
-            cx0 = max(int(fx0), 0)
-            cx1 = min(int(fx1), nx - 1)
-            cy0 = max(int(fy0), 0)
-            cy1 = min(int(fy1), ny - 1)
             for cy in range(cy0, cy1 + 1):
                 for cx in range(cx0, cx1 + 1):
                     c = cy * nx + cx
@@ -181,16 +187,9 @@ def bin_points(gx, gy, rho, flag, x0, y0, h, nx, ny, occupied):
             glob[g] = i
             g += 1
         elif f == 1:
-            fx0 = math.floor((gx[i] - rho[i] - x0) / h)
-            fx1 = math.floor((gx[i] + rho[i] - x0) / h)
-            fy0 = math.floor((gy[i] - rho[i] - y0) / h)
-            fy1 = math.floor((gy[i] + rho[i] - y0) / h)
-            if fx1 < 0 or fy1 < 0 or fx0 > nx - 1 or fy0 > ny - 1:
+            cx0, cx1, cy0, cy1 = _footprint_cells(gx[i], gy[i], rho[i], x0, y0, h, nx, ny)
+            if cx0 > cx1:
                 continue
-            cx0 = max(int(fx0), 0)
-            cx1 = min(int(fx1), nx - 1)
-            cy0 = max(int(fy0), 0)
-            cy1 = min(int(fy1), ny - 1)
             for cy in range(cy0, cy1 + 1):
                 for cx in range(cx0, cx1 + 1):
                     c = cy * nx + cx
