@@ -170,6 +170,18 @@ def schema_path(name: str) -> Path:
     return Path(__file__).resolve().parent.parent / "schemas" / name
 
 
+def read_json(path, missing: str = "file does not exist"):
+    """Parse a JSON file; FormatError naming the file when it is missing (``missing`` says what)
+    or not valid JSON."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FormatError(path, missing) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FormatError(path, f"not valid JSON ({exc})") from None
+
+
 def validate_json(obj, schema_name: str, path="<json>") -> None:
     """Validate ``obj`` against ``schemas/<schema_name>``; raise FormatError naming the field."""
     import jsonschema
@@ -191,12 +203,7 @@ def save_camera(camera: Camera, path) -> None:
 
 def load_camera(path) -> Camera:
     path = Path(path)
-    if not path.exists():
-        raise FormatError(path, "camera file does not exist")
-    try:
-        d = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise FormatError(path, f"not valid JSON ({exc})") from None
+    d = read_json(path, "camera file does not exist")
     if isinstance(d, dict) and "frames" in d and "camera_angle_x" in d:  # a NeRF-synthetic file: first frame
         cams = load_nerf_transforms(path)
         return cams[0][0]
@@ -210,12 +217,7 @@ def load_nerf_transforms(path, image_size: tuple[int, int] | None = None):
     from the first image (needed when ``w``/``h`` are absent).
     """
     path = Path(path)
-    try:
-        d = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise FormatError(path, "transforms file does not exist") from None
-    except json.JSONDecodeError as exc:
-        raise FormatError(path, f"not valid JSON ({exc})") from None
+    d = read_json(path, "transforms file does not exist")
     validate_json(d, "nerf_transforms.schema.json", path)
     out = []
     for i, fr in enumerate(d["frames"]):

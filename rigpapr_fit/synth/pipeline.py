@@ -69,7 +69,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rigpapr_io.camera import Camera, save_camera, save_nerf_transforms, validate_json
+from rigpapr_io.camera import Camera, save_camera, save_nerf_transforms, read_json, validate_json
 from rigpapr_io.errors import FormatError, InputError
 
 from .corrupt import DEPTH_CORRUPTIONS, corrupt_depth
@@ -695,11 +695,6 @@ def _manifest(s: SynthSettings, src: Path, poser: GltfPoser, clip, start, end, t
 def read_manifest(folder) -> dict:
     """Read and validate ``folder/manifest.json`` of a synthetic data set (FormatError on problems)."""
     p = Path(folder) / "manifest.json"
-    if not p.exists():
-        raise FormatError(p, "manifest does not exist (not a 'rigpapr synth' output folder?)")
-    try:
-        d = json.loads(p.read_text())
-    except json.JSONDecodeError as exc:
-        raise FormatError(p, f"not valid JSON ({exc})") from None
+    d = read_json(p, "manifest does not exist (not a 'rigpapr synth' output folder?)")
     validate_json(d, MANIFEST_SCHEMA, p)
     return d
