@@ -11,6 +11,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", choices=("fit", "repose"), default="fit",
                         help="'fit': the asset's own clip vs the GT video it was fitted to (default); 'repose': drive "
                              "the asset with the GT's (unseen) clip by joint names - needs the GT skeleton's names")
+    parser.add_argument("--reference", default=None, metavar="SYNTH_DIR[:FRAME]",
+                        help="'repose' mode: the synth folder (and frame, default 0) whose pose the asset was bound in, "
+                             "e.g. the Walk sample when scoring under Run (default: the --gt folder's frame 0)")
     parser.add_argument("--clip", default="0", help="the asset's clip in 'fit' mode: index or name (default 0)")
     parser.add_argument("--max-novel", type=int, default=None, help="evaluate only the first N novel cameras")
     parser.add_argument("--no-lpips", action="store_true", help="skip LPIPS (reported as absent)")
@@ -23,11 +26,15 @@ def run(args) -> int:
 
     from rigpapr_io.formats import load
 
-    from .evaluate import evaluate
+    from .evaluate import evaluate, reference_from_ground_truth
 
     asset = load(args.asset)
     clip = int(args.clip) if str(args.clip).lstrip("-").isdigit() else args.clip
-    rep = evaluate(asset, args.gt, mode=args.mode, clip=clip, out_dir=args.out,
+    ref = None
+    if args.reference:
+        folder, _, frame = args.reference.rpartition(":") if ":" in args.reference else (args.reference, "", "0")
+        ref = reference_from_ground_truth(folder, int(frame or 0))
+    rep = evaluate(asset, args.gt, reference_world=ref, mode=args.mode, clip=clip, out_dir=args.out,
                    device=torch.device(args.device) if args.device else None, max_novel=args.max_novel,
                    lpips=not args.no_lpips, progress=not args.quiet)
     print(rep.to_markdown())

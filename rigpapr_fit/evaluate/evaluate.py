@@ -15,8 +15,8 @@ Which motion drives the asset:
 - ``mode="fit"`` (default): the asset's own clip (``clip``, default its first), frame f against
   ground-truth frame f - the asset was fitted to this video;
 - ``mode="repose"``: the ground truth's clip (an unseen clip, e.g. the Fox's Run for an asset fitted
-  on Walk) is mapped onto the asset's skeleton **by joint names** (GT local rotations for matched
-  joints, the GT root translation; other joints keep the asset's rest). This is meaningful only for
+  on Walk) is mapped onto the asset's skeleton **by joint names** (matched joints follow
+  the GT's world-space change from a reference pose, by default the GT's frame 0; other joints keep the asset's rest). This is meaningful only for
   assets rigged with the ground-truth skeleton (bring-your-own rig): an auto-rigged skeleton has
   its own joints and names, and then no names match (a clear error says so).
 """
@@ -36,7 +36,8 @@ from rigpapr_io.errors import FormatError, InputError
 
 from .metrics import ChamferResult, LpipsMetric, bbox_diagonal, chamfer, image_metrics
 
-__all__ = ["ViewScores", "EvalReport", "GroundTruth", "load_ground_truth", "evaluate", "clip_from_ground_truth"]
+__all__ = ["ViewScores", "EvalReport", "GroundTruth", "load_ground_truth", "evaluate", "clip_from_ground_truth",
+           "reference_from_ground_truth"]
 
 
 @dataclass
@@ -230,33 +231,106 @@ def load_ground_truth(gt_dir) -> GroundTruth:
     return GroundTruth(root, frames, cam, novel, samples, joints, clip)
 
 
-def clip_from_ground_truth(gt: GroundTruth, asset):
-    """The GT clip mapped onto ``asset``'s skeleton by joint names (see the module docstring)."""
+def clip_from_ground_truth(gt: GroundTruth, asset, reference_world: np.ndarray | None = None):
+    """The GT clip mapped onto ``asset``'s skeleton by joint names, as a world-space delta.
+
+    Every matched joint a with GT joint g moves by the GT's rigid world change from the reference
+    pose, ``W_a(t) = W_g(t) W_g(ref)^-1 W_a(bind)``, so the mapping does not depend on how either rig
+    orients its joints' local frames (a RigNet text rig has identity rest rotations, the Fox's artist
+    rig does not); unmatched joints keep their bind-pose transform relative to their parent.
+    reference_world [G, 4, 4]: the GT joints' world matrices in the pose the asset was bound in (for an
+    unseen clip: the driving clip's binding frame, see ``reference_from_ground_truth``). Default: the GT
+    skeleton's bind pose or the GT's frame 0, whichever the asset's joint positions match; neither ->
+    InputError asking for the reference. A given reference is checked the same way."""
     from rigpapr_io.asset import Animation
+    from rigpapr_io.kinematics import matrix_to_quat
 
     j = gt.joints
-    if j is None or "names" not in j or "local_rotations" not in j:
-        raise InputError(f"{gt.root}/gt/joints.npz: needed for re-posing (names, local_rotations, local_translations)")
+    if j is None or "names" not in j or "world_matrices" not in j:
+        raise InputError(f"{gt.root}/gt/joints.npz: needed for re-posing (names, world_matrices)")
     names = [str(n) for n in j["names"]]
     idx = {n: i for i, n in enumerate(names)}
     sk = asset.skeleton
-    matched = [(a, idx[n]) for a, n in enumerate(sk.names) if n in idx]
+    matched = {a: idx[n] for a, n in enumerate(sk.names) if n in idx}
     if not matched:
         raise InputError(f"re-posing by joint names: none of the asset's joints ({sk.names[:4]}...) is in the "
                          f"ground truth's skeleton ({names[:4]}...). Re-posing evaluation needs an asset rigged with "
                          "the ground-truth skeleton (bring-your-own rig); auto-rigged skeletons have other joints.")
+    w_gt = j["world_matrices"].astype(np.float64)  # [T, G, 4, 4]
+    bind = sk.bind_matrices.astype(np.float64)
+    w_ref = _reference_pose(gt, w_gt, bind, matched, reference_world)
     t = gt.frames
-    rot = np.broadcast_to(sk.rest_rotations, (t,) + sk.rest_rotations.shape).copy()
-    for a, g in matched:
-        rot[:, a] = j["local_rotations"][:, g]
-    root_name = sk.names[0]
-    root_t = np.broadcast_to(sk.rest_translations[0], (t, 3)).copy()
-    if root_name in idx and "local_translations" in j:
-        root_t = j["local_translations"][:, idx[root_name]]
+    world = np.zeros((t, sk.num_joints, 4, 4))
+    for a in range(sk.num_joints):
+        p = sk.parents[a]
+        if a in matched:
+            g = matched[a]
+            world[:, a] = w_gt[:, g] @ np.linalg.inv(w_ref[g]) @ bind[a]
+        elif p >= 0:
+            world[:, a] = world[:, p] @ (np.linalg.inv(bind[p]) @ bind[a])
+        else:
+            world[:, a] = bind[a]
+    local = world.copy()
+    for a in range(sk.num_joints):
+        p = sk.parents[a]
+        if p >= 0:
+            local[:, a] = np.linalg.inv(world[:, p]) @ world[:, a]
+    rs = local[..., :3, :3]
+    rs = rs / np.linalg.norm(rs, axis=-2, keepdims=True)
+    quats = matrix_to_quat(torch.as_tensor(rs)).numpy().astype(np.float32)
+    trans = local[..., :3, 3].astype(np.float32)
+    scales = np.broadcast_to(sk.rest_scales, (t,) + sk.rest_scales.shape).astype(np.float32)
     fps = 30.0
     if "times" in j and len(j["times"]) > 1:
         fps = float(1.0 / np.mean(np.diff(j["times"])))
-    return Animation.from_rotations(f"{gt.clip}", fps, sk, rot, root_t, binding_frame=None)
+    return Animation(f"{gt.clip}", fps, quats, trans, scales)
+
+
+def _reference_pose(gt, w_gt, bind, matched, given):
+    """The GT joints' world matrices [G, 4, 4] in the asset's bind pose (see clip_from_ground_truth)."""
+    a_idx = np.array(sorted(matched))
+    g_idx = np.array([matched[a] for a in a_idx])
+    pos = bind[a_idx, :3, 3]
+    size = float(np.linalg.norm(np.ptp(bind[:, :3, 3], 0))) or 1.0
+    tol = 1e-3 * size
+
+    def err(w):
+        return float(np.abs(w[g_idx, :3, 3] - pos).max())
+
+    if given is not None:
+        w = np.asarray(given, np.float64)
+        if w.shape != w_gt.shape[1:]:
+            raise InputError(f"re-posing: the reference pose has shape {list(w.shape)}, the ground truth's joints "
+                             f"{list(w_gt.shape[1:])}")
+        if err(w) > tol:
+            raise InputError(f"re-posing: the asset's joints are not in the reference pose (max joint offset "
+                             f"{err(w):.3g} > {tol:.3g}); pass the pose the asset was bound in")
+        return w
+    cands = [("frame 0", w_gt[0])]
+    if "inverse_bind_matrices" in gt.joints:
+        cands.insert(0, ("bind pose", np.linalg.inv(gt.joints["inverse_bind_matrices"].astype(np.float64))))
+    for _, w in cands:
+        if err(w) <= tol:
+            return w
+    raise InputError(f"re-posing: the asset's joints match neither the ground truth's bind pose nor its frame 0 "
+                     f"({', '.join(f'{n}: max offset {err(w):.3g}' for n, w in cands)}; tolerance {tol:.3g}). Pass the "
+                     "pose the asset was bound in: rigpapr eval --reference SYNTH_DIR:FRAME (e.g. the driving clip's "
+                     "folder, frame 0)")
+
+
+def reference_from_ground_truth(gt_dir, frame: int = 0) -> np.ndarray:
+    """World matrices [G, 4, 4] of the GT joints at ``frame`` of another synth folder (e.g. the driving
+    clip's binding frame, as the reference pose for re-posing with an unseen clip)."""
+    jp = Path(gt_dir) / "gt" / "joints.npz"
+    if not jp.exists():
+        raise FormatError(jp, "ground-truth joints are missing")
+    with np.load(jp, allow_pickle=False) as z:
+        if "world_matrices" not in z.files:
+            raise FormatError(jp, "missing array 'world_matrices' [T, G, 4, 4]", field="world_matrices")
+        w = z["world_matrices"]
+    if not 0 <= frame < w.shape[0]:
+        raise FormatError(jp, f"reference frame {frame} outside 0..{w.shape[0] - 1}", field="world_matrices")
+    return w[frame].astype(np.float64)
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -268,12 +342,14 @@ def _side_by_side(gt_img: np.ndarray, pred: np.ndarray) -> np.ndarray:
 
 def evaluate(asset, gt_dir, renderer=None, *, mode: str = "fit", clip: int | str = 0, out_dir=None,
              device=None, max_novel: int | None = None, lpips: bool = True, batch_rays: int = 16384,
-             progress: bool = False) -> EvalReport:
+             progress: bool = False, reference_world: np.ndarray | None = None) -> EvalReport:
     """Render and score ``asset`` against the ground truth in ``gt_dir`` (see the module docstring).
 
     renderer: a PAPRRenderer (default: rebuilt from ``asset.renderer``); device: torch device for
     rendering (default: the renderer's, else CUDA when available, else CPU); max_novel: evaluate only
-    the first novel cameras; out_dir: write report.md, metrics.csv, metrics.json and images there."""
+    the first novel cameras; out_dir: write report.md, metrics.csv, metrics.json and images there;
+    reference_world: for ``mode="repose"``, the GT joints' world matrices in the asset's bind pose
+    (see ``clip_from_ground_truth``; default the ground truth's frame 0)."""
     from rigpapr_io.render.renderer import renderer_from_asset_state
 
     if mode not in ("fit", "repose"):
@@ -288,7 +364,7 @@ def evaluate(asset, gt_dir, renderer=None, *, mode: str = "fit", clip: int | str
         clip_name = anim.name
         pose = lambda f: asset.pose(f, clip)  # noqa: E731
     else:
-        anim = clip_from_ground_truth(gt, asset)
+        anim = clip_from_ground_truth(gt, asset, reference_world)
         from dataclasses import replace
 
         posed = replace(asset, animations=[anim] + [a for a in asset.animations if a.name != anim.name])

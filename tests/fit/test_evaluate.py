@@ -99,7 +99,9 @@ def _write_gt(root, asset, clip_asset=None, novel=1, size=16):
     save_npz(root / "gt" / "surface.npz", samples=np.stack(samples).astype(np.float32))
     a = src.clip(0)
     save_npz(root / "gt" / "joints.npz", names=np.asarray(src.skeleton.names), local_rotations=a.rotations,
-             local_translations=a.translations, times=np.arange(t) / a.fps)
+             local_translations=a.translations, times=np.arange(t) / a.fps,
+             world_matrices=np.stack([src.joint_world(f) for f in range(t)]),
+             inverse_bind_matrices=np.linalg.inv(src.skeleton.bind_matrices))
     (root / "manifest.json").write_text(json.dumps({"clip": {"name": a.name}, "frames": {"count": t}}))
     return cams
 
@@ -182,6 +184,10 @@ def test_repose_by_joint_names_and_cli(tmp_path, capsys):
     # the CLI verb on a written asset
     from rigpapr_io.formats import save
 
+    p_run = save(asset, tmp_path / "tiny_run.glb")
+    assert main(["eval", str(p_run), "--gt", str(tmp_path / "run"), "--mode", "repose", "--quiet", "--no-lpips"]) == 0
+    capsys.readouterr()
+
     p = save(asset, tmp_path / "tiny.glb")
     _write_gt(tmp_path / "walk", asset, novel=0)
     assert main(["eval", str(p), "--gt", str(tmp_path / "walk"), "--out", str(tmp_path / "cli"), "--quiet",
@@ -190,3 +196,72 @@ def test_repose_by_joint_names_and_cli(tmp_path, capsys):
     assert "training view" in out and "Chamfer" in out
     assert (tmp_path / "cli" / "report.md").exists()
     assert main(["eval", str(p), "--gt", str(tmp_path / "missing")]) == 1
+
+
+def _rotated_frames_skeleton(skel):
+    """The same bones as ``skel`` (hips at the origin, tail at +x) with other joint-local frames: the hips'
+    frame turned 90 deg about z, the tail's 40 deg about x in world (as an artist's rig differs from a
+    RigNet text rig, whose rest rotations are identity)."""
+    from scipy.spatial.transform import Rotation
+
+    from rigpapr_io.asset import Skeleton
+
+    ra = Rotation.from_euler("z", 90, degrees=True)
+    rc = Rotation.from_euler("x", 40, degrees=True)
+    q = lambda r: np.roll(r.as_quat(), 1)  # noqa: E731  scipy xyzw -> wxyz
+    t_tail = ra.inv().apply(skel.bind_matrices[1, :3, 3])
+    rest_t = np.array([[0, 0, 0], t_tail])
+    rest_q = np.array([q(ra), q(ra.inv() * rc)])
+    bind = np.tile(np.eye(4), (2, 1, 1))
+    bind[0, :3, :3] = ra.as_matrix()
+    bind[1, :3, :3] = rc.as_matrix()
+    bind[1, :3, 3] = skel.bind_matrices[1, :3, 3]
+    return Skeleton(skel.names, skel.parents, rest_t, rest_q, np.ones((2, 3)), bind)
+
+
+def test_repose_is_independent_of_the_rigs_joint_frames(tmp_path):
+    """The GT skeleton has the asset's bones and names but other joint-local frames: re-posing maps the GT's
+    world-space motion, so the asset reproduces the GT exactly (copying local rotations would not)."""
+    from scipy.spatial.transform import Rotation
+
+    from rigpapr_io.asset import Animation
+
+    asset = _asset()
+    sk2 = _rotated_frames_skeleton(asset.skeleton)
+    np.testing.assert_allclose(sk2.bind_matrices[:, :3, 3], asset.skeleton.bind_matrices[:, :3, 3], atol=1e-6)
+    # a clip on the rotated-frame skeleton: both joints turn about their own local axes
+    rots = []
+    for f in range(3):
+        lh = Rotation.from_quat(np.roll(sk2.rest_rotations[0], -1)) * Rotation.from_rotvec([0, 0.2 * f, 0])
+        lt = Rotation.from_quat(np.roll(sk2.rest_rotations[1], -1)) * Rotation.from_rotvec([0.3 * f, 0, 0.1 * f])
+        rots.append([np.roll(lh.as_quat(), 1), np.roll(lt.as_quat(), 1)])
+    trans = np.broadcast_to(sk2.rest_translations, (3, 2, 3)).copy()
+    trans[:, 0] = [[0, 0, 0], [0.05, 0, 0], [0.1, 0.02, 0]]
+    clip = Animation("turn", 10.0, np.array(rots), trans, np.ones((3, 2, 3)))
+    gt_asset = replace(asset, skeleton=sk2, animations=[clip])
+    _write_gt(tmp_path / "gt", asset, clip_asset=gt_asset, novel=0)
+    # the GT's world motion of the points, independently: W(t) W_bind^-1 applied with the skin's weights
+    w = asset.skin.dense(2)
+    x0 = asset.points.positions.astype(np.float64)
+    for f in range(3):
+        m = [gt_asset.joint_world(f)[b] @ np.linalg.inv(sk2.bind_matrices[b]) for b in range(2)]
+        ref = sum(w[:, b:b + 1] * (x0 @ m[b][:3, :3].T + m[b][:3, 3]) for b in range(2))
+        np.testing.assert_allclose(gt_asset.pose(f), ref, atol=1e-5)
+    rep = evaluate(asset, tmp_path / "gt", mode="repose", lpips=False)
+    np.testing.assert_allclose(rep.chamfer, 0.0, atol=1e-12)
+    assert rep.views[0].psnr.min() > 45
+    # the local rotations copied across rigs (the old behaviour) would be a different motion
+    copied = replace(asset, animations=[Animation.from_rotations("copy", 10.0, asset.skeleton, clip.rotations,
+                                                                 trans[:, 0], None)])
+    assert np.abs(copied.pose(2) - gt_asset.pose(2)).max() > 0.05
+    # an asset bound in another pose is refused with the way out named; a given reference is checked
+    from rigpapr_fit.evaluate import reference_from_ground_truth
+
+    moved = replace(asset, skeleton=replace(asset.skeleton, bind_matrices=asset.skeleton.bind_matrices + 0.0))
+    moved.skeleton.bind_matrices[1, :3, 3] += [0, 0.2, 0]
+    with pytest.raises(InputError, match="--reference"):
+        evaluate(moved, tmp_path / "gt", mode="repose", lpips=False)
+    ref = reference_from_ground_truth(tmp_path / "gt", 0)
+    assert evaluate(asset, tmp_path / "gt", mode="repose", lpips=False, reference_world=ref).chamfer.max() < 1e-12
+    with pytest.raises(InputError, match="reference pose"):
+        evaluate(moved, tmp_path / "gt", mode="repose", lpips=False, reference_world=ref)
