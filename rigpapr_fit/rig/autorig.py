@@ -31,7 +31,8 @@ class RigResult:
 
     names [J]; parents [J] int64 (root first, -1; parents before children); joint_positions [J, 3]
     float64 world (bind) positions; weights_dense [N, J] float32 per-JOINT weights (a bone's weight
-    belongs to its parent joint; rows non-negative, summing to 1; leaf joints have zero columns);
+    belongs to its parent joint, the head of the bone; rows non-negative, summing to 1; a leaf joint
+    takes the region beyond it with ``settings.leaf_tips``, else its column is zero);
     proxy_vertices [V, 3] and
     proxy_faces [F, 3]: the transient proxy mesh (kept for inspection only); kind [J]: 'root',
     'junction', 'leaf' or 'bend'; inliers [N] bool: points kept by outlier removal (the others got

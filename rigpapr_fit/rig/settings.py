@@ -117,6 +117,14 @@ class RigSettings:
     """Distance of a branch's base joint from its junction, in medial radii at the junction (at most
     half the branch's first bone)."""
 
+    base_on_axis: bool = True
+    """A limb's base joint (hip, shoulder) sits on the limb's own axis, extended into the body
+    (the line through its first two joints past the base), at the point nearest the junction,
+    rather than on the curve skeleton where it bends to the junction at the centre line (the
+    crotch, the spine). It stays at least half of base_radius_factor medial radii from the junction
+    (no degenerate bone: a neck in line with the body would slide back onto the junction) and
+    inside the solid. False: on the curve skeleton."""
+
     skeleton_smoothing: float = 1.0
     """Gaussian sigma (voxels) applied to the solid's distance field before thinning, so bumps of a
     noisy surface do not grow spurs; what it cuts off or removes that reaches thin_min_length

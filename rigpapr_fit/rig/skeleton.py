@@ -18,7 +18,9 @@ cleaned:
 4. joints at bends: each branch is smoothed and simplified by Ramer-Douglas-Peucker;
 5. long bones split into equal arc-length parts (or, with ``num_bones``, split/merged to a count);
 6. every branch leaving a junction starts with its own 'base' joint (so siblings rotate
-   independently: a bone's weight belongs to its parent joint);
+   independently: a bone's weight belongs to its parent joint); a limb's base is moved onto the
+   limb's own axis extended into the body, nearest the junction (``base_on_axis``: a hip above the
+   leg rather than at the crotch);
 7. root: the junction whose largest geodesic distance to a leaf is smallest (the tree's centre).
 """
 from __future__ import annotations
@@ -519,10 +521,39 @@ def extract_skeleton(proxy: Proxy, settings: RigSettings) -> SkeletonTree:
                 positions.append(g.pos[far])
                 branch.append(b if is_leaf else -1)
                 joint_of_node[far] = len(names) - 1
+                if s.base_on_axis and is_leaf and s.branch_bases and kids >= 2:
+                    _base_on_limb_axis(positions, len(names) - len(seq) - 2, g.pos[n],
+                                       0.5 * s.base_radius_factor * float(proxy.medial_radius(g.pos[n])), proxy)
                 nxt.append(far)
         frontier = nxt
     return SkeletonTree(names, np.array(parents, np.int64), np.array(positions, np.float64), kind,
                         np.array(branch, np.int64))
+
+
+def _base_on_limb_axis(positions: list, base: int, junction: np.ndarray, keep_off: float, proxy: Proxy) -> None:
+    """Move a limb's base joint (positions[base], followed by the limb's joints base + 1, base + 2 ...)
+    from the curve skeleton, which bends to the junction at the body's centre line, onto the limb's
+    own axis extended into the body: the line through the limb's first two joints past the base,
+    at the point nearest the junction (where a hip or shoulder sits: above the leg, not at the
+    crotch). Kept at least ``keep_off`` from the junction (a neck or tail, nearly in line with the
+    body, would otherwise slide back onto the junction) and only inside the solid; a limb with
+    fewer than two joints past its base keeps its base."""
+    if base + 2 >= len(positions):
+        return
+    a, b = positions[base + 1], positions[base + 2]
+    d = a - b
+    n = float(np.linalg.norm(d))
+    if n <= 0:
+        return
+    d = d / n
+    u = float((junction - a) @ d)  # the point of the axis nearest the junction ...
+    perp2 = max(float(np.sum((junction - a) ** 2)) - u * u, 0.0)
+    t = u - np.sqrt(max(keep_off ** 2 - perp2, 0.0))  # ... or, short of it, keep_off away from it
+    if t <= 0:
+        return
+    p = a + t * d
+    if bool(proxy.inside(p[None])[0]):
+        positions[base] = p
 
 
 def _fit_bone_count(polys: dict, stations: dict, target: int) -> None:
