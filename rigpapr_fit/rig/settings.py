@@ -125,6 +125,14 @@ class RigSettings:
     (no degenerate bone: a neck in line with the body would slide back onto the junction) and
     inside the solid. False: on the curve skeleton."""
 
+    split_from_base: bool = True
+    """Where a branch's base joint stays on the curve skeleton (a chain between two junctions, e.g.
+    a spine; a limb without base_on_axis), it counts as a joint of the long-bone split: the stretch
+    from the base to the branch's next bend is split afresh into the fewest equal bones no longer
+    than split_diag_fraction x diagonal. False: the branch is split from its junction and the base
+    added in its first bone (it could leave a split joint right next to the base, within one medial
+    radius of it). Only with ``num_bones`` None."""
+
     skeleton_smoothing: float = 1.0
     """Gaussian sigma (voxels) applied to the solid's distance field before thinning, so bumps of a
     noisy surface do not grow spurs; what it cuts off or removes that reaches thin_min_length

@@ -20,7 +20,10 @@ cleaned:
 6. every branch leaving a junction starts with its own 'base' joint (so siblings rotate
    independently: a bone's weight belongs to its parent joint); a limb's base is moved onto the
    limb's own axis extended into the body, nearest the junction (``base_on_axis``: a hip above the
-   leg rather than at the crotch);
+   leg rather than at the crotch). Where the base stays on the curve skeleton (a chain between
+   junctions, or any branch without ``base_on_axis``) it counts as a joint of the split
+   (``split_from_base``): the stretch from the base to the branch's next bend is split afresh, so
+   the split leaves no joint next to the base that the base already made unnecessary;
 7. root: the junction whose largest geodesic distance to a leaf is smallest (the tree's centre).
 """
 from __future__ import annotations
@@ -448,14 +451,11 @@ def extract_skeleton(proxy: Proxy, settings: RigSettings) -> SkeletonTree:
         keep = _rdp(poly, eps)
         polys[b] = poly
         stations[b] = [float(a[i]) for i in keep]  # includes 0 and L
+    bends = {b: list(st) for b, st in stations.items()}  # before the split
+    max_len = s.split_diag_fraction * diag
     if s.num_bones is None:
-        max_len = s.split_diag_fraction * diag
         for b, st in stations.items():
-            new = [st[0]]
-            for s0, s1 in zip(st[:-1], st[1:]):
-                n = int(np.ceil((s1 - s0) / max_len - 1e-9))
-                new += [s0 + (s1 - s0) * k / n for k in range(1, n)] + [s1]
-            stations[b] = new
+            stations[b] = _split_stations(st, max_len)
     else:
         n_base = 0
         if s.branch_bases:
@@ -497,6 +497,15 @@ def extract_skeleton(proxy: Proxy, settings: RigSettings) -> SkeletonTree:
                     # independently of its siblings (a hip or shoulder rather than the crotch)
                     first = seq[0] if seq else total
                     x0 = min(s.base_radius_factor * float(proxy.medial_radius(g.pos[n])), 0.5 * first)
+                    if s.split_from_base and s.num_bones is None and not (s.base_on_axis and is_leaf):
+                        # the base, which stays here on the curve, already shortens the first
+                        # bone: split from the base to the next bend afresh (bones <= max_len, as
+                        # few as that needs), rather than keep the split's first joint beside it
+                        # (it was within one medial radius of the base on the creatures and the
+                        # Fox's spine). A limb's base moves onto its axis (base_on_axis), off
+                        # this stretch, so a limb keeps its split
+                        bs = bends[b] if u == n else [total - x for x in bends[b][::-1]]
+                        seq = _split_stations([x0] + bs[1:], max_len)[1:-1]
                     names.append(f"{label}_base")
                     parents.append(par)
                     positions.append(_at_arclength(poly, x0))
@@ -554,6 +563,16 @@ def _base_on_limb_axis(positions: list, base: int, junction: np.ndarray, keep_of
     p = a + t * d
     if bool(proxy.inside(p[None])[0]):
         positions[base] = p
+
+
+def _split_stations(st: list, max_len: float) -> list:
+    """Arc-length stations with each gap longer than ``max_len`` split into the fewest equal parts
+    no longer than it (the first and last stations kept)."""
+    new = [st[0]]
+    for s0, s1 in zip(st[:-1], st[1:]):
+        n = int(np.ceil((s1 - s0) / max_len - 1e-9))
+        new += [s0 + (s1 - s0) * k / n for k in range(1, n)] + [s1]
+    return new
 
 
 def _fit_bone_count(polys: dict, stations: dict, target: int) -> None:

@@ -82,6 +82,53 @@ def test_num_bones_is_a_setting():
         assert len(tree.leaves) == 6  # splitting/merging never changes the topology
 
 
+@pytest.mark.parametrize("name", ["biped", "quadruped"])
+def test_split_leaves_no_joint_beside_a_chains_base(name):
+    # the long-bone split cut the torso from its junction and the base joint was then added in the
+    # first bone: a split joint stayed one base distance past the base, within a medial radius of
+    # it (0.10 / 0.12 past the base, radius 0.15 / 0.16 on the biped / quadruped; the Fox's spine
+    # had the same). With
+    # split_from_base the base counts as a joint of the split: the bones from the base to the next
+    # junction are as few as the bone length limit needs, and none is shorter than a medial radius
+    c = CREATURES[name]()
+    pts = c.sample(15000, noise=0.004, outliers=0.005, seed=11)
+    s = RigSettings()
+    px = build_proxy(check_points(pts), s)
+    diag = float(np.linalg.norm(px.vertices.max(0) - px.vertices.min(0)))
+    max_len = s.split_diag_fraction * diag
+
+    def chains(tree):
+        """[(base, joints from the base to the next junction)] for the chains between junctions."""
+        out = []
+        for b in np.flatnonzero([k == "base" for k in tree.kind]):
+            path, j = [int(b)], int(b)
+            while tree.kind[j] not in ("leaf", "junction"):
+                (j,) = np.flatnonzero(tree.parents == j)
+                path.append(int(j))
+            if tree.kind[j] == "junction":
+                out.append(path)
+        return out
+
+    def bones(tree, path):
+        return np.linalg.norm(np.diff(tree.positions[path], axis=0), axis=1)
+
+    tree = extract_skeleton(px, s)
+    old = extract_skeleton(px, s.replace(split_from_base=False))
+    assert len(tree.leaves) == len(old.leaves) == c.num_limbs
+    assert chains(tree) and len(chains(tree)) == len(chains(old))
+    for path in chains(tree):
+        b = bones(tree, path)
+        r = px.medial_radius(tree.positions[path[1:]])
+        assert b.max() <= max_len * 1.01, b  # the split's limit still holds (chords of arcs <= max_len)
+        assert np.all(b >= r), (b, r)  # no joint within a medial radius of the one before it
+        # as few joints as the limit needs: merging two neighbouring bones would exceed it (the
+        # creatures' torsos are straight: no bend joints)
+        assert np.all(b[:-1] + b[1:] > max_len), b
+    # the old order left the near-duplicate: one fewer joint now, and that one beside the base
+    assert tree.num_joints == old.num_joints - 1
+    assert any(bones(old, path)[0] < px.medial_radius(old.positions[path[1]][None])[0] for path in chains(old))
+
+
 def test_ray_hits_match_brute_force():
     from rigpapr_fit.rig.proxy import _DIRECTIONS, _ray_hits
 
