@@ -98,7 +98,7 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                 loss, parts, psnr = prob.image_terms(pts, f, idx, s.w_l1, s.w_ssim, s.w_lpips, s.w_mask)
                 info = {"image": float(loss.detach()), "psnr": psnr, **parts}
                 if s.w_depth > 0 and prob.depth is not None:
-                    dl, scale, cnt = prob.depth_terms(pts, f, gen, s.depth_points, s.depth_cell)
+                    dl, scale, cnt = prob.depth_terms(pts, f, gen, s.depth_points, s.depth_cell, s.depth_scale)
                     loss = loss + s.w_depth * dl
                     info.update(depth=float(dl.detach()), depth_scale=scale, depth_points=cnt)
                 if s.w_silhouette > 0:

@@ -126,9 +126,10 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
             idx = prob.sample_patches(gen, f, s.patches, s.patch_size, s.foreground_fraction)
             loss, parts, psnr = prob.image_terms(pts, f, idx, s.w_l1, s.w_ssim, s.w_lpips, s.w_mask)
             info = {"it": it, "frame": f, "image": float(loss.detach()), "psnr": psnr, **parts}
-            k = decay(it, s.iterations, s.prior_decay_end)
+            k = s.prior_floor + (1.0 - s.prior_floor) * decay(it, s.iterations, s.prior_decay_end)
             if s.w_depth > 0 and prob.depth is not None and k > 0:
-                dl, scale, cnt = prob.depth_terms(pts, f, gen, s.depth_points, prob.settings.phase1.depth_cell)
+                dl, scale, cnt = prob.depth_terms(pts, f, gen, s.depth_points, prob.settings.phase1.depth_cell,
+                                                    s.depth_scale)
                 loss = loss + k * s.w_depth * dl
                 info.update(depth=float(dl.detach()), depth_scale=scale)
             if s.w_silhouette > 0:

@@ -143,7 +143,8 @@ class FitProblem:
         mse = float((pred.detach() - target).square().mean())
         return loss, parts, (-10.0 * np.log10(max(mse, 1e-12)))
 
-    def depth_terms(self, points: torch.Tensor, frame: int, gen: torch.Generator, n: int, cell: int):
+    def depth_terms(self, points: torch.Tensor, frame: int, gen: torch.Generator, n: int, cell: int,
+                    scale: str = "median"):
         """(loss, scale, count) of the relative-depth term on ``n`` random points (None when no depth)."""
         if self.depth is None:
             return None
@@ -151,7 +152,7 @@ class FitProblem:
         p = points[sel]
         uv, z = self.project(p)
         return terms.depth_loss(p, uv, z, self.depth[frame], self.masks[frame], self.width, self.height, cell,
-                                self.camera.near)
+                                self.camera.near, scale)
 
     def silhouette_terms(self, points: torch.Tensor, frame: int, gen: torch.Generator, n_points: int,
                          n_pixels: int, slack: float = 1.0) -> torch.Tensor:

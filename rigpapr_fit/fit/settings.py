@@ -68,6 +68,9 @@ class Phase1Settings:
     depth_points: int = 4096
     """Canonical points subsampled per iteration for the closed-form depth scale and the depth loss."""
 
+    depth_scale: str = "median"
+    """How the per-frame depth scale is computed (``terms.depth_loss``): "median" of z/d or "least_squares"."""
+
     w_silhouette: float = 0.0
     """Weight of the 2D silhouette Chamfer between projected points and the foreground mask (in units of
     max(W, H); not in the paper's loss, 0 switches it off). Unlike the rendered image and alpha, whose
@@ -165,6 +168,9 @@ class Phase2Settings:
     depth_points: int = 4096
     """Points subsampled for the depth term."""
 
+    depth_scale: str = "median"
+    """How the per-frame depth scale is computed: "median" of z/d or "least_squares" (see Phase1Settings)."""
+
     w_silhouette: float = 0.0
     """Weight of the 2D silhouette Chamfer (see Phase1Settings.w_silhouette); constant (no decay)."""
 
@@ -182,6 +188,10 @@ class Phase2Settings:
 
     prior_decay_end: float = 0.8
     """Fraction of the iterations at which the depth and track weights reach 0 (linear decay)."""
+
+    prior_floor: float = 0.0
+    """Fraction of the initial depth and track weights kept after the decay (0: they decay to zero, as in
+    the paper, and the end of the fit is governed by the image alone)."""
 
     w_arap: float = 1.0
     """Weight of the ARAP distance preservation over each point's canonical k nearest neighbours
@@ -322,12 +332,17 @@ class FitSettings:
                     num(name, v, 0 if f.name in ("iterations",) else 1, integer=True)
                 elif isinstance(f.default, float):
                     num(name, v, 0.0, lo_open=f.name.startswith("lr") or f.name.endswith("temperature"))
+        for ph, p in ((self.phase1, "phase1"), (self.phase2, "phase2")):
+            if ph.depth_scale not in ("median", "least_squares"):
+                bad(f"{p}.depth_scale", f"must be 'median' or 'least_squares', got {ph.depth_scale!r}")
         for n in ("foreground_fraction",):
             for ph, p in ((self.phase1, "phase1"), (self.phase2, "phase2")):
                 if not 0 <= getattr(ph, n) <= 1:
                     bad(f"{p}.{n}", f"must lie in [0, 1], got {getattr(ph, n)}")
         if not 0 < self.phase2.prior_decay_end <= 1:
             bad("phase2.prior_decay_end", f"must lie in (0, 1], got {self.phase2.prior_decay_end}")
+        if not 0 <= self.phase2.prior_floor <= 1:
+            bad("phase2.prior_floor", f"must lie in [0, 1], got {self.phase2.prior_floor}")
         if self.phase1.lr_end > self.phase1.lr_start:
             bad("phase1.lr_end", "must not exceed lr_start")
         num("seed", self.seed, 0, integer=True)

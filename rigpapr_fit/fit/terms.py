@@ -57,15 +57,22 @@ def front_most(cell: torch.Tensor, z: torch.Tensor, num_cells: int) -> torch.Ten
 
 
 def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor,
-               width: int, height: int, cell: int = 2, near: float = 1e-3) -> tuple[torch.Tensor, float, int]:
+               width: int, height: int, cell: int = 2, near: float = 1e-3,
+               scale: str = "median") -> tuple[torch.Tensor, float, int]:
     """Relative-depth term on a subsample of deformed points.
 
     points: unused shape anchor [M, 3]; uv: [M, 2] projections (pixel coords, centres at +0.5); z: [M] camera
     z-depth (> 0 in front); depth: [H, W] prior depth of any scale (0 = none); mask: [H, W] bool foreground.
     Only points in front of the camera, inside the image, inside the mask, with a prior depth > 0 and front-most
     in their ``cell`` x ``cell`` screen cell (a coarse z-buffer: occluded points are not pulled forward) count.
-    The per-frame scale ``s = Σ z d / Σ d²`` is closed-form and held fixed (no gradient); the loss is
-    ``mean |z − s d| / mean(z)`` (scale-free). Returns (loss, s, number of points used)."""
+    The per-frame scale is closed-form and held fixed (no gradient): ``scale="median"`` (default) the
+    median of ``z / d``, ``"least_squares"`` ``s = Σ z d / Σ d²``. The loss is ``mean |z − s d| / mean(z)``
+    (scale-free). The median is the scale the L1 residual is consistent with: it balances the signs of the
+    residuals, so the gradient has no net component along the global depth scale (moving the whole subject
+    nearer or farther), which a relative prior cannot inform. The least-squares scale is pulled up by the
+    positive residuals of points just behind the surface and at silhouette edges; with it the subject drifts
+    away from the camera frame after frame (measured on the Fox, w_depth 1.0: 4-6.6 units too far).
+    Returns (loss, s, number of points used)."""
     if uv.shape != (points.shape[0], 2) or z.shape != (points.shape[0],):
         raise ValueError(f"depth_loss: uv [M, 2] and z [M] expected, got {list(uv.shape)} and {list(z.shape)}")
     if depth.shape != (height, width) or mask.shape != (height, width):
@@ -86,7 +93,12 @@ def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: t
         return z.sum() * 0.0, float("nan"), 0
     dz, dd = z[ok], d[ok].to(z.dtype)
     with torch.no_grad():
-        s = (dz.detach() * dd).sum() / (dd * dd).sum().clamp_min(1e-12)
+        if scale == "median":
+            s = (dz.detach() / dd).median()
+        elif scale == "least_squares":
+            s = (dz.detach() * dd).sum() / (dd * dd).sum().clamp_min(1e-12)
+        else:
+            raise ValueError(f"depth_loss: scale must be 'median' or 'least_squares', got {scale!r}")
         zmean = dz.detach().mean().clamp_min(1e-12)
     return (dz - s * dd).abs().mean() / zmean, float(s), n
 

@@ -143,6 +143,40 @@ def test_depth_loss_scale_and_visibility():
     assert float(z2.grad[10 + h * w]) == 0.0  # its occluded twin gets no gradient
 
 
+def test_depth_loss_median_scale_has_no_drift_along_the_global_scale():
+    """Points just behind the surface (positive residual outliers, as at silhouette edges) bias the
+    least-squares scale upwards, and the L1 gradient then pushes the whole subject away from the camera;
+    the median scale recovers the prior's scale and its gradient has no net component along z -> (1 + e) z."""
+    h = w = 16
+    rng = np.random.default_rng(3)
+    true_depth = rng.uniform(2.0, 3.0, (h, w))
+    prior = torch.as_tensor(true_depth * 4.0, dtype=torch.float64)
+    mask = torch.ones(h, w, dtype=torch.bool)
+    uv = torch.as_tensor(np.stack(np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5), -1).reshape(-1, 2))
+    z = true_depth.reshape(-1) + rng.normal(0.0, 0.02, h * w)  # points ~1 % off the surface
+    out = rng.random(z.shape) < 0.15
+    z[out] += rng.uniform(0.3, 1.0, out.sum())  # 15 % of the visible points far behind the surface
+    pts = torch.zeros(len(z), 3, dtype=torch.float64)
+    proj = {}
+    for mode in ("median", "least_squares"):
+        zt = torch.as_tensor(z).requires_grad_(True)
+        loss, s_, n = terms.depth_loss(pts, uv, zt, prior, mask, w, h, cell=1, scale=mode)
+        loss.backward()
+        ratio = z / (true_depth.reshape(-1) * 4.0)
+        if mode == "median":
+            assert s_ == pytest.approx(float(np.sort(ratio)[(len(ratio) - 1) // 2]), rel=1e-12)  # lower median
+            assert s_ == pytest.approx(0.25, rel=5e-3)  # the inliers' scale
+        else:
+            assert s_ == pytest.approx(float((z * true_depth.reshape(-1) * 4).sum() / ((true_depth.reshape(-1) * 4) ** 2).sum()))
+            assert s_ > 0.25 * 1.01
+        # d loss / d e of z -> (1 + e) z at e = 0, relative to the gradient's size
+        proj[mode] = float((zt.grad * zt.detach()).sum() / (zt.grad.abs() * zt.detach()).sum())
+    assert abs(proj["median"]) < 0.05
+    assert proj["least_squares"] < -0.3  # descent moves the subject away (d/de < 0 -> e grows)
+    with pytest.raises(ValueError, match="scale"):
+        terms.depth_loss(pts, uv, torch.as_tensor(z), prior, mask, w, h, scale="mean")
+
+
 def test_regularizers_against_brute_force():
     rng = np.random.default_rng(2)
     w = rng.dirichlet(np.ones(4), size=10)
@@ -211,6 +245,14 @@ def test_settings_round_trip_presets_and_errors():
     d = json.loads(q.to_json())
     d["phase1"]["lr_start"] = -1
     with pytest.raises(InputError, match=r"phase1\.lr_start"):
+        FitSettings.from_dict(d)
+    d = json.loads(q.to_json())
+    d["phase1"]["depth_scale"] = "mean"
+    with pytest.raises(InputError, match=r"phase1\.depth_scale"):
+        FitSettings.from_dict(d)
+    d = json.loads(q.to_json())
+    d["phase2"]["prior_floor"] = 1.5
+    with pytest.raises(InputError, match=r"phase2\.prior_floor"):
         FitSettings.from_dict(d)
     with pytest.raises(InputError, match="unknown preset"):
         FitSettings.preset_named("fast")
