@@ -76,7 +76,7 @@ def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | No
         import rigpapr_io
         from rigpapr_fit.evaluate import evaluate
 
-        ev = evaluate(rigpapr_io.load(out / "asset.usdc"), sample, out_dir=out / "eval")
+        ev = evaluate(rigpapr_io.load(out / "asset.usdc"), sample, out_dir=out / "eval", max_frames=frames)
         rows = {r["set"]: r for r in ev.summary()}
         row.update(novel_psnr=rows.get("novel views", {}).get("psnr"), eval_train_psnr=rows.get("training view", {}).get("psnr"),
                    chamfer=ev.chamfer_mean)

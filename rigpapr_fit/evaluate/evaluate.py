@@ -256,7 +256,7 @@ def clip_from_ground_truth(gt: GroundTruth, asset, reference_world: np.ndarray |
         raise InputError(f"re-posing by joint names: none of the asset's joints ({sk.names[:4]}...) is in the "
                          f"ground truth's skeleton ({names[:4]}...). Re-posing evaluation needs an asset rigged with "
                          "the ground-truth skeleton (bring-your-own rig); auto-rigged skeletons have other joints.")
-    w_gt = j["world_matrices"].astype(np.float64)  # [T, G, 4, 4]
+    w_gt = j["world_matrices"][:gt.frames].astype(np.float64)  # [T, G, 4, 4]
     bind = sk.bind_matrices.astype(np.float64)
     w_ref = _reference_pose(gt, w_gt, bind, matched, reference_world)
     t = gt.frames
@@ -342,12 +342,14 @@ def _side_by_side(gt_img: np.ndarray, pred: np.ndarray) -> np.ndarray:
 
 def evaluate(asset, gt_dir, renderer=None, *, mode: str = "fit", clip: int | str = 0, out_dir=None,
              device=None, max_novel: int | None = None, lpips: bool = True, batch_rays: int = 16384,
-             progress: bool = False, reference_world: np.ndarray | None = None) -> EvalReport:
+             progress: bool = False, reference_world: np.ndarray | None = None,
+             max_frames: int | None = None) -> EvalReport:
     """Render and score ``asset`` against the ground truth in ``gt_dir`` (see the module docstring).
 
     renderer: a PAPRRenderer (default: rebuilt from ``asset.renderer``); device: torch device for
     rendering (default: the renderer's, else CUDA when available, else CPU); max_novel: evaluate only
     the first novel cameras; out_dir: write report.md, metrics.csv, metrics.json and images there;
+    max_frames: score only the first frames of the ground truth (e.g. a fit of the first 8 frames);
     reference_world: for ``mode="repose"``, the GT joints' world matrices in the asset's bind pose
     (see ``clip_from_ground_truth``; default the ground truth's frame 0)."""
     from rigpapr_io.render.renderer import renderer_from_asset_state
@@ -355,6 +357,10 @@ def evaluate(asset, gt_dir, renderer=None, *, mode: str = "fit", clip: int | str
     if mode not in ("fit", "repose"):
         raise InputError(f"evaluate: mode must be 'fit' or 'repose', got {mode!r}")
     gt = load_ground_truth(gt_dir)
+    if max_frames is not None:
+        if int(max_frames) < 1:
+            raise InputError(f"evaluate: max_frames must be >= 1, got {max_frames}")
+        gt.frames = min(gt.frames, int(max_frames))
     t_len = gt.frames
     if mode == "fit":
         anim = asset.clip(clip)

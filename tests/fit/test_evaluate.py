@@ -250,6 +250,9 @@ def test_repose_is_independent_of_the_rigs_joint_frames(tmp_path):
     rep = evaluate(asset, tmp_path / "gt", mode="repose", lpips=False)
     np.testing.assert_allclose(rep.chamfer, 0.0, atol=1e-12)
     assert rep.views[0].psnr.min() > 45
+    first = evaluate(asset, tmp_path / "gt", mode="repose", lpips=False, max_frames=2)  # a fit of 2 frames
+    assert first.frames == 2 and len(first.chamfer) == 2
+    np.testing.assert_allclose(first.views[0].psnr, rep.views[0].psnr[:2])
     # the local rotations copied across rigs (the old behaviour) would be a different motion
     copied = replace(asset, animations=[Animation.from_rotations("copy", 10.0, asset.skeleton, clip.rotations,
                                                                  trans[:, 0], None)])
