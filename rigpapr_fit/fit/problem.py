@@ -145,14 +145,34 @@ class FitProblem:
 
     def depth_terms(self, points: torch.Tensor, frame: int, gen: torch.Generator, n: int, cell: int,
                     scale: str = "median"):
-        """(loss, scale, count) of the relative-depth term on ``n`` random points (None when no depth)."""
+        """(loss, scale, count) of the relative-depth term on ``n`` random points (None when no depth).
+        ``scale="binding"``: the scale of the binding frame, where the pose is known (:meth:`binding_depth_scale`),
+        held for every frame."""
         if self.depth is None:
             return None
+        if scale == "binding":
+            scale = self.binding_depth_scale(cell)
         sel = torch.randint(0, points.shape[0], (min(n, points.shape[0]),), generator=gen).to(self.device)
         p = points[sel]
         uv, z = self.project(p)
         return terms.depth_loss(p, uv, z, self.depth[frame], self.masks[frame], self.width, self.height, cell,
                                 self.camera.near, scale)
+
+    def binding_depth_scale(self, cell: int) -> float:
+        """Median of z / d over all canonical points visible at the binding frame (its pose is the bind pose, so
+        this is the depth prior's true scale there). Cached."""
+        cached = getattr(self, "_binding_scale", None)
+        if cached is None:
+            f = self.settings.binding_frame
+            with torch.no_grad():
+                uv, z = self.project(self.points0)
+                _, cached, n = terms.depth_loss(self.points0, uv, z, self.depth[f], self.masks[f], self.width,
+                                                self.height, cell, self.camera.near, "median")
+            if n == 0:
+                raise ValueError(f"depth_scale 'binding': no cloud point is visible inside the mask of the binding "
+                                 f"frame {f}; use depth_scale 'median'")
+            self._binding_scale = cached
+        return cached
 
     def silhouette_terms(self, points: torch.Tensor, frame: int, gen: torch.Generator, n_points: int,
                          n_pixels: int, slack: float = 1.0) -> torch.Tensor:

@@ -63,13 +63,22 @@ class Phase1Settings:
     not in the paper's loss, 0 reproduces it; it widens the basin of attraction of large motions)."""
 
     w_depth: float = 0.1
-    """Weight of the relative-depth loss (0 = the ablation "Phase 1 without relative depth")."""
+    """Weight of the relative-depth loss (0 = the ablation "Phase 1 without relative depth"). The depth term is
+    a mean relative residual (~0.005-0.01 at the right pose), the image term ~0.02, and the image alone barely
+    constrains a limb's depth from one view: on the Fox (frames 0-4, exact depth, median scale) novel-view PSNR
+    was 23.3 / 23.5 / 23.9 / 24.0 / 24.6 dB at 0.1 / 1 / 3 / 5 / 10 and fell to 21.9 at 30; over frames 0-8,
+    22.3 at 0.1 and 23.5 at 10 (benchmarks/fit_results.md). The ``quick`` preset sets its own weight."""
 
     depth_points: int = 4096
     """Canonical points subsampled per iteration for the closed-form depth scale and the depth loss."""
 
     depth_scale: str = "median"
-    """How the per-frame depth scale is computed (``terms.depth_loss``): "median" of z/d or "least_squares"."""
+    """How the depth prior's scale is found (``terms.depth_loss``): "median" of z/d per frame and iteration,
+    "least_squares" per frame, or "binding": the median of z/d at the binding frame, whose pose is known, held for
+    every frame (for exact, metric or video-consistent depth only: a per-frame relative depth changes scale
+    between frames). On the Fox (frames 0-8, exact depth, w_depth 10) it changed nothing measurable: novel-view
+    PSNR 23.5 both ways; the points' mean error along the camera axis (up to 2.7 units) is the far-side legs,
+    not the scale (benchmarks/fit_results.md)."""
 
     w_silhouette: float = 0.0
     """Weight of the 2D silhouette Chamfer between projected points and the foreground mask (in units of
@@ -163,13 +172,13 @@ class Phase2Settings:
     """Weight of the silhouette term (rendered alpha vs foreground mask, L1) on the patches."""
 
     w_depth: float = 0.05
-    """Initial weight of the relative-depth loss; decays linearly to 0 at ``prior_decay_end``."""
+    """Initial weight of the relative-depth loss; decays linearly to ``prior_floor`` x this at ``prior_decay_end``."""
 
     depth_points: int = 4096
     """Points subsampled for the depth term."""
 
     depth_scale: str = "median"
-    """How the per-frame depth scale is computed: "median" of z/d or "least_squares" (see Phase1Settings)."""
+    """How the depth scale is found: "median", "least_squares" or "binding" (see Phase1Settings)."""
 
     w_silhouette: float = 0.0
     """Weight of the 2D silhouette Chamfer (see Phase1Settings.w_silhouette); constant (no decay)."""
@@ -333,8 +342,8 @@ class FitSettings:
                 elif isinstance(f.default, float):
                     num(name, v, 0.0, lo_open=f.name.startswith("lr") or f.name.endswith("temperature"))
         for ph, p in ((self.phase1, "phase1"), (self.phase2, "phase2")):
-            if ph.depth_scale not in ("median", "least_squares"):
-                bad(f"{p}.depth_scale", f"must be 'median' or 'least_squares', got {ph.depth_scale!r}")
+            if ph.depth_scale not in ("median", "least_squares", "binding"):
+                bad(f"{p}.depth_scale", f"must be 'median', 'least_squares' or 'binding', got {ph.depth_scale!r}")
         for n in ("foreground_fraction",):
             for ph, p in ((self.phase1, "phase1"), (self.phase2, "phase2")):
                 if not 0 <= getattr(ph, n) <= 1:

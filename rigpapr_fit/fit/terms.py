@@ -58,7 +58,7 @@ def front_most(cell: torch.Tensor, z: torch.Tensor, num_cells: int) -> torch.Ten
 
 def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor,
                width: int, height: int, cell: int = 2, near: float = 1e-3,
-               scale: str = "median") -> tuple[torch.Tensor, float, int]:
+               scale: str | float = "median") -> tuple[torch.Tensor, float, int]:
     """Relative-depth term on a subsample of deformed points.
 
     points: unused shape anchor [M, 3]; uv: [M, 2] projections (pixel coords, centres at +0.5); z: [M] camera
@@ -72,6 +72,7 @@ def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: t
     nearer or farther), which a relative prior cannot inform. The least-squares scale is pulled up by the
     positive residuals of points just behind the surface and at silhouette edges; with it the subject drifts
     away from the camera frame after frame (measured on the Fox, w_depth 1.0: 4-6.6 units too far).
+    A float ``scale`` is used as given (the fit's ``"binding"`` mode: one scale for the whole video).
     Returns (loss, s, number of points used)."""
     if uv.shape != (points.shape[0], 2) or z.shape != (points.shape[0],):
         raise ValueError(f"depth_loss: uv [M, 2] and z [M] expected, got {list(uv.shape)} and {list(z.shape)}")
@@ -93,7 +94,9 @@ def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: t
         return z.sum() * 0.0, float("nan"), 0
     dz, dd = z[ok], d[ok].to(z.dtype)
     with torch.no_grad():
-        if scale == "median":
+        if not isinstance(scale, str):
+            s = torch.as_tensor(float(scale), dtype=dz.dtype, device=dz.device)
+        elif scale == "median":
             s = (dz.detach() / dd).median()
         elif scale == "least_squares":
             s = (dz.detach() * dd).sum() / (dd * dd).sum().clamp_min(1e-12)

@@ -54,6 +54,25 @@ def test_phase1_recovers_a_known_rotation(subject):
     assert res.priors["depth"] == "given" and res.priors["masks"] == "given"
 
 
+def test_binding_depth_scale_is_the_videos_scale_and_recovers_the_pose(subject):
+    """depth_scale "binding": the scale is measured once at the binding frame, whose pose is known, so on a
+    video whose depth is 2.5x the camera z it is 1 / 2.5 (z = s d; up to a few percent, as the renderer's depth
+    is a weighted mean of the attended points, not the front-most one) on every frame, and Phase 1 still
+    recovers the rotation."""
+    cloud, rig, cam = subject
+    om = np.zeros((2, 3, 3), np.float32)
+    om[1, 1] = [0.0, 0.0, 0.35]
+    roots = np.array([[0, 0, 0], [0.05, 0.03, 0.0]], np.float32)
+    video = render_video(cloud, rig, cam, om, roots, depth_scale=2.5)
+    s = tiny_settings(300)
+    s.phase1.depth_scale = "binding"
+    s.phase1.w_depth = 1.0
+    res = fit(cloud, rig, video, s, None, progress=False)
+    used = res.metrics["phase1"]["last_iteration"][1]["depth_scale"]
+    assert abs(used * 2.5 - 1.0) < 0.03, used
+    assert np.abs(res.omega[1] - om[1]).max() < 0.03, res.omega[1]
+
+
 def _video3(subject, with_tracks=True, point_ids=True):
     cloud, rig, cam = subject
     om = np.zeros((3, 3, 3), np.float32)
