@@ -360,6 +360,14 @@ class Provenance:
         known = {"tool", "version", "created", "sources", "settings", "metrics", "notes"}
         return cls(**{k: v for k, v in d.items() if k in known})
 
+    @staticmethod
+    def file_time(path) -> str:
+        """A file's modification time (UTC, seconds) as ``created`` for an asset imported from a file that
+        carries no provenance: loading the same file twice then gives the same provenance (``now`` did not,
+        across a second boundary, and round-trip checks reported "provenance differs")."""
+        t = Path(path).stat().st_mtime
+        return _dt.datetime.fromtimestamp(int(t), _dt.timezone.utc).isoformat()
+
     def add_source(self, path, role: str) -> None:
         p = Path(path)
         h = file_sha256(p) if p.is_file() else None

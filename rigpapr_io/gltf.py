@@ -641,7 +641,7 @@ def _load_generic(c: GltfContainer) -> RiggedPointAsset:
             name = f"{name}_{ai}"
         used.add(name)
         clips.append(_clip_from_gltf(c, rig, node_rest, ai, name, fold))
-    prov = Provenance(notes={"imported_from": "glTF",
+    prov = Provenance(created=Provenance.file_time(c.path), notes={"imported_from": "glTF",
                              "generator": str((c.doc.get("asset") or {}).get("generator", ""))})
     prov.add_source(c.path, "gltf")
     return RiggedPointAsset(points, skel, skin, clips, None, [], prov, c.path.stem)

@@ -606,7 +606,8 @@ class _Reader:
     def read_provenance(self, root) -> Provenance:
         s = self.get(root, U.A_PROVENANCE)
         if s is None:
-            return Provenance(tool="unknown", version="", notes={"imported_from": str(self.path)})
+            return Provenance(tool="unknown", version="", created=Provenance.file_time(self.path),
+                              notes={"imported_from": str(self.path)})
         try:
             d = json.loads(s)
             if not isinstance(d, dict):

@@ -88,3 +88,15 @@ def test_validate_roundtrip_folder_report_and_status(tmp_path):
     d = json.loads(report.read_text())
     failed = [i for i in d["assets"] if not i["ok"]]
     assert [Path(i["path"]).name for i in failed] == ["broken.glb"] and "broken.glb" in failed[0]["error"]
+
+
+def test_a_foreign_file_loads_with_the_same_provenance_every_time():
+    """A file without RigPAPR provenance (the Fox) gets its own modification time as ``created``, so two loads
+    a second apart compare equal (they did not, and a slow round trip reported "provenance differs")."""
+    import time
+
+    a = rigpapr_io.load(FOX)
+    time.sleep(1.1)
+    b = rigpapr_io.load(FOX)
+    assert a.provenance.to_dict() == b.provenance.to_dict()
+    assert a.provenance.created.startswith("20") and a.provenance.created.endswith("+00:00")
