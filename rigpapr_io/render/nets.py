@@ -52,6 +52,16 @@ class OfficialLayerNorm(nn.Module):
         self.eps = float(eps)
 
     def forward(self, x):  # [..., F]
+        # The same formula, with the unbiased std computed as |x - mean| / sqrt(n - 1): torch's std over a short
+        # last dimension ran ~25x slower than mean + sub + vector_norm together (40,960 x 64 float32, 1 thread)
+        # and was the largest single cost of a fit step (17 % of a render's forward + backward).
+        mean = x.mean(-1, keepdim=True)
+        c = x - mean
+        std = torch.linalg.vector_norm(c, dim=-1, keepdim=True) / math.sqrt(max(x.shape[-1] - 1, 1))
+        return self.weight * c / (std + self.eps) + self.bias
+
+    def reference(self, x):
+        """The official formula, term by term (the fused forward is tested against it)."""
         mean = x.mean(-1, keepdim=True)
         std = x.std(-1, keepdim=True)
         return self.weight * (x - mean) / (std + self.eps) + self.bias

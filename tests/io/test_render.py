@@ -326,3 +326,37 @@ def test_cuda_matches_cpu():
     a.rgb.sum().backward()
     b.rgb.sum().backward()
     torch.testing.assert_close(Pc.grad.cpu(), P.grad, rtol=1e-4, atol=1e-5)
+
+
+def test_official_layernorm_matches_the_official_formula():
+    """The layer norm (std as a vector norm) against the official formula with torch's std in float64: outputs
+    and input gradients, on rows of widely varying spread; a constant row stays finite (its float32 value is
+    rounding noise in any formula, so it is not compared)."""
+    from rigpapr_io.render.nets import OfficialLayerNorm
+
+    torch.manual_seed(0)
+    ln = OfficialLayerNorm(24, 1e-6)
+    with torch.no_grad():
+        ln.weight.copy_(torch.randn(24))
+        ln.bias.copy_(torch.randn(24))
+    x = torch.randn(500, 24) * torch.rand(500, 1) * 3 + torch.randn(500, 1)
+    x[0] = 0.7  # constant row
+    x64 = x.double().requires_grad_(True)
+    ln64 = OfficialLayerNorm(24, 1e-6).double()
+    ln64.load_state_dict(ln.state_dict())
+    ref = ln64.reference(x64)
+    g = torch.randn(500, 24, dtype=torch.float64)
+    (gref,) = torch.autograd.grad((ref * g).sum(), x64)
+    x32 = x.clone().requires_grad_(True)
+    out = ln(x32)
+    (gout,) = torch.autograd.grad((out * g.float()).sum(), x32)
+    assert torch.isfinite(out).all() and torch.isfinite(gout).all()
+    # float32 in, float64 truth: no less accurate than the official formula run in float32 on the same input
+    x_off = x.clone().requires_grad_(True)
+    off = ln.reference(x_off)
+    (g_off,) = torch.autograd.grad((off * g.float()).sum(), x_off)
+    r64, gr64 = ref.detach().numpy()[1:], gref.numpy()[1:]
+    err, err_off = np.abs(out.detach().numpy()[1:] - r64).max(), np.abs(off.detach().numpy()[1:] - r64).max()
+    gerr, gerr_off = np.abs(gout.numpy()[1:] - gr64).max(), np.abs(g_off.numpy()[1:] - gr64).max()
+    assert err <= 2 * err_off + 1e-6 and err < 1e-4, (err, err_off)
+    assert gerr <= 2 * gerr_off + 1e-6 * np.abs(gr64).max(), (gerr, gerr_off)
