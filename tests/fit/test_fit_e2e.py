@@ -32,14 +32,20 @@ def _truth_points(cloud, rig, omega, root):
                      torch.as_tensor(omega, dtype=torch.float64), torch.as_tensor(root, dtype=torch.float64)).numpy()
 
 
-def test_phase1_recovers_a_known_rotation(subject):
-    """Frame 1 bends the middle joint by 0.35 rad and shifts the root; Phase 1 alone (with a depth prior of
-    arbitrary scale) recovers the rotation, the translation and the 3D points."""
+def _bent_video(subject):
+    """Frame 1 bends the middle joint by 0.35 rad and shifts the root; depth 2.5x the camera z."""
     cloud, rig, cam = subject
     om = np.zeros((2, 3, 3), np.float32)
     om[1, 1] = [0.0, 0.0, 0.35]
     roots = np.array([[0, 0, 0], [0.05, 0.03, 0.0]], np.float32)
-    video = render_video(cloud, rig, cam, om, roots, depth_scale=2.5)
+    return om, roots, render_video(cloud, rig, cam, om, roots, depth_scale=2.5)
+
+
+def test_phase1_recovers_a_known_rotation(subject):
+    """Frame 1 bends the middle joint by 0.35 rad and shifts the root; Phase 1 alone (with a depth prior of
+    arbitrary scale) recovers the rotation, the translation and the 3D points."""
+    cloud, rig, _ = subject
+    om, roots, video = _bent_video(subject)
     s = tiny_settings(300)
     res = fit(cloud, rig, video, s, None, progress=False)
     np.testing.assert_allclose(res.omega[0], 0.0)  # the binding frame is the bind pose
@@ -59,11 +65,8 @@ def test_binding_depth_scale_is_the_videos_scale_and_recovers_the_pose(subject):
     video whose depth is 2.5x the camera z it is 1 / 2.5 (z = s d; up to a few percent, as the renderer's depth
     is a weighted mean of the attended points, not the front-most one) on every frame, and Phase 1 still
     recovers the rotation."""
-    cloud, rig, cam = subject
-    om = np.zeros((2, 3, 3), np.float32)
-    om[1, 1] = [0.0, 0.0, 0.35]
-    roots = np.array([[0, 0, 0], [0.05, 0.03, 0.0]], np.float32)
-    video = render_video(cloud, rig, cam, om, roots, depth_scale=2.5)
+    cloud, rig, _ = subject
+    om, roots, video = _bent_video(subject)
     s = tiny_settings(300)
     s.phase1.depth_scale = "binding"
     s.phase1.w_depth = 1.0
