@@ -93,6 +93,10 @@ class FitProblem:
         for f in range(t):
             vv, uu = np.nonzero(video.masks[f])
             self.mask_uv.append(torch.as_tensor(np.stack([uu + 0.5, vv + 0.5], -1), dtype=f32, device=dev))
+        # depth_scale "binding": measured once, here, so a binding frame that shows no cloud fails before fitting
+        self.binding_scale = None
+        if self.depth is not None and "binding" in (settings.phase1.depth_scale, settings.phase2.depth_scale):
+            self.binding_scale = self._binding_depth_scale(settings.phase1.depth_cell)
 
     # ------------------------------------------------------------------ geometry
     def project(self, p: torch.Tensor):
@@ -146,33 +150,30 @@ class FitProblem:
     def depth_terms(self, points: torch.Tensor, frame: int, gen: torch.Generator, n: int, cell: int,
                     scale: str = "median"):
         """(loss, scale, count) of the relative-depth term on ``n`` random points (None when no depth).
-        ``scale="binding"``: the scale of the binding frame, where the pose is known (:meth:`binding_depth_scale`),
+        ``scale="binding"``: the scale of the binding frame, where the pose is known (:meth:`_binding_depth_scale`),
         held for every frame."""
         if self.depth is None:
             return None
         if scale == "binding":
-            scale = self.binding_depth_scale(cell)
+            scale = self.binding_scale
         sel = torch.randint(0, points.shape[0], (min(n, points.shape[0]),), generator=gen).to(self.device)
         p = points[sel]
         uv, z = self.project(p)
         return terms.depth_loss(p, uv, z, self.depth[frame], self.masks[frame], self.width, self.height, cell,
                                 self.camera.near, scale)
 
-    def binding_depth_scale(self, cell: int) -> float:
+    def _binding_depth_scale(self, cell: int) -> float:
         """Median of z / d over all canonical points visible at the binding frame (its pose is the bind pose, so
-        this is the depth prior's true scale there). Cached."""
-        cached = getattr(self, "_binding_scale", None)
-        if cached is None:
-            f = self.settings.binding_frame
-            with torch.no_grad():
-                uv, z = self.project(self.points0)
-                _, cached, n = terms.depth_loss(self.points0, uv, z, self.depth[f], self.masks[f], self.width,
-                                                self.height, cell, self.camera.near, "median")
-            if n == 0:
-                raise ValueError(f"depth_scale 'binding': no cloud point is visible inside the mask of the binding "
-                                 f"frame {f}; use depth_scale 'median'")
-            self._binding_scale = cached
-        return cached
+        this is the depth prior's true scale there)."""
+        f = self.settings.binding_frame
+        with torch.no_grad():
+            uv, z = self.project(self.points0)
+            _, s, n = terms.depth_loss(self.points0, uv, z, self.depth[f], self.masks[f], self.width, self.height,
+                                       cell, self.camera.near, "median")
+        if n == 0:
+            raise InputError(f"depth_scale 'binding': no cloud point is visible inside the mask and the depth of the "
+                             f"binding frame {f}; use depth_scale 'median'")
+        return s
 
     def silhouette_terms(self, points: torch.Tensor, frame: int, gen: torch.Generator, n_points: int,
                          n_pixels: int, slack: float = 1.0) -> torch.Tensor:

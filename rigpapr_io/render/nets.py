@@ -61,7 +61,7 @@ class OfficialLayerNorm(nn.Module):
         return self.weight * c / (std + self.eps) + self.bias
 
     def reference(self, x):
-        """The official formula, term by term (the fused forward is tested against it)."""
+        """The official formula with torch's std, term by term (``forward`` is tested against it)."""
         mean = x.mean(-1, keepdim=True)
         std = x.std(-1, keepdim=True)
         return self.weight * (x - mean) / (std + self.eps) + self.bias
