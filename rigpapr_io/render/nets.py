@@ -41,6 +41,72 @@ def activation(x: torch.Tensor, kind: str) -> torch.Tensor:
     raise ValueError(f"unknown activation {kind!r}")
 
 
+class _LayerNormFn(torch.autograd.Function):
+    """The official layer norm with its gradient in closed form.
+
+    With ``c = x - mean(x)``, ``std = |c| / sqrt(n - 1)``, ``s = std + eps`` and ``xh = c / s``,
+    ``y = w * xh + b`` has ``dL/dx = (g' - mean(g')) / s - xh * sum(g' * xh) / ((n - 1) * std)`` where
+    ``g' = w * dL/dy`` (``mean(xh) = 0``; the second term is 0 for a constant row, where std = 0).
+    Autograd's version of the same formula spent most of a fit step's division and masking time in the
+    backward of ``c / (std + eps)`` and of the vector norm; this one costs a handful of row-wise passes.
+    """
+
+    @staticmethod
+    def forward(ctx, x, weight, bias, eps):
+        n = x.shape[-1]
+        c = x - x.mean(-1, keepdim=True)
+        std = torch.linalg.vector_norm(c, dim=-1, keepdim=True) / math.sqrt(max(n - 1, 1))
+        inv = (std + eps).reciprocal()
+        xh = c * inv
+        ctx.save_for_backward(xh, inv, std, weight)
+        return torch.addcmul(bias, xh, weight)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, g):
+        xh, inv, std, weight = ctx.saved_tensors
+        n = xh.shape[-1]
+        gx = gw = gb = None
+        if ctx.needs_input_grad[0]:
+            gp = g * weight
+            k = torch.where(std > 0, (gp * xh).sum(-1, keepdim=True) / (std * max(n - 1, 1)), torch.zeros_like(std))
+            gx = (gp - gp.mean(-1, keepdim=True)) * inv - xh * k
+        lead = tuple(range(g.dim() - 1))
+        if ctx.needs_input_grad[1]:
+            gw = (g * xh).sum(lead)
+        if ctx.needs_input_grad[2]:
+            gb = g.sum(lead)
+        return gx, gw, gb, None
+
+
+class _LinearFn(torch.autograd.Function):
+    """``x @ weight.T + bias`` whose input gradient is computed against the weight zero-padded to a multiple of
+    8 input columns, then sliced: on CPU (MKL, float32) ``[M, 64] @ [64, 117]`` took 6.9 ms and ``@ [64, 120]``
+    3.1 ms, so the first layer of the key and value MLPs (117 and 110 inputs) paid twice for its backward.
+    The padded columns are zeros, so the gradient is the same product."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias):
+        ctx.save_for_backward(x, weight)
+        ctx.has_bias = bias is not None
+        return F.linear(x, weight, bias)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, g):
+        x, weight = ctx.saved_tensors
+        gx = gw = gb = None
+        if ctx.needs_input_grad[0]:
+            k = weight.shape[1]
+            pad = -k % 8
+            gx = (g @ F.pad(weight, (0, pad)))[..., :k] if pad else g @ weight
+        if ctx.needs_input_grad[1]:
+            gw = g.reshape(-1, g.shape[-1]).T @ x.reshape(-1, x.shape[-1])
+        if ctx.has_bias and ctx.needs_input_grad[2]:
+            gb = g.reshape(-1, g.shape[-1]).sum(0)
+        return gx, gw, gb
+
+
 class OfficialLayerNorm(nn.Module):
     """PAPR's LayerNorm: ``weight * (x - mean) / (std + eps) + bias`` with the *unbiased* std
     (differs from ``torch.nn.LayerNorm``, which uses the biased variance inside the sqrt)."""
@@ -52,13 +118,10 @@ class OfficialLayerNorm(nn.Module):
         self.eps = float(eps)
 
     def forward(self, x):  # [..., F]
-        # The same formula, with the unbiased std computed as |x - mean| / sqrt(n - 1): torch's std over a short
-        # last dimension ran ~25x slower than mean + sub + vector_norm together (40,960 x 64 float32, 1 thread)
-        # and was the largest single cost of a fit step (17 % of a render's forward + backward).
-        mean = x.mean(-1, keepdim=True)
-        c = x - mean
-        std = torch.linalg.vector_norm(c, dim=-1, keepdim=True) / math.sqrt(max(x.shape[-1] - 1, 1))
-        return self.weight * c / (std + self.eps) + self.bias
+        # The same formula, with the unbiased std computed as |x - mean| / sqrt(n - 1) (torch's std over a short
+        # last dimension ran ~25x slower than mean + sub + vector_norm together) and the gradient in closed form
+        # (_LayerNormFn): together they took a render step's forward + backward from 193 to ~100 ms.
+        return _LayerNormFn.apply(x, self.weight, self.bias, self.eps)
 
     def reference(self, x):
         """The official formula with torch's std, term by term (``forward`` is tested against it)."""
@@ -96,7 +159,7 @@ class MLP(nn.Module):
         for i, lin in enumerate(self.layers):
             if i == self.skip:
                 h = torch.cat([h, x], dim=-1)
-            h = lin(h)
+            h = _LinearFn.apply(h, lin.weight, lin.bias) if lin.in_features % 8 else lin(h)
             if i < last:
                 h = activation(h, self.act)
         if self.out_norm is not None:

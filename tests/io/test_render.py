@@ -360,3 +360,58 @@ def test_official_layernorm_matches_the_official_formula():
     gerr, gerr_off = np.abs(gout.numpy()[1:] - gr64).max(), np.abs(g_off.numpy()[1:] - gr64).max()
     assert err <= 2 * err_off + 1e-6 and err < 1e-4, (err, err_off)
     assert gerr <= 2 * gerr_off + 1e-6 * np.abs(gr64).max(), (gerr, gerr_off)
+
+
+def test_official_layernorm_closed_form_gradient_is_the_exact_gradient():
+    """The layer norm's hand-written backward (input, weight and bias) against float64 finite differences
+    (torch.autograd.gradcheck), and against autograd through the official formula term by term; batched
+    leading dimensions included."""
+    from rigpapr_io.render.nets import OfficialLayerNorm
+
+    torch.manual_seed(1)
+    ln = OfficialLayerNorm(7, 1e-6).double()
+    with torch.no_grad():
+        ln.weight.copy_(torch.randn(7))
+        ln.bias.copy_(torch.randn(7))
+    x = (torch.randn(3, 5, 7, dtype=torch.float64) * 2 + 0.5).requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda x, w, b: type(ln).forward(_with(ln, w, b), x), (x, ln.weight, ln.bias))
+    g = torch.randn(3, 5, 7, dtype=torch.float64)
+    out = ln(x)
+    gx, gw, gb = torch.autograd.grad((out * g).sum(), (x, ln.weight, ln.bias))
+    x2 = x.detach().clone().requires_grad_(True)
+    ref = ln.reference(x2)
+    rx, rw, rb = torch.autograd.grad((ref * g).sum(), (x2, ln.weight, ln.bias))
+    for a, b in ((out, ref), (gx, rx), (gw, rw), (gb, rb)):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+def _with(ln, w, b):
+    """A shallow stand-in for ``ln`` whose weight and bias are the given tensors (for gradcheck)."""
+    return SimpleNamespace(weight=w, bias=b, eps=ln.eps)
+
+
+def test_mlp_first_layer_padded_backward_is_the_plain_gradient():
+    """The MLP's layers with an input width that is not a multiple of 8 compute their input gradient against a
+    zero-padded weight (nets._LinearFn): the same gradient as torch's linear, for input, weight and bias
+    (float64 gradcheck and a float32 comparison at the renderer's real widths, 117 -> 64)."""
+    from rigpapr_io.render.nets import MLP, _LinearFn
+
+    torch.manual_seed(2)
+    x = torch.randn(6, 11, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(4, 11, dtype=torch.float64, requires_grad=True)
+    b = torch.randn(4, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(_LinearFn.apply, (x, w, b))
+    mlp = MLP(117, 64, 64, 3, "relu")
+    x32 = torch.randn(500, 117, requires_grad=True)
+    g = torch.randn(500, 64)
+    (ga, *gp) = torch.autograd.grad((mlp(x32) * g).sum(), (x32, *mlp.parameters()))
+    h = x32
+    for i, lin in enumerate(mlp.layers):  # the same MLP with torch's own linear
+        h = torch.nn.functional.linear(h, lin.weight, lin.bias)
+        if i < len(mlp.layers) - 1:
+            h = torch.relu(h)
+    (gb, *gq) = torch.autograd.grad((h * g).sum(), (x32, *mlp.parameters()))
+    torch.testing.assert_close(ga, gb, rtol=1e-5, atol=1e-6)
+    for a, c in zip(gp, gq):
+        torch.testing.assert_close(a, c, rtol=1e-5, atol=1e-5)
+
