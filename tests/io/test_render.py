@@ -415,3 +415,34 @@ def test_mlp_first_layer_padded_backward_is_the_plain_gradient():
     for a, c in zip(gp, gq):
         torch.testing.assert_close(a, c, rtol=1e-5, atol=1e-5)
 
+
+def test_renderer_keeps_freed_memory_so_render_steps_do_not_page_fault():
+    """Creating a renderer raises glibc's mmap / trim thresholds (rigpapr_io.malloc_tuning): 40 allocations
+    of a 10 MB tensor, each written and freed, then cost no page faults (~15,000 with glibc's defaults);
+    ``RIGPAPR_MALLOC=default`` leaves glibc alone. Run in fresh interpreters, since the setting is global."""
+    import os
+    import platform
+    import subprocess
+    import sys
+
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        pytest.skip("glibc only")
+    code = ("import resource, torch\n"
+            "from rigpapr_io.render import PAPRRenderer, RendererSettings\n"
+            "PAPRRenderer(RendererSettings.preset('cpu'))\n"
+            "from rigpapr_io.malloc_tuning import keep_freed_memory\n"
+            "x = torch.empty(2_500_000); x.fill_(1.0); del x\n"
+            "f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
+            "for _ in range(40):\n"
+            "    x = torch.empty(2_500_000); x.fill_(1.0); del x\n"
+            "print(keep_freed_memory(), resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)\n")
+    out = {}
+    for mode in ("tuned", "default"):
+        env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+        if mode == "default":
+            env["RIGPAPR_MALLOC"] = "default"
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+        applied, faults = r.stdout.split()
+        out[mode] = (applied == "True", int(faults))
+    assert out["tuned"][0] and not out["default"][0], out
+    assert out["tuned"][1] < 1000 < out["default"][1], out
