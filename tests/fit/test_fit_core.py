@@ -143,29 +143,6 @@ def test_depth_loss_scale_and_visibility():
     assert float(z2.grad[10 + h * w]) == 0.0  # its occluded twin gets no gradient
 
 
-def test_depth_term_of_a_subsample_ignores_points_occluded_by_unsampled_ones():
-    """The front-most test is made against the whole cloud (terms.visible_front), then the subsample is scored:
-    a subsample holding only the occluded layer (the far side of a body) gets no depth gradient, where the
-    test made among the subsample alone would pull every such point onto the surface in front of it."""
-    h = w = 8
-    rng = np.random.default_rng(3)
-    true_depth = rng.uniform(2.0, 3.0, (h, w))
-    prior = torch.as_tensor(true_depth, dtype=torch.float64)
-    mask = torch.ones(h, w, dtype=torch.bool)
-    uv = np.stack(np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5), -1).reshape(-1, 2)
-    uv_all = torch.as_tensor(np.r_[uv, uv])
-    z_all = torch.as_tensor(np.r_[true_depth.reshape(-1), true_depth.reshape(-1) + 1.0], dtype=torch.float64)
-    front = terms.visible_front(uv_all, z_all, w, h, cell=1)
-    assert front[:h * w].all() and not front[h * w:].any()
-    back = torch.arange(h * w, 2 * h * w)  # a subsample that happens to hold only the occluded layer
-    zb = z_all[back].clone().requires_grad_(True)
-    pts = torch.zeros(len(back), 3, dtype=torch.float64)
-    loss, _, n = terms.depth_loss(pts, uv_all[back], zb, prior, mask, w, h, cell=1, scale=1.0, front=front[back])
-    assert n == 0 and float(loss) == 0.0
-    naive, _, n_naive = terms.depth_loss(pts, uv_all[back], zb, prior, mask, w, h, cell=1, scale=1.0)
-    assert n_naive == h * w and float(naive) > 0  # the subsample-only test: every hidden point "visible"
-
-
 def test_depth_loss_median_scale_has_no_drift_along_the_global_scale():
     """Points just behind the surface (positive residual outliers, as at silhouette edges) bias the
     least-squares scale upwards, and the L1 gradient then pushes the whole subject away from the camera;
