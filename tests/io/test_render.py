@@ -417,9 +417,12 @@ def test_mlp_first_layer_padded_backward_is_the_plain_gradient():
 
 
 def test_renderer_keeps_freed_memory_so_render_steps_do_not_page_fault():
-    """Creating a renderer raises glibc's mmap / trim thresholds (rigpapr_io.malloc_tuning): 40 allocations
-    of a 10 MB tensor, each written and freed, then cost no page faults (~15,000 with glibc's defaults);
-    ``RIGPAPR_MALLOC=default`` leaves glibc alone. Run in fresh interpreters, since the setting is global."""
+    """Creating a renderer raises glibc's mmap / trim thresholds (rigpapr_io.malloc_tuning): a 200 MB tensor,
+    written, freed and allocated again, comes back from the heap without page faults; with
+    ``RIGPAPR_MALLOC=default`` glibc serves it by mmap each time (200 MB is above its largest dynamic mmap
+    threshold, 32 MB), so the second one faults in all its ~51,000 pages again. Fresh interpreters, since the
+    setting is global. (Smaller sizes are not compared: below 32 MB glibc's dynamic threshold makes the
+    untuned count depend on the allocation history.)"""
     import os
     import platform
     import subprocess
@@ -431,10 +434,9 @@ def test_renderer_keeps_freed_memory_so_render_steps_do_not_page_fault():
             "from rigpapr_io.render import PAPRRenderer, RendererSettings\n"
             "PAPRRenderer(RendererSettings.preset('cpu'))\n"
             "from rigpapr_io.malloc_tuning import keep_freed_memory\n"
-            "x = torch.empty(2_500_000); x.fill_(1.0); del x\n"
+            "x = torch.empty(50_000_000); x.fill_(1.0); del x\n"
             "f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
-            "for _ in range(40):\n"
-            "    x = torch.empty(2_500_000); x.fill_(1.0); del x\n"
+            "x = torch.empty(50_000_000); x.fill_(1.0); del x\n"
             "print(keep_freed_memory(), resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)\n")
     out = {}
     for mode in ("tuned", "default"):
@@ -445,4 +447,5 @@ def test_renderer_keeps_freed_memory_so_render_steps_do_not_page_fault():
         applied, faults = r.stdout.split()
         out[mode] = (applied == "True", int(faults))
     assert out["tuned"][0] and not out["default"][0], out
-    assert out["tuned"][1] < 1000 < out["default"][1], out
+    pages = 200_000_000 // 4096
+    assert out["tuned"][1] < pages // 10 and out["default"][1] > pages // 2, out
