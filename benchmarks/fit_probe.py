@@ -44,14 +44,41 @@ def oracle_rig(sample: Path, cloud, work: Path):
     return rig_asset(cloud, result=res)
 
 
-def main(argv=None) -> int:
-    from rigpapr_fit.evaluate.evaluate import clip_from_ground_truth, load_ground_truth
+def exact_motion(sample: Path, cloud, gt):
+    """The cloud posed by the exact motion: the oracle rig driven by the ground truth's world-space joints."""
+    from rigpapr_fit.evaluate.evaluate import clip_from_ground_truth
+
+    with tempfile.TemporaryDirectory() as tmp:
+        orc = oracle_rig(sample, cloud, Path(tmp))
+    return replace(orc, animations=[clip_from_ground_truth(gt, orc)])
+
+
+def frame_errors(asset, truth, gt, frames: int):
+    """Per frame 1..frames-1: (the asset's point errors against ``truth`` in the driving camera's axes [N, 3],
+    the mean novel-view PSNR of the asset's render)."""
     from rigpapr_fit.evaluate.metrics import image_metrics
+    from rigpapr_io.render.renderer import renderer_from_asset_state
+
+    rot = np.asarray(gt.camera.world_to_cam, np.float64)[:3, :3]
+    ren = renderer_from_asset_state(asset.renderer).eval()
+    feats, infl = torch.as_tensor(asset.points.features), torch.as_tensor(asset.points.influence)
+    for f in range(1, frames):
+        x = asset.pose(f)
+        err = (x.astype(np.float64) - truth.pose(f, 0).astype(np.float64)) @ rot.T
+        ps = []
+        for k, (_, cam, _) in enumerate(gt.novel):
+            with torch.no_grad():
+                img = ren.render_image(torch.as_tensor(x), feats, infl, cam).rgb.clamp(0, 1)
+            ps.append(image_metrics(img, torch.as_tensor(gt.novel_frame(k, f))).psnr)
+        yield err, float(np.mean(ps))
+
+
+def main(argv=None) -> int:
+    from rigpapr_fit.evaluate.evaluate import load_ground_truth
     from rigpapr_fit.fit.api import fit
     from rigpapr_fit.fit.inputs import load_video_inputs
     from rigpapr_fit.fit.settings import FitSettings
     from rigpapr_io.formats import load
-    from rigpapr_io.render.renderer import renderer_from_asset_state
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sample", default=str(ROOT / "samples/fox"))
@@ -87,22 +114,10 @@ def main(argv=None) -> int:
     wall = time.time() - t0
     asset = res.asset
     gt = load_ground_truth(sample)
-    with tempfile.TemporaryDirectory() as tmp:
-        orc = oracle_rig(sample, cloud, Path(tmp))
-    truth = replace(orc, animations=[clip_from_ground_truth(gt, orc)])
-    rot = np.asarray(gt.camera.world_to_cam, np.float64)[:3, :3]
-    ren = renderer_from_asset_state(asset.renderer).eval()
-    feats, infl = torch.as_tensor(asset.points.features), torch.as_tensor(asset.points.influence)
+    truth = exact_motion(sample, cloud, gt)
     rows = []
-    for f in range(1, a.frames):
-        x = asset.pose(f)
-        err = (x.astype(np.float64) - truth.pose(f, 0).astype(np.float64)) @ rot.T
-        ps = []
-        for k, (_, cam, _) in enumerate(gt.novel):
-            with torch.no_grad():
-                img = ren.render_image(torch.as_tensor(x), feats, infl, cam).rgb.clamp(0, 1)
-            ps.append(image_metrics(img, torch.as_tensor(gt.novel_frame(k, f))).psnr)
-        rows.append([np.linalg.norm(err, axis=1).mean(), *np.sqrt((err ** 2).mean(0)), np.mean(ps), *err.mean(0)])
+    for err, novel in frame_errors(asset, truth, gt, a.frames):
+        rows.append([np.linalg.norm(err, axis=1).mean(), *np.sqrt((err ** 2).mean(0)), novel, *err.mean(0)])
     r = np.array(rows)
     m = res.metrics["final"] if "final" in res.metrics else res.metrics["phase1"]
     print(json.dumps({"set": a.set, "rig": a.rig or "auto", "phase2": a.phase2, "tracks": a.tracks,

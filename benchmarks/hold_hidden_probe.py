@@ -9,69 +9,72 @@ frame in the training view, then the same two numbers with every joint visible l
 subtree) held at the binding frame's local rotation. Results: benchmarks/fit_results.md ("Holding what the
 camera cannot see").
 """
-import sys, tempfile, json
+from __future__ import annotations
+
+import sys
 from dataclasses import replace
 from pathlib import Path
-import numpy as np, torch
+
+import numpy as np
+import torch
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks")); sys.path.insert(0, str(ROOT))
-torch.set_num_threads(1)
-from fit_probe import oracle_rig
-from rigpapr_fit.evaluate.evaluate import clip_from_ground_truth, load_ground_truth
-from rigpapr_fit.evaluate.metrics import image_metrics
-from rigpapr_io.formats import load
-from rigpapr_io.render.renderer import renderer_from_asset_state
-sample = ROOT / "samples" / "fox"
-asset = load(sys.argv[1]); frames = int(sys.argv[2])
-cloud = load(sample / "cloud.usdc")
-gt = load_ground_truth(sample)
-with tempfile.TemporaryDirectory() as tmp:
-    orc = oracle_rig(sample, cloud, Path(tmp))
-truth = replace(orc, animations=[clip_from_ground_truth(gt, orc)])
-ren = renderer_from_asset_state(asset.renderer).eval()
-feats, infl = torch.as_tensor(asset.points.features), torch.as_tensor(asset.points.influence)
-# visibility at the binding frame in the training view: points attended with weight >= 0.05 by some ray
-P0 = torch.as_tensor(asset.pose(0))
-cam = gt.camera
-with torch.no_grad():
-    o, d = cam.rays(dtype=torch.float32)
-    r = ren.render_rays(P0, feats, infl, o, d)
-idx = r.indices; w = r.weights
-vis = np.zeros(len(P0), bool)
-sel = (idx >= 0) & (w >= 0.05)
-vis[idx[sel].numpy()] = True
-dom = asset.skin.joint_indices[np.arange(len(P0)), asset.skin.joint_weights.argmax(1)]
-names = asset.skeleton.names; B = len(names)
-vf = np.array([vis[dom == b].mean() if (dom == b).any() else 1.0 for b in range(B)])
-cnt = np.bincount(dom, minlength=B)
-def score(a):
-    rows = []
-    for f in range(1, frames):
-        x = a.pose(f)
-        err = np.linalg.norm(x.astype(np.float64) - truth.pose(f, 0).astype(np.float64), axis=1)
-        ps = []
-        for k, (_, c, _) in enumerate(gt.novel):
-            with torch.no_grad():
-                img = ren.render_image(torch.as_tensor(x), feats, infl, c).rgb.clamp(0, 1)
-            ps.append(image_metrics(img, torch.as_tensor(gt.novel_frame(k, f))).psnr)
-        rows.append((err, np.mean(ps)))
-    e = np.stack([r[0] for r in rows]); return e, np.mean([r[1] for r in rows])
-e, ps = score(asset)
-print("fit: point error %.3f novel %.3f" % (e.mean(), ps))
-pj = np.array([e[:, dom == b].mean() if cnt[b] else 0 for b in range(B)])
-for b in np.argsort(-pj)[:14]:
-    print(f"  {names[b]:>14} n={cnt[b]:5d} visible={vf[b]:.2f} err={pj[b]:.2f}")
-anim = asset.animations[0]
-parents = asset.skeleton.parents
-for thr in [float(t) for t in sys.argv[3:]]:
-    hidden = vf < thr
-    # a hidden joint's subtree is held too
-    for b in range(B):
-        if parents[b] >= 0 and hidden[parents[b]]:
-            hidden[b] = True
-    rot = anim.rotations.copy()
+sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT))
+
+from fit_probe import exact_motion, frame_errors  # noqa: E402
+
+
+def score(asset, truth, gt, frames: int):
+    """(point error [frames-1, N] in scene units, mean novel-view PSNR) of ``asset`` against the exact motion."""
+    rows = list(frame_errors(asset, truth, gt, frames))
+    return np.stack([np.linalg.norm(e, axis=1) for e, _ in rows]), float(np.mean([p for _, p in rows]))
+
+
+def main(argv=None) -> int:
+    from rigpapr_fit.evaluate.evaluate import load_ground_truth
+    from rigpapr_io.formats import load
+    from rigpapr_io.render.renderer import renderer_from_asset_state
+
+    argv = sys.argv[1:] if argv is None else argv
+    torch.set_num_threads(1)
+    sample = ROOT / "samples" / "fox"
+    asset, frames = load(argv[0]), int(argv[1])
+    gt = load_ground_truth(sample)
+    truth = exact_motion(sample, load(sample / "cloud.usdc"), gt)
+    # visibility at the binding frame in the training view: points attended with weight >= 0.05 by some ray
+    ren = renderer_from_asset_state(asset.renderer).eval()
+    feats, infl = torch.as_tensor(asset.points.features), torch.as_tensor(asset.points.influence)
+    p0 = torch.as_tensor(asset.pose(0))
+    with torch.no_grad():
+        o, d = gt.camera.rays(dtype=torch.float32)
+        r = ren.render_rays(p0, feats, infl, o, d)
+    vis = np.zeros(len(p0), bool)
+    vis[r.indices[(r.indices >= 0) & (r.weights >= 0.05)].numpy()] = True
+    dom = asset.skin.joint_indices[np.arange(len(p0)), asset.skin.joint_weights.argmax(1)]
+    names, parents = asset.skeleton.names, asset.skeleton.parents
+    nb = len(names)
+    vf = np.array([vis[dom == b].mean() if (dom == b).any() else 1.0 for b in range(nb)])
+    cnt = np.bincount(dom, minlength=nb)
+    e, ps = score(asset, truth, gt, frames)
+    print("fit: point error %.3f novel %.3f" % (e.mean(), ps))
+    pj = np.array([e[:, dom == b].mean() if cnt[b] else 0 for b in range(nb)])
+    for b in np.argsort(-pj)[:14]:
+        print(f"  {names[b]:>14} n={cnt[b]:5d} visible={vf[b]:.2f} err={pj[b]:.2f}")
+    anim = asset.animations[0]
     bf = anim.binding_frame or 0
-    rot[:, hidden] = rot[bf:bf + 1, hidden]
-    a2 = replace(asset, animations=[replace(anim, rotations=rot)])
-    e2, ps2 = score(a2)
-    print(f"hold joints with visible < {thr}: {[names[b] for b in np.flatnonzero(hidden)]}\n  point error {e2.mean():.3f} novel {ps2:.3f}")
+    for thr in [float(t) for t in argv[2:]]:
+        hidden = vf < thr
+        for b in range(nb):  # a hidden joint's subtree is held too (parents come before children)
+            if parents[b] >= 0 and hidden[parents[b]]:
+                hidden[b] = True
+        rot = anim.rotations.copy()
+        rot[:, hidden] = rot[bf:bf + 1, hidden]
+        e2, ps2 = score(replace(asset, animations=[replace(anim, rotations=rot)]), truth, gt, frames)
+        print(f"hold joints with visible < {thr}: {[names[b] for b in np.flatnonzero(hidden)]}\n"
+              f"  point error {e2.mean():.3f} novel {ps2:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -120,7 +120,7 @@ class OfficialLayerNorm(nn.Module):
     def forward(self, x):  # [..., F]
         # The same formula, with the unbiased std computed as |x - mean| / sqrt(n - 1) (torch's std over a short
         # last dimension ran ~25x slower than mean + sub + vector_norm together) and the gradient in closed form
-        # (_LayerNormFn): together they took a render step's forward + backward from 193 to ~100 ms.
+        # (_LayerNormFn: a fit-sized render step's forward + backward 136 -> 120 ms against autograd's backward).
         return _LayerNormFn.apply(x, self.weight, self.bias, self.eps)
 
     def reference(self, x):
