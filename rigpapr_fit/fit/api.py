@@ -17,7 +17,7 @@ from .checkpoint import Checkpointer, Interrupt, fingerprint
 from .inputs import VideoInputs, derive_masks, validate_inputs
 from .model import TorchRig
 from .phase1 import Phase1Result, run_phase1
-from .phase2 import Phase2Result, TrackBinding, run_phase2
+from .phase2 import Phase2Result, TrackBinding, balance_by_joint, run_phase2
 from .problem import FitProblem, freeze_renderer
 from .settings import FitSettings
 
@@ -322,8 +322,11 @@ def _bind_tracks(prob: FitProblem, video: VideoInputs, settings: FitSettings, ck
     if st["point_ids"].numel() == 0:
         return None, st["note"] + " -> no usable track"
     dev = prob.device
+    prob_w = None
+    if settings.track_balance == "joint":
+        prob_w = balance_by_joint(st["point_ids"].to(dev), prob.weights0)
     return TrackBinding(st["point_ids"].to(dev), st["tracks"].to(dev, torch.float32),
-                        st["visibility"].to(dev, torch.float32)), st["note"]
+                        st["visibility"].to(dev, torch.float32), prob_w), st["note"]
 
 
 def _write_outputs(out: Path, result: FitResult, prob: FitProblem, settings: FitSettings, write_assets: bool,

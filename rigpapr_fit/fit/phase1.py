@@ -106,8 +106,7 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                     loss = loss + s.w_silhouette * sl
                     info["silhouette"] = float(sl.detach())
                 if tracks is not None and s.w_track > 0:
-                    m = tracks.point_ids.shape[0]
-                    sel = torch.randint(0, m, (min(m, s.track_points),), generator=gen).to(dev)
+                    sel = tracks.sample(gen, s.track_points)
                     uv, _ = prob.project(pts[tracks.point_ids[sel]])
                     tl = terms.track_loss(uv, tracks.tracks[f, sel], tracks.visibility[f, sel], hw_norm)
                     loss = loss + s.w_track * tl

@@ -37,11 +37,32 @@ class Phase2Result:
 
 @dataclass
 class TrackBinding:
-    """Tracks tied to cloud points. point_ids [M] long; tracks [T, M, 2]; visibility [T, M] (device tensors)."""
+    """Tracks tied to cloud points. point_ids [M] long; tracks [T, M, 2]; visibility [T, M] (device tensors);
+    probabilities: [M] CPU sampling probabilities of the tracks (None: uniform; see ``balance_by_joint``)."""
 
     point_ids: torch.Tensor
     tracks: torch.Tensor
     visibility: torch.Tensor
+    probabilities: torch.Tensor | None = None
+
+    def sample(self, gen: torch.Generator, n: int) -> torch.Tensor:
+        """[min(n, M)] track indices on the tracks' device, drawn from ``gen``: uniformly with replacement
+        (the fit's original stream), or by ``probabilities`` with replacement."""
+        m = self.point_ids.shape[0]
+        if self.probabilities is None:
+            sel = torch.randint(0, m, (min(m, n),), generator=gen)
+        else:
+            sel = torch.multinomial(self.probabilities, min(m, n), replacement=True, generator=gen)
+        return sel.to(self.point_ids.device)
+
+
+def balance_by_joint(point_ids: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """[M] CPU float64 probabilities: each track 1 / (number of tracks on its point's dominant joint), normalised,
+    so every joint that carries tracks is sampled equally often. point_ids [M]; weights [N, B] dense skin."""
+    dom = weights[point_ids].argmax(dim=1).cpu()
+    counts = torch.bincount(dom, minlength=weights.shape[1]).to(torch.float64)
+    p = 1.0 / counts[dom]
+    return p / p.sum()
 
 
 def knn(points: np.ndarray, k: int) -> np.ndarray:
@@ -137,8 +158,7 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
                 loss = loss + s.w_silhouette * sl
                 info["silhouette"] = float(sl.detach())
             if tracks is not None and s.w_track > 0 and k > 0:
-                m = tracks.point_ids.shape[0]
-                sel = torch.randint(0, m, (min(m, s.track_points),), generator=gen).to(dev)
+                sel = tracks.sample(gen, s.track_points)
                 uv, _ = prob.project(pts[tracks.point_ids[sel]])
                 tl = terms.track_loss(uv, tracks.tracks[f, sel], tracks.visibility[f, sel], hw_norm)
                 loss = loss + k * s.w_track * tl

@@ -263,6 +263,16 @@ class FitSettings:
     use_tracks: bool = True
     """Use 2D tracks (given, or from the built-in tracker) in Phase 2 (off = ablation "no tracks")."""
 
+    track_balance: str = "none"
+    """How the track terms sample tracks: "none" (uniformly, each track counts the same: the paper's mean) or
+    "joint" (each track with probability inversely proportional to the number of tracks whose point has the
+    same dominant joint in the rig's weights, so every joint's tracks weigh the same). With "none" a thin limb
+    carrying a few tracks is outvoted by the body: on the Fox (ground-truth tracks, 957 bound) the front leg
+    that swings forward from frame 5 holds 24 of them and stayed 18-23 px off its tracks at frames 6-9 while
+    the mean track error was 1.8 px; with "joint" it stays within 2-3 px (Phase 1, frames 0-8). Tracks say
+    nothing about depth, so a limb that now follows its tracks can do it at a wrong depth: on those frames
+    training PSNR rose 27.9 -> 29.7 dB but novel-view PSNR fell 22.2 -> 21.7 (benchmarks/fit_results.md)."""
+
     seed_threshold: float = 0.05
     """Attention threshold of attention-guided track seeding (top-1 point weight >= this)."""
 
@@ -370,6 +380,8 @@ class FitSettings:
         for n in ("use_depth", "use_tracks", "write_preview"):
             if not isinstance(getattr(self, n), bool):
                 bad(n, f"expected true/false, got {getattr(self, n)!r}")
+        if self.track_balance not in ("none", "joint"):
+            bad("track_balance", f"must be 'none' or 'joint', got {self.track_balance!r}")
         if self.device is not None and not isinstance(self.device, str):
             bad("device", f"expected a device string or null, got {self.device!r}")
         if not isinstance(self.preset, str):

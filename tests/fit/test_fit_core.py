@@ -287,3 +287,43 @@ def test_translation_lr_scale_default_is_stable():
     # 1.0 x the bbox diagonal per unit lr diverged on the Fox (see settings); the default must stay below it
     assert FitSettings.preset_named("quick").phase1.translation_lr_scale <= 0.1
     assert FitSettings.preset_named("quick").phase1.w_track > 0 and FitSettings().phase1.w_track == 0.0
+
+
+def test_track_balance_by_joint_equalises_joints_against_a_count():
+    from rigpapr_fit.fit.phase2 import TrackBinding, balance_by_joint
+
+    rng = np.random.default_rng(3)
+    n_pts, n_joints = 40, 5
+    w = torch.as_tensor(rng.dirichlet(np.ones(n_joints) * 0.3, n_pts), dtype=torch.float32)
+    # a skewed track set: many tracks on a few points (a body), two on another (a thin limb)
+    dom_pts = w.argmax(1).numpy()
+    body = np.flatnonzero(dom_pts == np.bincount(dom_pts).argmax())
+    limb = np.flatnonzero(dom_pts != dom_pts[body[0]])[:1]
+    pid = torch.as_tensor(np.r_[rng.choice(body, 60), limb, limb, rng.integers(0, n_pts, 10)])
+    p = balance_by_joint(pid, w)
+    dom = w[pid].argmax(1).numpy()
+    assert p.dtype == torch.float64 and abs(float(p.sum()) - 1.0) < 1e-12
+    # brute force: every joint that carries tracks gets the same total probability, split evenly inside it
+    joints = sorted(set(dom.tolist()))
+    for j in joints:
+        members = np.flatnonzero(dom == j)
+        assert abs(float(p[members].sum()) - 1.0 / len(joints)) < 1e-12
+        assert np.allclose(p[members].numpy(), 1.0 / len(joints) / len(members))
+    tb = TrackBinding(pid, torch.zeros(1, len(pid), 2), torch.ones(1, len(pid)), p)
+    gen = torch.Generator().manual_seed(0)
+    sel = torch.cat([tb.sample(gen, 1000) for _ in range(300)]).numpy()  # each draw is min(n, M) = M tracks
+    assert len(sel) == 300 * len(pid)
+    share = np.bincount(dom[sel], minlength=n_joints)[joints] / len(sel)
+    assert np.abs(share - 1.0 / len(joints)).max() < 0.02
+    # uniform sampling (no probabilities) is the fit's original stream: randint on the same generator
+    tu = TrackBinding(pid, torch.zeros(1, len(pid), 2), torch.ones(1, len(pid)))
+    a = tu.sample(torch.Generator().manual_seed(5), 30)
+    b = torch.randint(0, len(pid), (30,), generator=torch.Generator().manual_seed(5))
+    assert torch.equal(a, b)
+
+
+def test_track_balance_setting_is_checked():
+    d = FitSettings.preset_named("quick").to_dict()
+    d["track_balance"] = "limb"
+    with pytest.raises(InputError, match="track_balance"):
+        FitSettings.from_dict(d)
