@@ -55,6 +55,7 @@ class FitProblem:
         self.features = torch.as_tensor(features, dtype=f32, device=dev)
         self.influence = torch.as_tensor(influence, dtype=f32, device=dev)
         self.weights0 = torch.as_tensor(weights0, dtype=f32, device=dev)
+        self.dominant = self.weights0.argmax(dim=1)  # [N] each point's dominant joint (prior balancing)
         self.rig = rig
         self.video = video
         self.settings = settings
@@ -157,10 +158,14 @@ class FitProblem:
         if scale == "binding":
             scale = self.binding_scale
         sel = torch.randint(0, points.shape[0], (min(n, points.shape[0]),), generator=gen).to(self.device)
+        with torch.no_grad():  # occlusion is decided against every point, not only the subsample
+            uv_all, z_all = self.project(points)
+            front = terms.visible_front(uv_all, z_all, self.width, self.height, cell, self.camera.near)
         p = points[sel]
         uv, z = self.project(p)
         return terms.depth_loss(p, uv, z, self.depth[frame], self.masks[frame], self.width, self.height, cell,
-                                self.camera.near, scale)
+                                self.camera.near, scale, front=front[sel],
+                                groups=self.dominant[sel] if self.settings.depth_balance == "joint" else None)
 
     def _binding_depth_scale(self, cell: int) -> float:
         """Median of z / d over all canonical points visible at the binding frame (its pose is the bind pose, so

@@ -273,6 +273,11 @@ class FitSettings:
     nothing about depth, so a limb that now follows its tracks can do it at a wrong depth: on those frames
     training PSNR rose 27.9 -> 29.7 dB but novel-view PSNR fell 22.2 -> 21.7 (benchmarks/fit_results.md)."""
 
+    depth_balance: str = "none"
+    """How the depth terms average their residuals: "none" (over all visible subsampled points: the paper's
+    mean) or "joint" (per dominant joint in the rig's weights, then over joints, so a thin limb's few visible
+    points weigh as much as the body's; see ``track_balance``, the same reasoning for depth)."""
+
     seed_threshold: float = 0.05
     """Attention threshold of attention-guided track seeding (top-1 point weight >= this)."""
 
@@ -380,8 +385,9 @@ class FitSettings:
         for n in ("use_depth", "use_tracks", "write_preview"):
             if not isinstance(getattr(self, n), bool):
                 bad(n, f"expected true/false, got {getattr(self, n)!r}")
-        if self.track_balance not in ("none", "joint"):
-            bad("track_balance", f"must be 'none' or 'joint', got {self.track_balance!r}")
+        for n in ("track_balance", "depth_balance"):
+            if getattr(self, n) not in ("none", "joint"):
+                bad(n, f"must be 'none' or 'joint', got {getattr(self, n)!r}")
         if self.device is not None and not isinstance(self.device, str):
             bad("device", f"expected a device string or null, got {self.device!r}")
         if not isinstance(self.preset, str):

@@ -56,9 +56,25 @@ def front_most(cell: torch.Tensor, z: torch.Tensor, num_cells: int) -> torch.Ten
     return z <= zmin[cell]
 
 
+def visible_front(uv: torch.Tensor, z: torch.Tensor, width: int, height: int, cell: int = 2,
+                  near: float = 1e-3) -> torch.Tensor:
+    """[M] bool: the points (all of a cloud's, projected: uv [M, 2], z [M]) in front of the camera, inside the
+    image and nearest in their ``cell`` x ``cell`` screen cell -- the coarse z-buffer of :func:`depth_loss`,
+    made over the whole cloud so that a subsample can be scored without its occluded points."""
+    with torch.no_grad():
+        u = torch.floor(uv[:, 0]).long()
+        v = torch.floor(uv[:, 1]).long()
+        ok = (z > near) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        wc = (width + cell - 1) // cell
+        cid = (v.clamp(0, height - 1) // cell) * wc + (u.clamp(0, width - 1) // cell)
+        zz = torch.where(ok, z.detach(), torch.full_like(z, float("inf")))
+        return ok & front_most(cid, zz, wc * ((height + cell - 1) // cell))
+
+
 def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor,
                width: int, height: int, cell: int = 2, near: float = 1e-3,
-               scale: str | float = "median") -> tuple[torch.Tensor, float, int]:
+               scale: str | float = "median", front: torch.Tensor | None = None,
+               groups: torch.Tensor | None = None) -> tuple[torch.Tensor, float, int]:
     """Relative-depth term on a subsample of deformed points.
 
     points: unused shape anchor [M, 3]; uv: [M, 2] projections (pixel coords, centres at +0.5); z: [M] camera
@@ -73,6 +89,13 @@ def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: t
     positive residuals of points just behind the surface and at silhouette edges; with it the subject drifts
     away from the camera frame after frame (measured on the Fox, w_depth 1.0: 4-6.6 units too far).
     A float ``scale`` is used as given (the fit's ``"binding"`` mode: one scale for the whole video).
+    ``front``: [M] bool, the front-most test already made against the *whole* cloud (:func:`visible_front`);
+    when None it is made among these M points only, which is right only when they are the whole cloud: a
+    random subsample leaves cells where an occluded point is the nearest sampled one, and the term then pulls
+    that point onto the surface in front of it (the far-side legs of the Fox into its body).
+    ``groups``: [M] long (each point's dominant joint) or None. When given, the mean residual is taken per
+    group and then over the groups that have points, so a thin limb's few visible points weigh as much as the
+    body's many (the scale is still the median over all points).
     Returns (loss, s, number of points used)."""
     if uv.shape != (points.shape[0], 2) or z.shape != (points.shape[0],):
         raise ValueError(f"depth_loss: uv [M, 2] and z [M] expected, got {list(uv.shape)} and {list(z.shape)}")
@@ -87,8 +110,11 @@ def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: t
         ok &= mask[vc, uc] & (d > 0) & torch.isfinite(d)
         wc = (width + cell - 1) // cell
         cid = (vc // cell) * wc + (uc // cell)
-        zz = torch.where(ok, z.detach(), torch.full_like(z, float("inf")))
-        ok &= front_most(cid, zz, wc * ((height + cell - 1) // cell))
+        if front is None:
+            zz = torch.where(ok, z.detach(), torch.full_like(z, float("inf")))
+            ok &= front_most(cid, zz, wc * ((height + cell - 1) // cell))
+        else:
+            ok &= front
         n = int(ok.sum())
     if n == 0:
         return z.sum() * 0.0, float("nan"), 0
@@ -103,7 +129,14 @@ def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: t
         else:
             raise ValueError(f"depth_loss: scale must be 'median' or 'least_squares', got {scale!r}")
         zmean = dz.detach().mean().clamp_min(1e-12)
-    return (dz - s * dd).abs().mean() / zmean, float(s), n
+    res = (dz - s * dd).abs()
+    if groups is None:
+        return res.mean() / zmean, float(s), n
+    g = groups[ok]
+    with torch.no_grad():
+        counts = torch.bincount(g)
+        per_point = 1.0 / (counts[g].to(res.dtype) * int((counts > 0).sum()))
+    return (per_point * res).sum() / zmean, float(s), n
 
 
 def rotation_regularizer(omega: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:

@@ -143,6 +143,29 @@ def test_depth_loss_scale_and_visibility():
     assert float(z2.grad[10 + h * w]) == 0.0  # its occluded twin gets no gradient
 
 
+def test_depth_term_of_a_subsample_ignores_points_occluded_by_unsampled_ones():
+    """The front-most test is made against the whole cloud (terms.visible_front), then the subsample is scored:
+    a subsample holding only the occluded layer (the far side of a body) gets no depth gradient, where the
+    test made among the subsample alone would pull every such point onto the surface in front of it."""
+    h = w = 8
+    rng = np.random.default_rng(3)
+    true_depth = rng.uniform(2.0, 3.0, (h, w))
+    prior = torch.as_tensor(true_depth, dtype=torch.float64)
+    mask = torch.ones(h, w, dtype=torch.bool)
+    uv = np.stack(np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5), -1).reshape(-1, 2)
+    uv_all = torch.as_tensor(np.r_[uv, uv])
+    z_all = torch.as_tensor(np.r_[true_depth.reshape(-1), true_depth.reshape(-1) + 1.0], dtype=torch.float64)
+    front = terms.visible_front(uv_all, z_all, w, h, cell=1)
+    assert front[:h * w].all() and not front[h * w:].any()
+    back = torch.arange(h * w, 2 * h * w)  # a subsample that happens to hold only the occluded layer
+    zb = z_all[back].clone().requires_grad_(True)
+    pts = torch.zeros(len(back), 3, dtype=torch.float64)
+    loss, _, n = terms.depth_loss(pts, uv_all[back], zb, prior, mask, w, h, cell=1, scale=1.0, front=front[back])
+    assert n == 0 and float(loss) == 0.0
+    naive, _, n_naive = terms.depth_loss(pts, uv_all[back], zb, prior, mask, w, h, cell=1, scale=1.0)
+    assert n_naive == h * w and float(naive) > 0  # the subsample-only test: every hidden point "visible"
+
+
 def test_depth_loss_median_scale_has_no_drift_along_the_global_scale():
     """Points just behind the surface (positive residual outliers, as at silhouette edges) bias the
     least-squares scale upwards, and the L1 gradient then pushes the whole subject away from the camera;
@@ -322,8 +345,33 @@ def test_track_balance_by_joint_equalises_joints_against_a_count():
     assert torch.equal(a, b)
 
 
-def test_track_balance_setting_is_checked():
-    d = FitSettings.preset_named("quick").to_dict()
-    d["track_balance"] = "limb"
-    with pytest.raises(InputError, match="track_balance"):
-        FitSettings.from_dict(d)
+def test_balance_settings_are_checked():
+    for name in ("track_balance", "depth_balance"):
+        d = FitSettings.preset_named("quick").to_dict()
+        d[name] = "limb"
+        with pytest.raises(InputError, match=name):
+            FitSettings.from_dict(d)
+
+
+def test_depth_loss_balanced_by_joint_against_float64_twin():
+    rng = np.random.default_rng(7)
+    m, w, h = 300, 24, 20
+    uv = torch.as_tensor(rng.uniform(0, [w, h], (m, 2)), dtype=torch.float64)
+    z = torch.as_tensor(rng.uniform(4, 6, m), dtype=torch.float64)
+    depth = torch.as_tensor(rng.uniform(4, 6, (h, w)), dtype=torch.float64)
+    mask = torch.as_tensor(rng.uniform(size=(h, w)) > 0.2)
+    groups = torch.as_tensor(np.r_[np.zeros(280), np.ones(15), np.full(5, 3)].astype(np.int64))
+    front = torch.as_tensor(rng.uniform(size=m) > 0.3)
+    loss, s, n = terms.depth_loss(uv, uv, z, depth, mask, w, h, 2, scale=0.9, front=front, groups=groups)
+    # twin: the points the term keeps, the mean residual of each group, the mean over groups / mean z
+    u, v = np.floor(uv.numpy()).astype(int).T
+    keep = front.numpy() & mask.numpy()[v, u] & (z.numpy() > 1e-3)
+    r = np.abs(z.numpy() - 0.9 * depth.numpy()[v, u])
+    g = groups.numpy()
+    per = [r[keep & (g == k)].mean() for k in np.unique(g[keep])]
+    assert n == keep.sum() and len(per) == 3
+    np.testing.assert_allclose(float(loss), np.mean(per) / z.numpy()[keep].mean(), rtol=1e-12)
+    # the plain mean is what one group gives, and it differs from the balanced one here
+    plain, _, _ = terms.depth_loss(uv, uv, z, depth, mask, w, h, 2, scale=0.9, front=front)
+    np.testing.assert_allclose(float(plain), r[keep].mean() / z.numpy()[keep].mean(), rtol=1e-12)
+    assert abs(float(plain) - float(loss)) > 1e-4

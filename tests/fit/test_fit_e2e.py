@@ -56,7 +56,9 @@ def test_phase1_recovers_a_known_rotation(subject):
     start = np.linalg.norm(truth - cloud.points.positions, axis=1).mean()
     got = np.linalg.norm(truth - res.asset.pose(1), axis=1).mean()
     assert got < 0.05 * start, (got, start)
-    assert res.metrics["phase1"]["psnr"][1] > 35.0
+    # 30 dB, not more: this renderer is sharp enough that moving the right pose's root by 0.0007 (0.02 % of the
+    # chain's length) in a random direction gives 33-47 dB; the pose itself is checked above
+    assert res.metrics["phase1"]["psnr"][1] > 30.0
     assert res.priors["depth"] == "given" and res.priors["masks"] == "given"
 
 

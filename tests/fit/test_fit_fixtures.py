@@ -85,10 +85,25 @@ def tiny_camera(size: int = 40) -> Camera:
     return Camera.from_fov(c2w, size, size, np.deg2rad(36.0), name="drive")
 
 
-def render_video(cloud, rig, camera, omegas, roots, depth_scale: float | None = 2.5):
+def surface_depth(points: np.ndarray, camera, mask: np.ndarray) -> np.ndarray:
+    """[H, W] z of the nearest point projecting into each pixel inside ``mask`` (0 elsewhere and in holes):
+    the depth of the visible surface, which is what a depth sensor or a monocular depth model measures."""
+    uv, z = camera.project(points)
+    u, v = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
+    ok = (z > 0) & (u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height)
+    out = np.full((camera.height, camera.width), np.inf)
+    np.minimum.at(out, (v[ok], u[ok]), z[ok])
+    out[~np.isfinite(out) | ~mask] = 0.0
+    return out.astype(np.float32)
+
+
+def render_video(cloud, rig, camera, omegas, roots, depth_scale: float | None = 2.5, depth_kind: str = "surface"):
     """Render frames (and a depth prior of arbitrary scale) of the rig under known poses.
 
-    omegas [T, B, 3]; roots [T, 3]. Returns VideoInputs (masks from alpha)."""
+    omegas [T, B, 3]; roots [T, 3]. depth_kind: "surface" (:func:`surface_depth`, like a real depth prior) or
+    "rendered" (the renderer's depth: a weighted mean of the attended points along each ray, so it lies
+    behind the front-most points by a fraction of the subject's thickness). Returns VideoInputs (masks from
+    alpha)."""
     r = PAPRRenderer.from_state(cloud.renderer.settings, cloud.renderer.weights)
     tr = TorchRig.from_skeleton(rig.skeleton)
     w = torch.as_tensor(rig.skin.dense(rig.num_joints))
@@ -102,7 +117,13 @@ def render_video(cloud, rig, camera, omegas, roots, depth_scale: float | None = 
             im = r.render_image(p, f, t, camera)
             frames.append(im.rgb.numpy())
             masks.append(im.alpha.numpy() > 0.5)
-            depth.append(im.depth.numpy() * (depth_scale or 1.0))
+            if depth_kind == "surface":
+                d = surface_depth(p.numpy(), camera, masks[-1])
+            elif depth_kind == "rendered":
+                d = im.depth.numpy()
+            else:
+                raise ValueError(f"depth_kind: 'surface' or 'rendered', got {depth_kind!r}")
+            depth.append(d * (depth_scale or 1.0))
     return VideoInputs(np.stack(frames), camera, np.stack(masks),
                        np.stack(depth) if depth_scale is not None else None, None, 10.0)
 
