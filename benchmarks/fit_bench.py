@@ -2,6 +2,7 @@
 
     python benchmarks/fit_bench.py [--sample samples/fox] [--frames 16] [--configs full,corrupt_depth,...]
                                    [--threads N] [--out /tmp/fit_bench] [--write-md benchmarks/fit_results.md]
+                                   [--set KEY=JSON ...]   (e.g. --set phase1.w_depth=1.0 --set 'track_balance="joint"')
 
 Configurations (each in its own subprocess, so wall time and peak memory are per fit):
   full             ground-truth depth + ground-truth tracks (the sample's gt/tracks.npz)
@@ -41,7 +42,8 @@ def _find(sample: Path, *names):
     return None
 
 
-def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | None, rig_arg: str | None = None) -> dict:
+def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | None, rig_arg: str | None = None,
+            overrides=()) -> dict:
     """One fit in this process (called in a subprocess by main). rig_arg: a rig asset (e.g. the oracle rig made
     from the true skeleton), else SAMPLE/rig.{usdc,glb}, else the fit auto-rigs."""
     from rigpapr_io import load
@@ -60,7 +62,7 @@ def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | No
     s.max_frames = frames
     s.num_threads = threads
     abl = {"full": "full", "corrupt_depth": "full", "no_priors": "no_priors"}.get(config, config)
-    s = ablation(s, abl)
+    s = ablation(s.with_overrides(list(overrides)), abl)
     bg = cloud.renderer.settings.get("bkg_colour", (1, 1, 1))
     video = load_video_inputs(sample / "video/frames", sample / "video/camera.json", masks=_find(sample, "video/masks"),
                               depth=None if config == "no_priors" else depth,
@@ -131,6 +133,8 @@ def main(argv=None) -> int:
     ap.add_argument("--rig", default=None, help="rig asset to fit (default: SAMPLE/rig.*, else the auto-rig)")
     ap.add_argument("--out", default="/tmp/fit_bench")
     ap.add_argument("--write-md", default=None, help="write the results table to this Markdown file")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
+                    help="override a quick-preset setting before the configuration's ablation (repeatable)")
     ap.add_argument("--profile", action="store_true", help="only profile the renderer per fit step")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -140,7 +144,7 @@ def main(argv=None) -> int:
         return 0
     sample = Path(a.sample)
     if a.one:
-        print("RESULT " + json.dumps(run_one(sample, a.one, a.frames, Path(a.out) / a.one, a.threads, a.rig)))
+        print("RESULT " + json.dumps(run_one(sample, a.one, a.frames, Path(a.out) / a.one, a.threads, a.rig, a.set)))
         return 0
     if not (sample / "video/frames").exists():
         print(f"fit_bench: no sample at {sample} (expected {sample}/video/frames); run rigpapr synth + pretrain first")
@@ -152,6 +156,8 @@ def main(argv=None) -> int:
             cmd += ["--threads", str(a.threads)]
         if a.rig:
             cmd += ["--rig", a.rig]
+        for kv in a.set:
+            cmd += ["--set", kv]
         p = subprocess.run(cmd, capture_output=True, text=True)
         line = next((ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")), None)
         if line is None:
@@ -180,7 +186,7 @@ def write_md(path: Path, rows, a) -> None:
     head = (f"Machine: {platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}; "
             f"date {datetime.date.today()}; command: `python benchmarks/fit_bench.py --sample {a.sample} "
             f"--frames {a.frames}{' --threads ' + str(a.threads) if a.threads else ''}"
-            f"{' --rig ' + a.rig if a.rig else ''}`\n\n")
+            f"{' --rig ' + a.rig if a.rig else ''}{''.join(f' --set {kv!r}' for kv in a.set)}`\n\n")
     path.write_text(path.read_text().split("<!-- results -->")[0] + "<!-- results -->\n\n" + head + "\n".join(lines) + "\n"
                     if path.exists() else head + "\n".join(lines) + "\n")
 

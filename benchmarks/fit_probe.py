@@ -92,18 +92,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     sample = Path(a.sample)
-    d = FitSettings.preset_named("quick").to_dict()
-    d["phase2"]["enabled"] = a.phase2
-    d["max_frames"], d["write_preview"], d["num_threads"] = a.frames, False, a.threads
-    for kv in a.set:
-        key, _, val = kv.partition("=")
-        node, parts = d, key.split(".")
-        for k in parts[:-1]:
-            node = node[k]
-        if parts[-1] not in node:
-            raise SystemExit(f"--set {kv}: unknown setting {key}")
-        node[parts[-1]] = json.loads(val)
-    s = FitSettings.from_dict(d)
+    s = FitSettings.preset_named("quick").with_overrides(
+        [f"phase2.enabled={json.dumps(a.phase2)}", f"max_frames={a.frames}", "write_preview=false",
+         f"num_threads={json.dumps(a.threads)}", *a.set])
     cloud = load(sample / "cloud.usdc")
     rig = load(a.rig) if a.rig else None
     video = load_video_inputs(sample / "video/frames", sample / "video/camera.json", masks=sample / "video/masks",

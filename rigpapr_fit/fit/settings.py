@@ -323,6 +323,27 @@ class FitSettings:
         s.validate(where)
         return s
 
+    def with_overrides(self, items, where: str = "--set") -> "FitSettings":
+        """A copy with ``KEY=JSON`` overrides applied (``phase1.w_depth=1.0``, ``'track_balance="joint"'``);
+        an unknown key or a value that is not JSON is an InputError naming it; the result is validated."""
+        d = self.to_dict()
+        for kv in items:
+            key, sep, val = kv.partition("=")
+            if not sep:
+                raise InputError(f"{where} {kv}: expected KEY=JSON")
+            node, parts = d, key.split(".")
+            for k in parts[:-1]:
+                if not isinstance(node.get(k), dict):
+                    raise InputError(f"{where} {kv}: unknown setting {key}")
+                node = node[k]
+            if parts[-1] not in node or isinstance(node[parts[-1]], dict):
+                raise InputError(f"{where} {kv}: unknown setting {key}")
+            try:
+                node[parts[-1]] = json.loads(val)
+            except json.JSONDecodeError as exc:
+                raise InputError(f"{where} {kv}: the value is not JSON ({exc}); strings need quotes") from None
+        return FitSettings.from_dict(d, where)
+
     @classmethod
     def from_json(cls, text: str, where: str = "fit settings") -> "FitSettings":
         try:

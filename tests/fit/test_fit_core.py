@@ -375,3 +375,14 @@ def test_depth_loss_balanced_by_joint_against_float64_twin():
     plain, _, _ = terms.depth_loss(uv, uv, z, depth, mask, w, h, 2, scale=0.9, front=front)
     np.testing.assert_allclose(float(plain), r[keep].mean() / z.numpy()[keep].mean(), rtol=1e-12)
     assert abs(float(plain) - float(loss)) > 1e-4
+
+
+def test_settings_overrides_apply_and_name_bad_keys():
+    base = FitSettings.preset_named("quick")
+    s = base.with_overrides(["phase1.w_depth=2.5", 'track_balance="joint"', "phase2.enabled=false"])
+    assert (s.phase1.w_depth, s.track_balance, s.phase2.enabled) == (2.5, "joint", False)
+    assert base.phase1.w_depth != 2.5 and base.track_balance == "none"  # a copy, the preset is untouched
+    for bad, what in (("phase1.nope=1", "phase1.nope"), ("track_balance=joint", "not JSON"), ("phase1=3", "phase1"),
+                      ("novalue", "KEY=JSON"), ('track_balance="limb"', "track_balance")):
+        with pytest.raises(InputError, match=what):
+            base.with_overrides([bad])
