@@ -1,7 +1,8 @@
 """``rigpapr fit``: fit a rig's motion to a fixed-viewpoint video (Phase 1 + Phase 2).
 
     rigpapr fit --cloud CLOUD --video VIDEO --camera CAM --out DIR [--rig RIG --masks M --depth D
-                --tracks T --preset quick|paper --resume --seed S --device cpu|cuda]
+                --tracks T --preset quick|paper --settings JSON --set KEY=JSON --resume --seed S
+                --device cpu|cuda]
 
 Writes DIR/asset.usdc, DIR/asset.glb, DIR/fit_settings.json, DIR/metrics.json, DIR/preview.mp4,
 DIR/preview.png and DIR/checkpoint.pt (for --resume).
@@ -24,6 +25,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tracks", help="2D tracks (.npz, CoTracker layout); default: the built-in tracker")
     p.add_argument("--preset", default="quick", choices=["quick", "paper"], help="settings preset (default quick)")
     p.add_argument("--settings", help="a fit_settings.json to use instead of a preset")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=JSON", dest="overrides",
+                   help="override one setting of the preset or --settings file, e.g. --set phase1.w_depth=1.0 "
+                        "--set 'track_balance=\"joint\"' (repeatable; see fit_settings.json for the keys)")
     p.add_argument("--ablation", default="full",
                    choices=["full", "phase1_only", "no_depth", "no_tracks", "no_correction_mlp",
                             "no_weight_refinement", "no_priors"], help="switch one part of the method off")
@@ -53,6 +57,8 @@ def run(args) -> int:
         s = FitSettings.from_json(path.read_text(), where=str(path))
     else:
         s = FitSettings.preset_named(args.preset)
+    if args.overrides:
+        s = s.with_overrides(args.overrides)
     s = ablation(s, args.ablation)
     if args.seed is not None:
         s.seed = args.seed

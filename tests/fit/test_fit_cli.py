@@ -71,7 +71,7 @@ def test_cli_fit_writes_outputs(tmp_path, capsys):
                "--video", str(tmp_path / "frames"), "--camera", str(tmp_path / "camera.json"),
                "--masks", str(tmp_path / "masks"), "--depth", str(tmp_path / "depth"),
                "--tracks", str(tmp_path / "tracks.npz"), "--settings", str(tmp_path / "fit.json"),
-               "--out", str(out), "--quiet", "--no-preview", "--seed", "3"])
+               "--out", str(out), "--quiet", "--no-preview", "--seed", "3", "--set", 'track_balance="joint"'])
     assert rc == 0
     text = capsys.readouterr().out
     assert "final" in text and "PSNR" in text
@@ -80,10 +80,16 @@ def test_cli_fit_writes_outputs(tmp_path, capsys):
     roles = {src["role"]: src for src in a.provenance.sources}
     assert set(roles) >= {"video", "camera", "masks", "depth", "tracks", "cloud", "rig"}
     assert len(roles["camera"]["sha256"]) == 64
-    assert json.loads((out / "fit_settings.json").read_text())["seed"] == 3
+    written = json.loads((out / "fit_settings.json").read_text())
+    assert written["seed"] == 3 and written["track_balance"] == "joint"  # --set applies on top of --settings
     # a bad input is an error message and exit code 1, not a traceback
     rc = main(["fit", "--cloud", str(tmp_path / "cloud.usdc"), "--video", str(tmp_path / "frames"),
                "--camera", str(tmp_path / "camera.json"), "--masks", str(tmp_path / "masks"),
                "--depth", str(tmp_path / "depth"), "--binding-frame", "7", "--out", str(tmp_path / "o2"), "--quiet"])
     assert rc == 1
     assert "binding_frame: 7 is outside" in capsys.readouterr().err
+    rc = main(["fit", "--cloud", str(tmp_path / "cloud.usdc"), "--video", str(tmp_path / "frames"),
+               "--camera", str(tmp_path / "camera.json"), "--set", "phase1.w_dpth=1", "--out", str(tmp_path / "o3"),
+               "--quiet"])
+    assert rc == 1 and "unknown setting phase1.w_dpth" in capsys.readouterr().err
+    assert not (tmp_path / "o3").exists()  # refused before anything is written
