@@ -165,7 +165,8 @@ class FitProblem:
         uv, z = self.project(p)
         return terms.depth_loss(p, uv, z, self.depth[frame], self.masks[frame], self.width, self.height, cell,
                                 self.camera.near, scale, front=front[sel],
-                                groups=self.dominant[sel] if self.settings.depth_balance == "joint" else None)
+                                groups=self.dominant[sel] if self.settings.depth_balance == "joint" else None,
+                                truncate=self.settings.depth_truncation)
 
     def _binding_depth_scale(self, cell: int) -> float:
         """Median of z / d over all canonical points visible at the binding frame (its pose is the bind pose, so

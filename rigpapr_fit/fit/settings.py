@@ -278,6 +278,11 @@ class FitSettings:
     mean) or "joint" (per dominant joint in the rig's weights, then over joints, so a thin limb's few visible
     points weigh as much as the body's; see ``track_balance``, the same reasoning for depth)."""
 
+    depth_truncation: float = 0.0
+    """Depth residuals larger than this fraction of the mean camera depth are dropped (0: off, the paper's L1).
+    A point that far from the prior's surface at its pixel is over another surface (a limb drawn over the
+    chest); pulling it there anchors the limb in the wrong place (``terms.depth_loss``)."""
+
     seed_threshold: float = 0.05
     """Attention threshold of attention-guided track seeding (top-1 point weight >= this)."""
 
@@ -397,6 +402,7 @@ class FitSettings:
         if self.max_frames is not None:
             num("max_frames", self.max_frames, 1, integer=True)
         num("seed_threshold", self.seed_threshold, 0.0)
+        num("depth_truncation", self.depth_truncation, 0.0)
         num("mask_threshold", self.mask_threshold, 0.0)
         num("checkpoint_every", self.checkpoint_every, 1, integer=True)
         num("preview_frames", self.preview_frames, 1, integer=True)

@@ -74,7 +74,7 @@ def visible_front(uv: torch.Tensor, z: torch.Tensor, width: int, height: int, ce
 def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor,
                width: int, height: int, cell: int = 2, near: float = 1e-3,
                scale: str | float = "median", front: torch.Tensor | None = None,
-               groups: torch.Tensor | None = None) -> tuple[torch.Tensor, float, int]:
+               groups: torch.Tensor | None = None, truncate: float = 0.0) -> tuple[torch.Tensor, float, int]:
     """Relative-depth term on a subsample of deformed points.
 
     points: unused shape anchor [M, 3]; uv: [M, 2] projections (pixel coords, centres at +0.5); z: [M] camera
@@ -96,6 +96,10 @@ def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: t
     ``groups``: [M] long (each point's dominant joint) or None. When given, the mean residual is taken per
     group and then over the groups that have points, so a thin limb's few visible points weigh as much as the
     body's many (the scale is still the median over all points).
+    ``truncate`` > 0: residuals above ``truncate · mean(z)`` are dropped (truncated L1). Such a point's prior
+    depth belongs to another surface -- the point is at a wrong place in the image, e.g. a limb drawn over the
+    chest -- and pulling it onto that surface anchors the limb where it is; the image and track terms are left
+    to move it.
     Returns (loss, s, number of points used)."""
     if uv.shape != (points.shape[0], 2) or z.shape != (points.shape[0],):
         raise ValueError(f"depth_loss: uv [M, 2] and z [M] expected, got {list(uv.shape)} and {list(z.shape)}")
@@ -130,9 +134,17 @@ def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: t
             raise ValueError(f"depth_loss: scale must be 'median' or 'least_squares', got {scale!r}")
         zmean = dz.detach().mean().clamp_min(1e-12)
     res = (dz - s * dd).abs()
-    if groups is None:
+    g = groups[ok] if groups is not None else None
+    if truncate > 0:
+        with torch.no_grad():
+            near_surface = res <= truncate * zmean
+            n = int(near_surface.sum())
+        if n == 0:
+            return z.sum() * 0.0, float(s), 0
+        res = res[near_surface]
+        g = g[near_surface] if g is not None else None
+    if g is None:
         return res.mean() / zmean, float(s), n
-    g = groups[ok]
     with torch.no_grad():
         counts = torch.bincount(g)
         per_point = 1.0 / (counts[g].to(res.dtype) * int((counts > 0).sum()))

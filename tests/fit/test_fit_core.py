@@ -386,3 +386,25 @@ def test_settings_overrides_apply_and_name_bad_keys():
                       ("novalue", "KEY=JSON"), ('track_balance="limb"', "track_balance")):
         with pytest.raises(InputError, match=what):
             base.with_overrides([bad])
+
+
+def test_depth_loss_truncation_drops_points_over_another_surface():
+    # 40 points on the prior's surface (residual 0.1) and 10 drawn over a surface 3 units behind them
+    m, w, h = 50, 10, 5
+    uv = torch.as_tensor(np.c_[np.arange(m) % w + 0.5, np.arange(m) // w + 0.5], dtype=torch.float64)
+    z = torch.full((m,), 10.0, dtype=torch.float64, requires_grad=True)
+    d = torch.full((h, w), 10.1, dtype=torch.float64)
+    d[4] = 13.0  # the last row of pixels: the other surface
+    mask = torch.ones(h, w, dtype=torch.bool)
+    front = torch.ones(m, dtype=torch.bool)
+    full, _, n_full = terms.depth_loss(uv, uv, z, d, mask, w, h, 1, scale=1.0, front=front)
+    cut, _, n_cut = terms.depth_loss(uv, uv, z, d, mask, w, h, 1, scale=1.0, front=front, truncate=0.05)
+    assert n_full == 50 and n_cut == 40
+    np.testing.assert_allclose(float(full), (40 * 0.1 + 10 * 3.0) / 50 / 10.0, rtol=1e-12)
+    np.testing.assert_allclose(float(cut), 0.1 / 10.0, rtol=1e-12)
+    cut.backward()
+    assert torch.all(z.grad[40:] == 0) and torch.all(z.grad[:40] < 0)  # only the near-surface points are pulled
+    # nothing near the surface: no term, no gradient
+    z2 = torch.full((m,), 20.0, dtype=torch.float64, requires_grad=True)
+    none, _, n0 = terms.depth_loss(uv, uv, z2, d, mask, w, h, 1, scale=1.0, front=front, truncate=0.05)
+    assert n0 == 0 and float(none) == 0.0
