@@ -107,10 +107,15 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                     info["silhouette"] = float(sl.detach())
                 if tracks is not None and s.w_track > 0:
                     sel = tracks.sample(gen, s.track_points)
-                    uv, _ = prob.project(pts[tracks.point_ids[sel]])
+                    uv, zt = prob.project(pts[tracks.point_ids[sel]])
                     tl = terms.track_loss(uv, tracks.tracks[f, sel], tracks.visibility[f, sel], hw_norm)
                     loss = loss + s.w_track * tl
                     info["track_px"] = float(tl.detach()) * hw_norm
+                    if s.w_track_depth > 0 and prob.depth is not None and "depth_scale" in info:
+                        td = terms.track_depth_loss(zt, tracks.tracks[f, sel], tracks.visibility[f, sel],
+                                                    prob.depth[f], prob.masks[f], info["depth_scale"])
+                        loss = loss + s.w_track_depth * td
+                        info["track_depth"] = float(td.detach())
                 if s.w_rot_reg > 0:
                     rr = terms.rotation_regularizer(omega, prob.rig.alpha)
                     loss = loss + s.w_rot_reg * rr

@@ -99,6 +99,12 @@ class Phase1Settings:
     track_points: int = 1024
     """Tracks sampled per iteration for the Phase 1 track term."""
 
+    w_track_depth: float = 0.0
+    """Weight of the depth of tracked points read at their tracks' pixels (``terms.track_depth_loss``; needs
+    tracks, a depth prior and ``w_depth`` > 0 for the frame's scale; 0: off, not in the paper). The depth
+    term reads the prior where a point projects now, so a limb drawn at a wrong place is pulled onto
+    whatever surface is there; this one reads it where the point's track says it is."""
+
     depth_cell: int = 2
     """Side (pixels) of the screen cells in which only the front-most subsampled point counts as
     visible for the depth term (a coarse z-buffer, so occluded points are not pulled forward)."""

@@ -5,13 +5,14 @@ float64 brute-force twin; the weights live in the settings.
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from rigpapr_fit import losses
 
 __all__ = ["image_loss", "depth_loss", "rotation_regularizer", "arap_loss", "skin_smoothness", "weight_entropy",
            "correction_regularizer", "composed_rotation_penalty", "track_loss", "cosine_lr", "front_most",
-           "mask_distance_transform", "sample_map", "silhouette_chamfer"]
+           "mask_distance_transform", "sample_map", "silhouette_chamfer", "track_depth_loss"]
 
 
 def cosine_lr(start: float, end: float, it: int, total: int) -> float:
@@ -194,6 +195,29 @@ def track_loss(uv: torch.Tensor, target: torch.Tensor, vis: torch.Tensor, norm: 
     if float(den) <= 0:
         return uv.sum() * 0.0
     return (vis * (uv - target).norm(dim=-1)).sum() / den / norm
+
+
+def track_depth_loss(z: torch.Tensor, target_uv: torch.Tensor, vis: torch.Tensor, depth: torch.Tensor,
+                     mask: torch.Tensor, scale: float) -> torch.Tensor:
+    """Depth of tracked points read at their *tracks'* pixels: mean_vis |z − s·D(track)| / mean(z).
+
+    z: [M] camera z of the tracked points; target_uv: [M, 2] their tracks at this frame (pixel coords); vis: [M]
+    visibility weights; depth: [H, W] prior (0 = none); mask: [H, W] bool; scale: the frame's depth scale
+    (:func:`depth_loss`). A visible track's pixel shows its point's own surface, so unlike :func:`depth_loss`,
+    which reads the prior wherever the point projects now, this term cannot pull a misplaced point onto
+    another surface. Tracks outside the image, the mask or the prior get no weight."""
+    h, w = depth.shape
+    with torch.no_grad():
+        u = torch.floor(target_uv[:, 0]).long()
+        v = torch.floor(target_uv[:, 1]).long()
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        uc, vc = u.clamp(0, w - 1), v.clamp(0, h - 1)
+        d = depth[vc, uc].to(z.dtype)
+        wt = vis.to(z.dtype) * (inside & mask[vc, uc] & (d > 0) & torch.isfinite(d)).to(z.dtype)
+        den = wt.sum()
+    if float(den) <= 0 or not np.isfinite(scale):
+        return z.sum() * 0.0
+    return (wt * (z - scale * d).abs()).sum() / (wt * z.detach()).sum().clamp_min(1e-12)
 
 
 def mask_distance_transform(mask: "np.ndarray") -> "np.ndarray":

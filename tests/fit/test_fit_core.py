@@ -408,3 +408,20 @@ def test_depth_loss_truncation_drops_points_over_another_surface():
     z2 = torch.full((m,), 20.0, dtype=torch.float64, requires_grad=True)
     none, _, n0 = terms.depth_loss(uv, uv, z2, d, mask, w, h, 1, scale=1.0, front=front, truncate=0.05)
     assert n0 == 0 and float(none) == 0.0
+
+
+def test_track_depth_reads_the_prior_at_the_tracks_pixels():
+    h, w = 6, 8
+    depth = torch.full((h, w), 12.0, dtype=torch.float64)
+    depth[:, :4] = 20.0  # left half: a farther surface
+    mask = torch.ones(h, w, dtype=torch.bool)
+    mask[0] = False
+    z = torch.tensor([10.0, 10.0, 10.0, 10.0], dtype=torch.float64, requires_grad=True)
+    tracks = torch.tensor([[1.5, 2.5], [6.5, 3.5], [6.5, 0.5], [9.5, 2.5]], dtype=torch.float64)  # far, near, off-mask, outside
+    vis = torch.tensor([1.0, 0.5, 1.0, 1.0], dtype=torch.float64)
+    loss = terms.track_depth_loss(z, tracks, vis, depth, mask, 0.5)
+    # twin: only the first two count, weighted by visibility: |10 - 0.5*20| = 0, |10 - 0.5*12| = 4
+    np.testing.assert_allclose(float(loss), (1.0 * 0.0 + 0.5 * 4.0) / (1.0 * 10 + 0.5 * 10), rtol=1e-12)
+    loss.backward()
+    assert z.grad[1] > 0 and z.grad[0] == 0 and z.grad[2] == 0 and z.grad[3] == 0
+    assert float(terms.track_depth_loss(z, tracks, torch.zeros(4, dtype=torch.float64), depth, mask, 0.5)) == 0.0
