@@ -111,9 +111,9 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                     tl = terms.track_loss(uv, tracks.tracks[f, sel], tracks.visibility[f, sel], hw_norm)
                     loss = loss + s.w_track * tl
                     info["track_px"] = float(tl.detach()) * hw_norm
-                    if s.w_track_depth > 0 and prob.depth is not None and "depth_scale" in info:
+                    if s.w_track_depth > 0 and prob.depth is not None:
                         td = terms.track_depth_loss(zt, tracks.tracks[f, sel], tracks.visibility[f, sel],
-                                                    prob.depth[f], prob.masks[f], info["depth_scale"])
+                                                    prob.depth[f], prob.masks[f], "median")
                         loss = loss + s.w_track_depth * td
                         info["track_depth"] = float(td.detach())
                 if s.w_rot_reg > 0:

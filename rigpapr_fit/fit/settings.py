@@ -100,8 +100,8 @@ class Phase1Settings:
     """Tracks sampled per iteration for the Phase 1 track term."""
 
     w_track_depth: float = 0.0
-    """Weight of the depth of tracked points read at their tracks' pixels (``terms.track_depth_loss``; needs
-    tracks, a depth prior and ``w_depth`` > 0 for the frame's scale; 0: off, not in the paper). The depth
+    """Weight of the depth of tracked points read at their tracks' pixels (``terms.track_depth_loss``, median
+    scale over the sampled tracks; needs tracks and a depth prior; 0: off, not in the paper). The depth
     term reads the prior where a point projects now, so a limb drawn at a wrong place is pulled onto
     whatever surface is there; this one reads it where the point's track says it is."""
 

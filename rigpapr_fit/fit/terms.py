@@ -12,7 +12,7 @@ from rigpapr_fit import losses
 
 __all__ = ["image_loss", "depth_loss", "rotation_regularizer", "arap_loss", "skin_smoothness", "weight_entropy",
            "correction_regularizer", "composed_rotation_penalty", "track_loss", "cosine_lr", "front_most",
-           "mask_distance_transform", "sample_map", "silhouette_chamfer", "track_depth_loss"]
+           "mask_distance_transform", "sample_map", "silhouette_chamfer", "track_depth_loss", "weighted_median"]
 
 
 def cosine_lr(start: float, end: float, it: int, total: int) -> float:
@@ -72,6 +72,14 @@ def visible_front(uv: torch.Tensor, z: torch.Tensor, width: int, height: int, ce
         return ok & front_most(cid, zz, wc * ((height + cell - 1) // cell))
 
 
+def weighted_median(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """The smallest x[i] at which the cumulative weight of the sorted values reaches half the total. x, w: [M]."""
+    order = torch.argsort(x)
+    cw = torch.cumsum(w[order], 0)
+    k = int(torch.searchsorted(cw, 0.5 * cw[-1]))
+    return x[order[min(k, len(x) - 1)]]
+
+
 def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor,
                width: int, height: int, cell: int = 2, near: float = 1e-3,
                scale: str | float = "median", front: torch.Tensor | None = None,
@@ -96,7 +104,8 @@ def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: t
     that point onto the surface in front of it (the far-side legs of the Fox into its body).
     ``groups``: [M] long (each point's dominant joint) or None. When given, the mean residual is taken per
     group and then over the groups that have points, so a thin limb's few visible points weigh as much as the
-    body's many (the scale is still the median over all points).
+    body's many; the "median" scale is then the median of z / d weighted the same way (times z), so that the
+    balanced term, too, has no net gradient along the global depth scale.
     ``truncate`` > 0: residuals above ``truncate · mean(z)`` are dropped (truncated L1). Such a point's prior
     depth belongs to another surface -- the point is at a wrong place in the image, e.g. a limb drawn over the
     chest -- and pulling it onto that surface anchors the limb where it is; the image and track terms are left
@@ -127,6 +136,12 @@ def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: t
     with torch.no_grad():
         if not isinstance(scale, str):
             s = torch.as_tensor(float(scale), dtype=dz.dtype, device=dz.device)
+        elif scale == "median" and groups is not None:
+            # the balanced loss's own median: weights 1/count(group) · z make the weighted residual signs cancel
+            # for a move of the whole cloud along its depth scale, as the plain median does for the plain mean
+            # (with the plain median a balanced term drifted the Fox 10 units away in 15 frames)
+            g0 = groups[ok]
+            s = weighted_median(dz.detach() / dd, dz.detach() / torch.bincount(g0)[g0].to(dz.dtype))
         elif scale == "median":
             s = (dz.detach() / dd).median()
         elif scale == "least_squares":
@@ -198,14 +213,16 @@ def track_loss(uv: torch.Tensor, target: torch.Tensor, vis: torch.Tensor, norm: 
 
 
 def track_depth_loss(z: torch.Tensor, target_uv: torch.Tensor, vis: torch.Tensor, depth: torch.Tensor,
-                     mask: torch.Tensor, scale: float) -> torch.Tensor:
+                     mask: torch.Tensor, scale: float | str = "median") -> torch.Tensor:
     """Depth of tracked points read at their *tracks'* pixels: mean_vis |z − s·D(track)| / mean(z).
 
     z: [M] camera z of the tracked points; target_uv: [M, 2] their tracks at this frame (pixel coords); vis: [M]
-    visibility weights; depth: [H, W] prior (0 = none); mask: [H, W] bool; scale: the frame's depth scale
-    (:func:`depth_loss`). A visible track's pixel shows its point's own surface, so unlike :func:`depth_loss`,
-    which reads the prior wherever the point projects now, this term cannot pull a misplaced point onto
-    another surface. Tracks outside the image, the mask or the prior get no weight."""
+    visibility weights; depth: [H, W] prior (0 = none); mask: [H, W] bool; scale: a float, or "median" (the
+    median of z / d over the tracks that count, held fixed). A visible track's pixel shows its point's own
+    surface, so unlike :func:`depth_loss`, which reads the prior wherever the point projects now, this term
+    cannot pull a misplaced point onto another surface. Tracks outside the image, the mask or the prior get
+    no weight. Use the median (or a fixed scale): with the depth term's scale, which follows the whole cloud,
+    any bias of the tracked points' residuals moved the whole Fox away from the camera, 5 units per frame."""
     h, w = depth.shape
     with torch.no_grad():
         u = torch.floor(target_uv[:, 0]).long()
@@ -215,7 +232,15 @@ def track_depth_loss(z: torch.Tensor, target_uv: torch.Tensor, vis: torch.Tensor
         d = depth[vc, uc].to(z.dtype)
         wt = vis.to(z.dtype) * (inside & mask[vc, uc] & (d > 0) & torch.isfinite(d)).to(z.dtype)
         den = wt.sum()
-    if float(den) <= 0 or not np.isfinite(scale):
+    if float(den) <= 0:
+        return z.sum() * 0.0
+    if isinstance(scale, str):
+        if scale != "median":
+            raise ValueError(f"track_depth_loss: scale must be a number or 'median', got {scale!r}")
+        with torch.no_grad():
+            keep = wt > 0
+            scale = float((z.detach()[keep] / d[keep]).median())
+    if not np.isfinite(scale):
         return z.sum() * 0.0
     return (wt * (z - scale * d).abs()).sum() / (wt * z.detach()).sum().clamp_min(1e-12)
 

@@ -425,3 +425,42 @@ def test_track_depth_reads_the_prior_at_the_tracks_pixels():
     loss.backward()
     assert z.grad[1] > 0 and z.grad[0] == 0 and z.grad[2] == 0 and z.grad[3] == 0
     assert float(terms.track_depth_loss(z, tracks, torch.zeros(4, dtype=torch.float64), depth, mask, 0.5)) == 0.0
+    # the median scale: two tracks, ratios 10/20 and 10/12 -> the median of two is their mean's lower
+    # neighbour in torch (the smaller one), 0.5, and the residuals follow from it
+    zz = torch.tensor([10.0, 10.0], dtype=torch.float64)
+    med = terms.track_depth_loss(zz, tracks[:2], torch.ones(2, dtype=torch.float64), depth, mask, "median")
+    np.testing.assert_allclose(float(med), (0.0 + 4.0) / 20.0, rtol=1e-12)
+
+
+def test_balanced_depth_scale_has_no_drift_along_the_global_scale():
+    """With depth_balance the median scale is weighted like the loss, so scaling every z by (1 + e) changes the
+    balanced loss only to second order -- the same property the plain median gives the plain mean."""
+    rng = np.random.default_rng(11)
+    m, w, h = 400, 40, 30
+    uv = torch.as_tensor(rng.uniform(0, [w, h], (m, 2)), dtype=torch.float64)
+    d = torch.as_tensor(rng.uniform(8, 12, (h, w)), dtype=torch.float64)
+    u, v = np.floor(uv.numpy()).astype(int).T
+    z0 = torch.as_tensor(d.numpy()[v, u] * 0.5 * (1 + rng.normal(0, 0.05, m)), dtype=torch.float64)
+    groups = torch.as_tensor(np.r_[np.zeros(340), np.ones(50), np.full(10, 2)].astype(np.int64))
+    z0[340:] *= 1.08  # the thin groups sit systematically behind: a balanced mean with the plain median drifts
+    mask = torch.ones(h, w, dtype=torch.bool)
+    front = torch.ones(m, dtype=torch.bool)
+    e = torch.zeros((), dtype=torch.float64, requires_grad=True)
+    loss, s, _ = terms.depth_loss(uv, uv, z0 * (1 + e), d, mask, w, h, 1, scale="median", front=front, groups=groups)
+    loss.backward()
+    # the scale is held fixed, so dL/de is the net pull along the global scale: ~0 for the weighted median
+    ratios = (z0 / d[v, u]).numpy()
+    cnt = np.bincount(groups.numpy())[groups.numpy()]
+    wts = z0.numpy() / cnt
+    o = np.argsort(ratios)
+    k = np.searchsorted(np.cumsum(wts[o]), 0.5 * wts.sum())
+    assert abs(s - ratios[o][k]) < 1e-12  # brute-force weighted median
+    # |dL/de| if every residual pulled the same way: sum_i p_i z_i / mean(z), p_i the balanced weights
+    full_pull = float((z0 / torch.as_tensor(cnt * 3.0)).sum() / z0.mean())
+    assert abs(float(e.grad)) < 0.05 * full_pull, (float(e.grad), full_pull)  # one sample's weight (discrete median)
+    # and the plain median under the balanced loss does pull (what drifted the Fox)
+    e2 = torch.zeros((), dtype=torch.float64, requires_grad=True)
+    loss2, _, _ = terms.depth_loss(uv, uv, z0 * (1 + e2), d, mask, w, h, 1, scale=float(np.median(ratios)), front=front,
+                                   groups=groups)
+    loss2.backward()
+    assert abs(float(e2.grad)) > 0.3 * full_pull
