@@ -459,10 +459,17 @@ def quick() -> FitSettings:
     "cpu") on 2 idle CPU cores: the whole `rigpapr demo` took 14.4 min on 2026-12-13 and 16.3 min on a
     slower VM on 2026-12-17 (Phase 1 ~9 iterations/s, Phase 2 ~6.5). 100 iterations per frame and
     600 in Phase 2 (6 patches) took 3 minutes but gave 23.5 dB at the training view; 400 / 2,400
-    (8 patches) gave 27.0 dB (benchmarks/fit_results.md)."""
+    (8 patches) gave 27.0 dB (benchmarks/fit_results.md).
+
+    The priors are balanced per joint (tracks sampled, depth residuals averaged per dominant joint), the
+    depth term is at weight 1 with residuals over another surface truncated, and tracked points' depth is
+    read at their tracks' pixels: on the Fox (16 frames, ground-truth depth and tracks) this raised the
+    novel-view PSNR 21.76 -> 22.99 dB and lowered the Chamfer distance 7.2e-4 -> 5.6e-4 at the same training
+    PSNR (27.4 / 27.3 dB), where the paper's plain means at w_depth 0.1 had made the depth term a loss."""
     return FitSettings(
         phase1=Phase1Settings(iterations=400, lr_start=1e-2, lr_end=1e-3, patches=8, patch_size=16,
-                              depth_points=2048, w_track=0.5, track_points=512),
+                              depth_points=2048, w_track=0.5, track_points=512, w_depth=1.0, w_track_depth=1.0),
+        track_balance="joint", depth_balance="joint", depth_truncation=0.02,
         phase2=Phase2Settings(iterations=2400, lr_mlp=1e-3, lr_logits=2e-2, lr_end=1e-4, patches=8, patch_size=16,
                               depth_points=2048, track_points=512, arap_points=1024),
         preset="quick", checkpoint_every=25)
