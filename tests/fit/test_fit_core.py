@@ -379,9 +379,10 @@ def test_depth_loss_balanced_by_joint_against_float64_twin():
 
 def test_settings_overrides_apply_and_name_bad_keys():
     base = FitSettings.preset_named("quick")
-    s = base.with_overrides(["phase1.w_depth=2.5", 'track_balance="joint"', "phase2.enabled=false"])
-    assert (s.phase1.w_depth, s.track_balance, s.phase2.enabled) == (2.5, "joint", False)
-    assert base.phase1.w_depth != 2.5 and base.track_balance == "none"  # a copy, the preset is untouched
+    s = base.with_overrides(["phase1.w_depth=2.5", 'track_balance="none"', "phase2.enabled=false"])
+    assert (s.phase1.w_depth, s.track_balance, s.phase2.enabled) == (2.5, "none", False)
+    assert base.phase1.w_depth != 2.5 and base.track_balance == "joint"  # a copy, the preset is untouched
+    assert FitSettings.preset_named("paper").track_balance == "none"  # the paper's plain means
     for bad, what in (("phase1.nope=1", "phase1.nope"), ("track_balance=joint", "not JSON"), ("phase1=3", "phase1"),
                       ("novalue", "KEY=JSON"), ('track_balance="limb"', "track_balance")):
         with pytest.raises(InputError, match=what):
