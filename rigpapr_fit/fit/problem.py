@@ -158,12 +158,11 @@ class FitProblem:
         if scale == "binding":
             scale = self.binding_scale
         sel = torch.randint(0, points.shape[0], (min(n, points.shape[0]),), generator=gen).to(self.device)
-        with torch.no_grad():  # occlusion is decided against every point, not only the subsample
-            uv_all, z_all = self.project(points)
-            front = terms.visible_front(uv_all, z_all, self.width, self.height, cell, self.camera.near)
+        # one projection of every point: occlusion is decided against all of them, the subsample is scored
+        uv_all, z_all = self.project(points)
+        front = terms.visible_front(uv_all, z_all, self.width, self.height, cell, self.camera.near)
         p = points[sel]
-        uv, z = self.project(p)
-        return terms.depth_loss(p, uv, z, self.depth[frame], self.masks[frame], self.width, self.height, cell,
+        return terms.depth_loss(p, uv_all[sel], z_all[sel], self.depth[frame], self.masks[frame], self.width, self.height, cell,
                                 self.camera.near, scale, front=front[sel],
                                 groups=self.dominant[sel] if self.settings.depth_balance == "joint" else None,
                                 truncate=self.settings.depth_truncation)
