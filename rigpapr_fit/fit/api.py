@@ -322,11 +322,10 @@ def _bind_tracks(prob: FitProblem, video: VideoInputs, settings: FitSettings, ck
     if st["point_ids"].numel() == 0:
         return None, st["note"] + " -> no usable track"
     dev = prob.device
-    prob_w = None
-    if settings.track_balance == "joint":
-        prob_w = balance_by_joint(st["point_ids"].to(dev), prob.weights0)
-    return TrackBinding(st["point_ids"].to(dev), st["tracks"].to(dev, torch.float32),
-                        st["visibility"].to(dev, torch.float32), prob_w), st["note"]
+    pid = st["point_ids"].to(dev)
+    prob_w = balance_by_joint(prob.dominant[pid]) if settings.track_balance == "joint" else None
+    return TrackBinding(pid, st["tracks"].to(dev, torch.float32), st["visibility"].to(dev, torch.float32),
+                        prob_w), st["note"]
 
 
 def _write_outputs(out: Path, result: FitResult, prob: FitProblem, settings: FitSettings, write_assets: bool,

@@ -56,11 +56,12 @@ class TrackBinding:
         return sel.to(self.point_ids.device)
 
 
-def balance_by_joint(point_ids: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+def balance_by_joint(joints: torch.Tensor) -> torch.Tensor:
     """[M] CPU float64 probabilities: each track 1 / (number of tracks on its point's dominant joint), normalised,
-    so every joint that carries tracks is sampled equally often. point_ids [M]; weights [N, B] dense skin."""
-    dom = weights[point_ids].argmax(dim=1).cpu()
-    counts = torch.bincount(dom, minlength=weights.shape[1]).to(torch.float64)
+    so every joint that carries tracks is sampled equally often. joints: [M] long, the dominant joint of each
+    track's point (``FitProblem.dominant[point_ids]``)."""
+    dom = joints.cpu()
+    counts = torch.bincount(dom).to(torch.float64)
     p = 1.0 / counts[dom]
     return p / p.sum()
 

@@ -323,7 +323,7 @@ def test_track_balance_by_joint_equalises_joints_against_a_count():
     body = np.flatnonzero(dom_pts == np.bincount(dom_pts).argmax())
     limb = np.flatnonzero(dom_pts != dom_pts[body[0]])[:1]
     pid = torch.as_tensor(np.r_[rng.choice(body, 60), limb, limb, rng.integers(0, n_pts, 10)])
-    p = balance_by_joint(pid, w)
+    p = balance_by_joint(w.argmax(1)[pid])
     dom = w[pid].argmax(1).numpy()
     assert p.dtype == torch.float64 and abs(float(p.sum()) - 1.0) < 1e-12
     # brute force: every joint that carries tracks gets the same total probability, split evenly inside it
