@@ -40,6 +40,21 @@ def frame_order(num_frames: int, binding_frame: int) -> list[tuple[int, int]]:
     return fwd + bwd
 
 
+def warm_start_init(omega_all: torch.Tensor, root_all: torch.Tensor, frame: int, neighbour: int, bind: int,
+                    done, warm_start: bool = True, velocity: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Initial (omega (B,3), root (3,)) of ``frame``: the rest pose without ``warm_start``, else the solved
+    ``neighbour``'s, plus ``velocity`` x the neighbour's step from its own solved neighbour (the frame one
+    further from ``frame`` on the same side) when that one is solved."""
+    if not warm_start:
+        return omega_all[bind].clone(), root_all[bind].clone()
+    om, rt = omega_all[neighbour].clone(), root_all[neighbour].clone()
+    before = 2 * neighbour - frame
+    if velocity > 0 and 0 <= before < len(omega_all) and before in done:
+        om = om + velocity * (omega_all[neighbour] - omega_all[before])
+        rt = rt + velocity * (root_all[neighbour] - root_all[before])
+    return om, rt
+
+
 def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt | None = None,
                progress: bool = True, callback=None, tracks=None) -> Phase1Result:
     """Fit every frame's pose; ``tracks``: a phase2.TrackBinding used by ``w_track`` (None: no track term)."""
@@ -77,9 +92,10 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                 start = cur["it"]
             else:
                 cur = None
-                src = nb if s.warm_start else bind
-                omega = omega_all[src].clone().to(dev).requires_grad_(True)
-                tau = ((root_all[src].to(dev) - base_root) / tscale).clone().requires_grad_(True)
+                om0, rt0 = warm_start_init(omega_all, root_all, f, nb, bind, st["done"], s.warm_start,
+                                           s.warm_start_velocity)
+                omega = om0.to(dev).requires_grad_(True)
+                tau = ((rt0.to(dev) - base_root) / tscale).clone().requires_grad_(True)
                 start = 0
             opt = torch.optim.Adam([{"params": [omega]}, {"params": [tau]}], lr=s.lr_start)
             if cur is not None:

@@ -118,6 +118,13 @@ class Phase1Settings:
     warm_start: bool = True
     """Initialise each frame from the previous frame's solution (else from the rest pose)."""
 
+    warm_start_velocity: float = 0.0
+    """With ``warm_start``: add this fraction of the neighbour's own step (its solution minus the one before
+    it, in axis-angle and root translation) to the initialisation, so a limb that keeps swinging starts
+    where it is heading rather than where it was (0: the neighbour's solution, as in the paper; 1: constant
+    velocity). The image term only sees points within ``max_ray_distance`` of a ray, so a thin limb that
+    starts a frame behind its image can stay behind it."""
+
 
 @dataclass
 class Phase2Settings:

@@ -465,3 +465,36 @@ def test_balanced_depth_scale_has_no_drift_along_the_global_scale():
                                    groups=groups)
     loss2.backward()
     assert abs(float(e2.grad)) > 0.3 * full_pull
+
+
+def test_warm_start_velocity_extrapolates_the_neighbours_step():
+    from rigpapr_fit.fit.phase1 import frame_order, warm_start_init
+
+    t_len, b = 6, 3
+    om = torch.zeros(t_len, b, 3, dtype=torch.float64)
+    rt = torch.zeros(t_len, 3, dtype=torch.float64)
+    for f in range(t_len):  # joint 1 turns 0.1 rad per frame about z, the root moves 0.5 per frame along x
+        om[f, 1, 2], rt[f, 0] = 0.1 * (f - 2), 0.5 * (f - 2)
+    bind, done = 2, [2, 3, 4]
+    # forward: frame 5 from 4, whose step from 3 is +0.1 rad / +0.5
+    o, r = warm_start_init(om, rt, 5, 4, bind, done, True, 1.0)
+    assert o[1, 2].item() == pytest.approx(0.3) and r[0].item() == pytest.approx(1.5)
+    o, r = warm_start_init(om, rt, 5, 4, bind, done, True, 0.5)
+    assert o[1, 2].item() == pytest.approx(0.25) and r[0].item() == pytest.approx(1.25)
+    o, r = warm_start_init(om, rt, 5, 4, bind, done, True, 0.0)  # the paper's: the neighbour itself
+    assert torch.equal(o, om[4]) and torch.equal(r, rt[4])
+    # the first frame after the binding frame has no solved frame before its neighbour: no extrapolation
+    o, r = warm_start_init(om, rt, 3, 2, bind, done, True, 1.0)
+    assert torch.equal(o, om[2]) and torch.equal(r, rt[2])
+    # backward from the binding frame: frame 1 from 2, whose step from the solved frame 3 is -0.1 / -0.5
+    o, r = warm_start_init(om, rt, 1, 2, bind, done, True, 1.0)
+    assert o[1, 2].item() == pytest.approx(-0.1) and r[0].item() == pytest.approx(-0.5)
+    # no warm start: the rest pose of the binding frame
+    o, r = warm_start_init(om, rt, 5, 4, bind, done, False, 1.0)
+    assert torch.equal(o, om[bind]) and torch.equal(r, rt[bind])
+    assert [p for p in frame_order(t_len, bind)] == [(3, 2), (4, 3), (5, 4), (1, 2), (0, 1)]
+    assert FitSettings().phase1.warm_start_velocity == 0.0
+    d = FitSettings().to_dict()
+    d["phase1"]["warm_start_velocity"] = -1.0
+    with pytest.raises(InputError, match=r"phase1\.warm_start_velocity"):
+        FitSettings.from_dict(d)
