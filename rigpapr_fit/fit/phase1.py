@@ -40,6 +40,14 @@ def frame_order(num_frames: int, binding_frame: int) -> list[tuple[int, int]]:
     return fwd + bwd
 
 
+def track_boost(it: int, iterations: int, boost: float, end: float) -> float:
+    """Multiplier of the Phase 1 track weights at iteration ``it`` of a frame: 1 + boost at the first, falling
+    linearly to 1 at ``end`` x iterations, 1 from there on."""
+    if boost <= 0:
+        return 1.0
+    return 1.0 + boost * max(0.0, 1.0 - it / max(end * iterations, 1e-12))
+
+
 def warm_start_init(omega_all: torch.Tensor, root_all: torch.Tensor, frame: int, neighbour: int, bind: int,
                     done, warm_start: bool = True, velocity: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
     """Initial (omega (B,3), root (3,)) of ``frame``: the rest pose without ``warm_start``, else the solved
@@ -122,15 +130,16 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                     loss = loss + s.w_silhouette * sl
                     info["silhouette"] = float(sl.detach())
                 if tracks is not None and s.w_track > 0:
+                    boost = track_boost(it, s.iterations, s.track_boost, s.track_boost_end)
                     sel = tracks.sample(gen, s.track_points)
                     uv, zt = prob.project(pts[tracks.point_ids[sel]])
                     tl = terms.track_loss(uv, tracks.tracks[f, sel], tracks.visibility[f, sel], hw_norm)
-                    loss = loss + s.w_track * tl
+                    loss = loss + boost * s.w_track * tl
                     info["track_px"] = float(tl.detach()) * hw_norm
                     if s.w_track_depth > 0 and prob.depth is not None:
                         td = terms.track_depth_loss(zt, tracks.tracks[f, sel], tracks.visibility[f, sel],
                                                     prob.depth[f], prob.masks[f], "median")
-                        loss = loss + s.w_track_depth * td
+                        loss = loss + boost * s.w_track_depth * td
                         info["track_depth"] = float(td.detach())
                 if s.w_rot_reg > 0:
                     rr = terms.rotation_regularizer(omega, prob.rig.alpha)

@@ -99,6 +99,15 @@ class Phase1Settings:
     track_points: int = 1024
     """Tracks sampled per iteration for the Phase 1 track term."""
 
+    track_boost: float = 0.0
+    """The track weights (``w_track``, ``w_track_depth``) start each frame at (1 + this) x their value and fall
+    linearly to it at ``track_boost_end`` of the frame's iterations (0: constant). Tracks pull a point from any
+    distance, the image term only within ``max_ray_distance`` of a ray: a limb that moved further than that
+    since the previous frame is brought near its image by the tracks first, then the image refines it."""
+
+    track_boost_end: float = 0.5
+    """Fraction of each frame's iterations at which the track boost has fallen to 1 (see ``track_boost``)."""
+
     w_track_depth: float = 0.0
     """Weight of the depth of tracked points read at their tracks' pixels (``terms.track_depth_loss``, median
     scale over the sampled tracks; needs tracks and a depth prior; 0: off, not in the paper). The depth
@@ -402,6 +411,8 @@ class FitSettings:
             for ph, p in ((self.phase1, "phase1"), (self.phase2, "phase2")):
                 if not 0 <= getattr(ph, n) <= 1:
                     bad(f"{p}.{n}", f"must lie in [0, 1], got {getattr(ph, n)}")
+        if not 0 < self.phase1.track_boost_end <= 1:
+            bad("phase1.track_boost_end", f"must lie in (0, 1], got {self.phase1.track_boost_end}")
         if not 0 < self.phase2.prior_decay_end <= 1:
             bad("phase2.prior_decay_end", f"must lie in (0, 1], got {self.phase2.prior_decay_end}")
         if not 0 <= self.phase2.prior_floor <= 1:

@@ -498,3 +498,16 @@ def test_warm_start_velocity_extrapolates_the_neighbours_step():
     d["phase1"]["warm_start_velocity"] = -1.0
     with pytest.raises(InputError, match=r"phase1\.warm_start_velocity"):
         FitSettings.from_dict(d)
+
+
+def test_track_boost_schedule():
+    from rigpapr_fit.fit.phase1 import track_boost
+
+    assert track_boost(0, 400, 0.0, 0.5) == 1.0 and track_boost(399, 400, 0.0, 0.5) == 1.0  # off
+    assert track_boost(0, 400, 9.0, 0.5) == pytest.approx(10.0)
+    assert track_boost(100, 400, 9.0, 0.5) == pytest.approx(5.5)  # half way to the end of the boost
+    assert track_boost(200, 400, 9.0, 0.5) == pytest.approx(1.0) and track_boost(399, 400, 9.0, 0.5) == 1.0
+    d = FitSettings().to_dict()
+    d["phase1"]["track_boost_end"] = 0.0
+    with pytest.raises(InputError, match=r"phase1\.track_boost_end"):
+        FitSettings.from_dict(d)
