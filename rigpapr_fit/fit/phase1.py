@@ -92,6 +92,42 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
     t0 = time.perf_counter()
     tscale = s.translation_lr_scale * prob.extent
     hw_norm = float(max(prob.width, prob.height))
+    def frame_loss(f, it, omega, tau, prev):
+        """(loss, info, psnr) of frame f at iteration it (its own random stream) for the pose (omega, tau)."""
+        gen = stream(seed, PHASE1, f, it)
+        root = base_root + tscale * tau
+        pts = prob.rig.deform(prob.points0, prob.weights0, omega, root)
+        idx = prob.sample_patches(gen, f, s.patches, s.patch_size, s.foreground_fraction)
+        loss, parts, psnr = prob.image_terms(pts, f, idx, s.w_l1, s.w_ssim, s.w_lpips, s.w_mask)
+        info = {"image": float(loss.detach()), "psnr": psnr, **parts}
+        if s.w_depth > 0 and prob.depth is not None:
+            dl, scale, cnt = prob.depth_terms(pts, f, gen, s.depth_points, s.depth_cell, s.depth_scale)
+            loss = loss + s.w_depth * dl
+            info.update(depth=float(dl.detach()), depth_scale=scale, depth_points=cnt)
+        if s.w_silhouette > 0:
+            sl = prob.silhouette_terms(pts, f, gen, s.silhouette_points, s.silhouette_pixels)
+            loss = loss + s.w_silhouette * sl
+            info["silhouette"] = float(sl.detach())
+        if tracks is not None and s.w_track > 0:
+            boost = track_boost(it, s.iterations, s.track_boost, s.track_boost_end)
+            sel = tracks.sample(gen, s.track_points)
+            uv, zt = prob.project(pts[tracks.point_ids[sel]])
+            tl = terms.track_loss(uv, tracks.tracks[f, sel], tracks.visibility[f, sel], hw_norm)
+            loss = loss + boost * s.w_track * tl
+            info["track_px"] = float(tl.detach()) * hw_norm
+            if s.w_track_depth > 0 and prob.depth is not None:
+                td = terms.track_depth_loss(zt, tracks.tracks[f, sel], tracks.visibility[f, sel],
+                                            prob.depth[f], prob.masks[f], "median")
+                loss = loss + boost * s.w_track_depth * td
+                info["track_depth"] = float(td.detach())
+        if s.w_rot_reg > 0:
+            rr = terms.rotation_regularizer(omega, prob.rig.alpha)
+            loss = loss + s.w_rot_reg * rr
+            info["rot_reg"] = float(rr.detach())
+        if s.w_temporal > 0:
+            loss = loss + s.w_temporal * (omega - prev).square().sum(-1).mean()
+        return loss, info, psnr
+
     try:
         for f, nb in todo:
             if cur is not None and cur["frame"] == f:
@@ -102,6 +138,17 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                 cur = None
                 om0, rt0 = warm_start_init(omega_all, root_all, f, nb, bind, st["done"], s.warm_start,
                                            s.warm_start_velocity)
+                if s.warm_start and s.warm_start_select and not torch.equal(om0, omega_all[nb]):
+                    # keep the extrapolation only where it starts lower than the neighbour's own pose (the
+                    # same loss the first iterations see, over their random samples)
+                    prev_nb = omega_all[nb].to(dev)
+                    with torch.no_grad():
+                        cand = [(om0, rt0), (omega_all[nb], root_all[nb])]
+                        scores = [sum(float(frame_loss(f, it, o.to(dev), (r.to(dev) - base_root) / tscale,
+                                                       prev_nb)[0]) for it in range(min(3, s.iterations)))
+                                  for o, r in cand]
+                    om0, rt0 = cand[int(scores[1] < scores[0])]
+                    om0, rt0 = om0.clone(), rt0.clone()
                 omega = om0.to(dev).requires_grad_(True)
                 tau = ((rt0.to(dev) - base_root) / tscale).clone().requires_grad_(True)
                 start = 0
@@ -114,40 +161,8 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                 lr = terms.cosine_lr(s.lr_start, s.lr_end, it, s.iterations)
                 for g in opt.param_groups:
                     g["lr"] = lr
-                gen = stream(seed, PHASE1, f, it)
                 opt.zero_grad(set_to_none=True)
-                root = base_root + tscale * tau
-                pts = prob.rig.deform(prob.points0, prob.weights0, omega, root)
-                idx = prob.sample_patches(gen, f, s.patches, s.patch_size, s.foreground_fraction)
-                loss, parts, psnr = prob.image_terms(pts, f, idx, s.w_l1, s.w_ssim, s.w_lpips, s.w_mask)
-                info = {"image": float(loss.detach()), "psnr": psnr, **parts}
-                if s.w_depth > 0 and prob.depth is not None:
-                    dl, scale, cnt = prob.depth_terms(pts, f, gen, s.depth_points, s.depth_cell, s.depth_scale)
-                    loss = loss + s.w_depth * dl
-                    info.update(depth=float(dl.detach()), depth_scale=scale, depth_points=cnt)
-                if s.w_silhouette > 0:
-                    sl = prob.silhouette_terms(pts, f, gen, s.silhouette_points, s.silhouette_pixels)
-                    loss = loss + s.w_silhouette * sl
-                    info["silhouette"] = float(sl.detach())
-                if tracks is not None and s.w_track > 0:
-                    boost = track_boost(it, s.iterations, s.track_boost, s.track_boost_end)
-                    sel = tracks.sample(gen, s.track_points)
-                    uv, zt = prob.project(pts[tracks.point_ids[sel]])
-                    tl = terms.track_loss(uv, tracks.tracks[f, sel], tracks.visibility[f, sel], hw_norm)
-                    loss = loss + boost * s.w_track * tl
-                    info["track_px"] = float(tl.detach()) * hw_norm
-                    if s.w_track_depth > 0 and prob.depth is not None:
-                        td = terms.track_depth_loss(zt, tracks.tracks[f, sel], tracks.visibility[f, sel],
-                                                    prob.depth[f], prob.masks[f], "median")
-                        loss = loss + boost * s.w_track_depth * td
-                        info["track_depth"] = float(td.detach())
-                if s.w_rot_reg > 0:
-                    rr = terms.rotation_regularizer(omega, prob.rig.alpha)
-                    loss = loss + s.w_rot_reg * rr
-                    info["rot_reg"] = float(rr.detach())
-                if s.w_temporal > 0:
-                    tl = (omega - prev).square().sum(-1).mean()
-                    loss = loss + s.w_temporal * tl
+                loss, info, psnr = frame_loss(f, it, omega, tau, prev)
                 loss.backward()
                 opt.step()
                 info["loss"] = float(loss.detach())

@@ -134,6 +134,12 @@ class Phase1Settings:
     velocity). The image term only sees points within ``max_ray_distance`` of a ray, so a thin limb that
     starts a frame behind its image can stay behind it."""
 
+    warm_start_select: bool = True
+    """With ``warm_start_velocity`` > 0: start from the extrapolated pose only when its loss (the one the
+    frame's first three iterations see) is lower than the neighbour's own pose's, else from the neighbour.
+    Without this, one badly solved frame's step is carried into the next (measured on the Fox: the last
+    frames collapsed, see benchmarks/fit_results.md)."""
+
 
 @dataclass
 class Phase2Settings:

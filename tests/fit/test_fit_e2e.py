@@ -245,3 +245,34 @@ def test_bad_inputs_fail_before_optimisation(subject, case, match):
         rig = RiggedPointAsset(small, rig.skeleton, Skin(rig.skin.joint_indices[:600], rig.skin.joint_weights[:600]))
     with pytest.raises(InputError, match=match):
         fit(cloud, rig, v, s, None, progress=False, callback=_no_call)
+
+
+def _swing_video(subject, angles):
+    cloud, rig, cam = subject
+    om = np.zeros((len(angles), 3, 3), np.float32)
+    om[:, 1, 2] = angles
+    return om, render_video(cloud, rig, cam, om, np.zeros((len(angles), 3), np.float32), depth_scale=2.5)
+
+
+def _swing_error(subject, video, om, velocity, select):
+    cloud, rig, _ = subject
+    s = tiny_settings(40)  # few iterations: where a frame starts matters
+    s.phase1 = dataclasses.replace(s.phase1, warm_start_velocity=velocity, warm_start_select=select)
+    res = fit(cloud, rig, video, s, None, progress=False)
+    return np.abs(res.omega[:, 1, 2] - om[:, 1, 2])
+
+
+def test_velocity_warm_start_follows_a_steady_swing_and_selection_stops_an_overshoot(subject):
+    """A joint swinging 0.15 rad per frame: starting each frame from the previous solution lags further behind
+    every frame; extrapolating the previous step keeps up. When the swing reverses, the extrapolation starts
+    the frame on the wrong side; the selection starts it from the neighbour instead."""
+    om, video = _swing_video(subject, [0.0, 0.15, 0.3, 0.45, 0.6])
+    lag = _swing_error(subject, video, om, 0.0, True)
+    keep_up = _swing_error(subject, video, om, 1.0, True)
+    assert lag[4] > 0.1 and keep_up[4] < 0.5 * lag[4], (lag, keep_up)
+    assert keep_up[3] < 0.5 * lag[3], (lag, keep_up)
+    om, video = _swing_video(subject, [0.0, 0.15, 0.3, 0.45, 0.3])
+    blind = _swing_error(subject, video, om, 1.0, False)
+    chosen = _swing_error(subject, video, om, 1.0, True)
+    np.testing.assert_allclose(chosen[:4], blind[:4])  # the same up to the reversal (the extrapolation won)
+    assert blind[4] > 0.1 and chosen[4] < 0.5 * blind[4], (blind, chosen)
