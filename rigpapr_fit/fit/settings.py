@@ -491,16 +491,16 @@ def quick() -> FitSettings:
     novel-view PSNR 21.76 -> 22.99 dB and lowered the Chamfer distance 7.2e-4 -> 5.6e-4 at the same training
     PSNR (27.4 / 27.3 dB), where the paper's plain means at w_depth 0.1 had made the depth term a loss.
 
-    Each frame starts with the track weights 10x (``track_boost`` 9, falling to 1 at half the frame's
-    iterations): a front leg that swings forward further per frame than the image term reaches was left
-    under the chest in most runs (18-22 px off its tracks at frames 6-11); with the boost the fit picks it
-    up again (1-3 px from frame 8). On the Fox (GT depth and tracks, seeds 0 and 1) training / novel PSNR
-    went 27.53 / 23.13 and 27.02 / 22.78 dB -> 28.38 / 24.09 and 28.10 / 23.89 dB, Chamfer 5.5-5.7e-4 ->
-    2.8-3.3e-4 (benchmarks/fit_results.md)."""
+    Not in this preset: ``phase1.track_boost`` (the track weights 10x at the start of each frame). With
+    ground-truth tracks it picks up a front leg the fit otherwise leaves under the chest (Fox, seeds 0 / 1:
+    novel 23.13 / 22.78 -> 24.09 / 23.89 dB, Chamfer halved); with the built-in tracker (``rigpapr demo``)
+    the whole Fox drifted up to 25 units away from the camera from frame 6 on (novel 19.85 dB; the boost
+    multiplies the track-depth term too, and the tracker's errors on thin limbs; which of them drove the
+    drift was not separated). Use ``--set phase1.track_boost=9`` with trusted tracks only
+    (benchmarks/fit_results.md)."""
     return FitSettings(
         phase1=Phase1Settings(iterations=400, lr_start=1e-2, lr_end=1e-3, patches=8, patch_size=16,
-                              depth_points=2048, w_track=0.5, track_points=512, w_depth=1.0, w_track_depth=1.0,
-                              track_boost=9.0),
+                              depth_points=2048, w_track=0.5, track_points=512, w_depth=1.0, w_track_depth=1.0),
         track_balance="joint", depth_balance="joint", depth_truncation=0.02,
         phase2=Phase2Settings(iterations=2400, lr_mlp=1e-3, lr_logits=2e-2, lr_end=1e-4, patches=8, patch_size=16,
                               depth_points=2048, track_points=512, arap_points=1024),
