@@ -25,6 +25,8 @@ def add_arguments(p):
     p.add_argument("--device", default=None, help="torch device (default: cuda if available, else cpu)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted demo fit")
     p.add_argument("--max-novel", type=int, default=None, help="evaluate only the first N novel cameras")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
+                   help="override one fit setting of the preset (as in `rigpapr fit --set`), repeatable")
 
 
 def _need(path: Path, what: str) -> Path:
@@ -46,6 +48,7 @@ def run(args) -> int:
     cloud_path = _need(sample / "cloud.usdc", "static cloud")
     video_dir = _need(sample / "video", "driving video")
     gt_dir = _need(sample / "gt", "ground truth")
+    settings = FitSettings.preset_named(args.preset).with_overrides(getattr(args, "set", []) or [])  # checked first
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
 
@@ -69,7 +72,6 @@ def run(args) -> int:
     depth = None if args.no_depth else _need(video_dir / "depth", "depth prior")
     video = load_video_inputs(video_dir / "frames", video_dir / "camera.json", masks=video_dir / "masks",
                               depth=depth, tracks=tracks, background=bg)
-    settings = FitSettings.preset_named(args.preset)
     if args.device:
         settings.device = args.device
     res = fit(cloud, rig, video, settings, out / "fit", resume=args.resume, progress=True)

@@ -108,6 +108,9 @@ class Phase1Settings:
     track_boost_end: float = 0.5
     """Fraction of each frame's iterations at which the track boost has fallen to 1 (see ``track_boost``)."""
 
+    track_boost_depth: bool = True
+    """Whether the boost also multiplies ``w_track_depth`` (else only the 2D track term is boosted)."""
+
     w_track_depth: float = 0.0
     """Weight of the depth of tracked points read at their tracks' pixels (``terms.track_depth_loss``, median
     scale over the sampled tracks; needs tracks and a depth prior; 0: off, not in the paper). The depth

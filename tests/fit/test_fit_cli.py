@@ -93,3 +93,12 @@ def test_cli_fit_writes_outputs(tmp_path, capsys):
                "--quiet"])
     assert rc == 1 and "unknown setting phase1.w_dpth" in capsys.readouterr().err
     assert not (tmp_path / "o3").exists()  # refused before anything is written
+
+
+def test_demo_checks_its_setting_overrides_before_anything(tmp_path, capsys):
+    from rigpapr_fit.cli import main
+
+    out = tmp_path / "demo"
+    rc = main(["demo", "--out", str(out), "--set", "phase1.track_boost=-1"])
+    assert rc == 1 and "phase1.track_boost" in capsys.readouterr().err
+    assert not out.exists()  # refused before the auto-rig or any output
