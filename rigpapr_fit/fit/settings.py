@@ -495,16 +495,18 @@ def quick() -> FitSettings:
     novel-view PSNR 21.76 -> 22.99 dB and lowered the Chamfer distance 7.2e-4 -> 5.6e-4 at the same training
     PSNR (27.4 / 27.3 dB), where the paper's plain means at w_depth 0.1 had made the depth term a loss.
 
-    Not in this preset: ``phase1.track_boost`` (the track weights 10x at the start of each frame). With
-    ground-truth tracks it picks up a front leg the fit otherwise leaves under the chest (Fox, seeds 0 / 1:
-    novel 23.13 / 22.78 -> 24.09 / 23.89 dB, Chamfer halved); with the built-in tracker (``rigpapr demo``)
-    the whole Fox drifted up to 25 units away from the camera from frame 6 on (novel 19.85 dB; the boost
-    multiplies the track-depth term too, and the tracker's errors on thin limbs; which of them drove the
-    drift was not separated). Use ``--set phase1.track_boost=9`` with trusted tracks only
+    Each frame starts with the 2D track weight 10x (``track_boost`` 9, falling to 1x at half the frame's
+    iterations; ``track_boost_depth`` off): a front leg that swings forward further per frame than the image
+    term reaches was otherwise left under the chest in most runs. On the Fox (one run each): with GT depth and
+    tracks training / novel PSNR 27.53 / 23.13 and 27.02 / 22.78 dB (seeds 0 / 1) -> 30.73 / 23.53, Chamfer
+    5.5-5.7e-4 -> 3.1e-4; ``rigpapr demo`` (built-in tracker) 27.07 / 22.05 -> 28.21 / 22.48, Chamfer
+    7.2e-4 -> 4.9e-4. Boosting the track-depth term too did better with GT tracks (24.09 / 23.89 novel) but
+    with the built-in tracker the whole Fox drifted 25 units away from the camera (novel 19.85 dB)
     (benchmarks/fit_results.md)."""
     return FitSettings(
         phase1=Phase1Settings(iterations=400, lr_start=1e-2, lr_end=1e-3, patches=8, patch_size=16,
-                              depth_points=2048, w_track=0.5, track_points=512, w_depth=1.0, w_track_depth=1.0),
+                              depth_points=2048, w_track=0.5, track_points=512, w_depth=1.0, w_track_depth=1.0,
+                              track_boost=9.0, track_boost_depth=False),
         track_balance="joint", depth_balance="joint", depth_truncation=0.02,
         phase2=Phase2Settings(iterations=2400, lr_mlp=1e-3, lr_logits=2e-2, lr_end=1e-4, patches=8, patch_size=16,
                               depth_points=2048, track_points=512, arap_points=1024),
