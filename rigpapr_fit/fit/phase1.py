@@ -92,6 +92,7 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
     t0 = time.perf_counter()
     tscale = s.translation_lr_scale * prob.extent
     hw_norm = float(max(prob.width, prob.height))
+
     def frame_loss(f, it, omega, tau, prev):
         """(loss, info, psnr) of frame f at iteration it (its own random stream) for the pose (omega, tau)."""
         gen = stream(seed, PHASE1, f, it)
