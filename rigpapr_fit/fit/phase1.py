@@ -139,7 +139,8 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                 cur = None
                 om0, rt0 = warm_start_init(omega_all, root_all, f, nb, bind, st["done"], s.warm_start,
                                            s.warm_start_velocity)
-                if s.warm_start and s.warm_start_select and not torch.equal(om0, omega_all[nb]):
+                if s.warm_start and s.warm_start_select and not (torch.equal(om0, omega_all[nb])
+                                                              and torch.equal(rt0, root_all[nb])):
                     # keep the extrapolation only where it starts lower than the neighbour's own pose (the
                     # same loss the first iterations see, over their random samples)
                     prev_nb = omega_all[nb].to(dev)
