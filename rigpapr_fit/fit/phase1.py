@@ -118,7 +118,8 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
             info["track_px"] = float(tl.detach()) * hw_norm
             if s.w_track_depth > 0 and prob.depth is not None:
                 td = terms.track_depth_loss(zt, tracks.tracks[f, sel], tracks.visibility[f, sel],
-                                            prob.depth[f], prob.masks[f], "median")
+                                            prob.depth[f], prob.masks[f], "median",
+                                            prob.settings.track_depth_truncation)
                 loss = loss + (boost if s.track_boost_depth else 1.0) * s.w_track_depth * td
                 info["track_depth"] = float(td.detach())
         if s.w_rot_reg > 0:

@@ -314,6 +314,11 @@ class FitSettings:
     A point that far from the prior's surface at its pixel is over another surface (a limb drawn over the
     chest); pulling it there anchors the limb in the wrong place (``terms.depth_loss``)."""
 
+    track_depth_truncation: float = 0.0
+    """The same for the track-depth term (``phase1.w_track_depth``): residuals of tracked points above this
+    fraction of their mean camera depth are dropped (0: off). A track that slipped onto another surface (the
+    built-in tracker's errors at thin limbs) reads a depth that is not its point's."""
+
     seed_threshold: float = 0.05
     """Attention threshold of attention-guided track seeding (top-1 point weight >= this)."""
 
@@ -436,6 +441,7 @@ class FitSettings:
             num("max_frames", self.max_frames, 1, integer=True)
         num("seed_threshold", self.seed_threshold, 0.0)
         num("depth_truncation", self.depth_truncation, 0.0)
+        num("track_depth_truncation", self.track_depth_truncation, 0.0)
         num("mask_threshold", self.mask_threshold, 0.0)
         num("checkpoint_every", self.checkpoint_every, 1, integer=True)
         num("preview_frames", self.preview_frames, 1, integer=True)

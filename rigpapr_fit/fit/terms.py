@@ -213,7 +213,7 @@ def track_loss(uv: torch.Tensor, target: torch.Tensor, vis: torch.Tensor, norm: 
 
 
 def track_depth_loss(z: torch.Tensor, target_uv: torch.Tensor, vis: torch.Tensor, depth: torch.Tensor,
-                     mask: torch.Tensor, scale: float | str = "median") -> torch.Tensor:
+                     mask: torch.Tensor, scale: float | str = "median", truncate: float = 0.0) -> torch.Tensor:
     """Depth of tracked points read at their *tracks'* pixels: mean_vis |z − s·D(track)| / mean(z).
 
     z: [M] camera z of the tracked points; target_uv: [M, 2] their tracks at this frame (pixel coords); vis: [M]
@@ -222,7 +222,10 @@ def track_depth_loss(z: torch.Tensor, target_uv: torch.Tensor, vis: torch.Tensor
     surface, so unlike :func:`depth_loss`, which reads the prior wherever the point projects now, this term
     cannot pull a misplaced point onto another surface. Tracks outside the image, the mask or the prior get
     no weight. Use the median (or a fixed scale): with the depth term's scale, which follows the whole cloud,
-    any bias of the tracked points' residuals moved the whole Fox away from the camera, 5 units per frame."""
+    any bias of the tracked points' residuals moved the whole Fox away from the camera, 5 units per frame.
+    ``truncate`` > 0: residuals above ``truncate`` x the tracks' mean z are dropped (truncated L1), for tracks
+    that slipped onto another surface (a tracker's error at a thin limb): their prior depth is not their
+    point's, and no pose fits it."""
     h, w = depth.shape
     with torch.no_grad():
         u = torch.floor(target_uv[:, 0]).long()
@@ -242,7 +245,14 @@ def track_depth_loss(z: torch.Tensor, target_uv: torch.Tensor, vis: torch.Tensor
             scale = float((z.detach()[keep] / d[keep]).median())
     if not np.isfinite(scale):
         return z.sum() * 0.0
-    return (wt * (z - scale * d).abs()).sum() / (wt * z.detach()).sum().clamp_min(1e-12)
+    res = (z - scale * d).abs()
+    if truncate > 0:
+        with torch.no_grad():
+            zmean = (wt * z.detach()).sum() / den
+            wt = wt * (res.detach() <= truncate * zmean).to(wt.dtype)
+        if float(wt.sum()) <= 0:
+            return z.sum() * 0.0
+    return (wt * res).sum() / (wt * z.detach()).sum().clamp_min(1e-12)
 
 
 def mask_distance_transform(mask: "np.ndarray") -> "np.ndarray":

@@ -433,6 +433,29 @@ def test_track_depth_reads_the_prior_at_the_tracks_pixels():
     np.testing.assert_allclose(float(med), (0.0 + 4.0) / 20.0, rtol=1e-12)
 
 
+
+def test_track_depth_truncation_drops_tracks_over_another_surface():
+    """A track that slipped onto a farther surface reads a depth its point cannot reach: with ``truncate`` its
+    residual is dropped (no value, no gradient) and the rest is the plain term over the tracks that remain."""
+    h, w = 4, 8
+    depth = torch.full((h, w), 10.0, dtype=torch.float64)
+    depth[:, 6:] = 30.0  # a far surface at the right
+    mask = torch.ones(h, w, dtype=torch.bool)
+    tracks = torch.tensor([[0.5, 1.5], [2.5, 1.5], [4.5, 1.5], [6.5, 1.5]], dtype=torch.float64)  # last: slipped
+    vis = torch.ones(4, dtype=torch.float64)
+    z = torch.tensor([10.2, 9.9, 10.1, 10.0], dtype=torch.float64, requires_grad=True)
+    cut = terms.track_depth_loss(z, tracks, vis, depth, mask, 1.0, truncate=0.05)
+    twin = (0.2 + 0.1 + 0.1) / (10.2 + 9.9 + 10.1)  # the three near-surface tracks, float64 by hand
+    np.testing.assert_allclose(float(cut), twin, rtol=1e-12)
+    cut.backward()
+    assert z.grad[3] == 0 and z.grad[0] > 0 and z.grad[1] < 0 and z.grad[2] > 0
+    # off (the default): the slipped track counts and dominates
+    full = terms.track_depth_loss(z.detach(), tracks, vis, depth, mask, 1.0)
+    np.testing.assert_allclose(float(full), (0.2 + 0.1 + 0.1 + 20.0) / (10.2 + 9.9 + 10.1 + 10.0), rtol=1e-12)
+    # every residual over the threshold: no term
+    far = torch.full((4,), 50.0, dtype=torch.float64, requires_grad=True)
+    assert float(terms.track_depth_loss(far, tracks, vis, depth, mask, 1.0, truncate=0.05)) == 0.0
+
 def test_balanced_depth_scale_has_no_drift_along_the_global_scale():
     """With depth_balance the median scale is weighted like the loss, so scaling every z by (1 + e) changes the
     balanced loss only to second order -- the same property the plain median gives the plain mean."""
