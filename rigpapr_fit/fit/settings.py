@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field, fields, replace
+import warnings
+from dataclasses import MISSING, asdict, dataclass, field, fields, is_dataclass, replace
 
 from rigpapr_io.errors import InputError
 
@@ -475,11 +476,22 @@ def _strict(cls, d: dict, where: str, nested: dict | None = None) -> dict:
         raise InputError(f"{where}.{unknown[0]}: unknown setting (known: {', '.join(names)})")
     missing = [n for n in names if n not in d]
     if missing:
-        raise InputError(f"{where}.{missing[0]}: missing setting")
+        # a settings file written by an older version, before these settings existed: run it with this
+        # version's defaults for them (new terms and schedules are added off by default) and say so
+        shown = ", ".join(f"{n}={_default(cls, n)!r}" if not is_dataclass(_default(cls, n)) else f"{n} (all defaults)"
+                          for n in missing)
+        warnings.warn(f"{where}: missing setting{'s' if len(missing) > 1 else ''} {', '.join(missing)}; using "
+                      f"this version's default{'s' if len(missing) > 1 else ''}: {shown}", UserWarning, stacklevel=4)
     kw = dict(d)
     for k, sub in (nested or {}).items():
-        kw[k] = sub(**_strict(sub, d[k], f"{where}.{k}"))
+        if k in d:
+            kw[k] = sub(**_strict(sub, d[k], f"{where}.{k}"))
     return kw
+
+
+def _default(cls, name: str):
+    f = next(f for f in fields(cls) if f.name == name)
+    return f.default_factory() if f.default_factory is not MISSING else f.default
 
 
 def paper() -> FitSettings:

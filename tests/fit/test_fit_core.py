@@ -10,6 +10,7 @@ import torch
 from rigpapr_io.asset import Animation, RiggedPointAsset, Skeleton, Skin
 from rigpapr_io.errors import InputError
 from rigpapr_fit.fit import ABLATIONS, FitSettings, ablation
+from rigpapr_fit.fit.settings import Phase1Settings, Phase2Settings
 from rigpapr_fit.fit import terms
 from rigpapr_fit.fit.correction import CorrectionMLP
 from rigpapr_fit.fit.model import TorchRig, rotation_alphas
@@ -263,8 +264,21 @@ def test_settings_round_trip_presets_and_errors():
         FitSettings.from_dict(d)
     d = json.loads(q.to_json())
     del d["phase2"]["w_arap"]
-    with pytest.raises(InputError, match=r"phase2\.w_arap: missing"):
-        FitSettings.from_dict(d)
+    del d["track_depth_truncation"]
+    # a file written before a setting existed runs with this version's default for it, and says so
+    with pytest.warns(UserWarning) as rec:
+        old = FitSettings.from_dict(d)
+    said = sorted(str(r.message) for r in rec)
+    assert said == ["fit settings.phase2: missing setting w_arap; using this version's default: "
+                    f"w_arap={Phase2Settings().w_arap!r}",
+                    "fit settings: missing setting track_depth_truncation; using this version's default: "
+                    "track_depth_truncation=0.0"], said
+    assert old.phase2.w_arap == Phase2Settings().w_arap and old.track_depth_truncation == 0.0
+    assert old.phase1 == q.phase1 and old.phase2.iterations == q.phase2.iterations
+    d = json.loads(q.to_json())
+    del d["phase1"]
+    with pytest.warns(UserWarning, match=r"missing setting phase1; using this version's default: phase1 \(all"):
+        assert FitSettings.from_dict(d).phase1 == Phase1Settings()
     d = json.loads(q.to_json())
     d["phase1"]["lr_start"] = -1
     with pytest.raises(InputError, match=r"phase1\.lr_start"):
