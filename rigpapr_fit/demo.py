@@ -48,7 +48,7 @@ def run(args) -> int:
     cloud_path = _need(sample / "cloud.usdc", "static cloud")
     video_dir = _need(sample / "video", "driving video")
     gt_dir = _need(sample / "gt", "ground truth")
-    settings = FitSettings.preset_named(args.preset).with_overrides(getattr(args, "set", []) or [])  # checked first
+    settings = FitSettings.preset_named(args.preset).with_overrides(args.set)  # checked first
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
 
