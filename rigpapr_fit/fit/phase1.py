@@ -120,7 +120,8 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                 td = terms.track_depth_loss(zt, tracks.tracks[f, sel], tracks.visibility[f, sel],
                                             prob.depth[f], prob.masks[f], "median",
                                             prob.settings.track_depth_truncation)
-                loss = loss + (boost if s.track_boost_depth else 1.0) * s.w_track_depth * td
+                boost_depth = s.track_boost_depth is True or (s.track_boost_depth == "given" and tracks.given)
+                loss = loss + (boost if boost_depth else 1.0) * s.w_track_depth * td
                 info["track_depth"] = float(td.detach())
         if s.w_rot_reg > 0:
             rr = terms.rotation_regularizer(omega, prob.rig.alpha)

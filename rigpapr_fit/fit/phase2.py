@@ -38,12 +38,15 @@ class Phase2Result:
 @dataclass
 class TrackBinding:
     """Tracks tied to cloud points. point_ids [M] long; tracks [T, M, 2]; visibility [T, M] (device tensors);
-    probabilities: [M] CPU sampling probabilities of the tracks (None: uniform; see ``balance_by_joint``)."""
+    probabilities: [M] CPU sampling probabilities of the tracks (None: uniform; see ``balance_by_joint``);
+    given: whether they came from a file (see ``Phase1Settings.track_boost_depth``)."""
 
     point_ids: torch.Tensor
     tracks: torch.Tensor
     visibility: torch.Tensor
     probabilities: torch.Tensor | None = None
+    given: bool = True
+    """True: the tracks came from a file (CoTracker layout, or ground truth); False: the built-in tracker's."""
 
     def sample(self, gen: torch.Generator, n: int) -> torch.Tensor:
         """[min(n, M)] track indices on the tracks' device, drawn from ``gen``: uniformly with replacement

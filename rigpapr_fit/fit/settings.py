@@ -109,8 +109,12 @@ class Phase1Settings:
     track_boost_end: float = 0.5
     """Fraction of each frame's iterations at which the track boost has fallen to 1 (see ``track_boost``)."""
 
-    track_boost_depth: bool = True
-    """Whether the boost also multiplies ``w_track_depth`` (else only the 2D track term is boosted)."""
+    track_boost_depth: bool | str = True
+    """Whether the boost also multiplies ``w_track_depth`` (false: only the 2D track term is boosted).
+    ``"given"``: only when the tracks were given (a file: CoTracker's, or ground truth), not when the built-in
+    tracker made them: boosting the depth read at a track's pixel pulls the point to whatever surface its
+    track slipped onto, and the built-in tracker slips at thin limbs (on the Fox it drifted the whole subject
+    away from the camera; benchmarks/fit_results.md)."""
 
     w_track_depth: float = 0.0
     """Weight of the depth of tracked points read at their tracks' pixels (``terms.track_depth_loss``, median
@@ -412,7 +416,10 @@ class FitSettings:
             for f in fields(ph):
                 v = getattr(ph, f.name)
                 name = f"{prefix}.{f.name}"
-                if isinstance(f.default, bool):
+                if f.name == "track_boost_depth":
+                    if not (isinstance(v, bool) or v == "given"):
+                        bad(name, f"expected true, false or \"given\", got {v!r}")
+                elif isinstance(f.default, bool):
                     if not isinstance(v, bool):
                         bad(name, f"expected true/false, got {v!r}")
                 elif isinstance(f.default, int):
@@ -513,18 +520,20 @@ def quick() -> FitSettings:
     novel-view PSNR 21.76 -> 22.99 dB and lowered the Chamfer distance 7.2e-4 -> 5.6e-4 at the same training
     PSNR (27.4 / 27.3 dB), where the paper's plain means at w_depth 0.1 had made the depth term a loss.
 
-    Each frame starts with the 2D track weight 10x (``track_boost`` 9, falling to 1x at half the frame's
-    iterations; ``track_boost_depth`` off): a front leg that swings forward further per frame than the image
-    term reaches was otherwise left under the chest in most runs. On the Fox (one run each): with GT depth and
-    tracks training / novel PSNR 27.53 / 23.13 and 27.02 / 22.78 dB (seeds 0 / 1) -> 30.73 / 23.53, Chamfer
-    5.5-5.7e-4 -> 3.1e-4; ``rigpapr demo`` (built-in tracker) 27.07 / 22.05 -> 28.21 / 22.48, Chamfer
-    7.2e-4 -> 4.9e-4. Boosting the track-depth term too did better with GT tracks (24.09 / 23.89 novel) but
-    with the built-in tracker the whole Fox drifted 25 units away from the camera (novel 19.85 dB)
-    (benchmarks/fit_results.md)."""
+    Each frame starts with the track weights 10x (``track_boost`` 9, falling to 1x at half the frame's
+    iterations): a front leg that swings forward further per frame than the image term reaches was otherwise
+    left under the chest in most runs. The track-depth term is boosted too only for tracks from a file
+    (``track_boost_depth`` "given"); the built-in tracker's tracks boost the 2D term only. On the Fox (GT depth
+    and tracks), before the boost: training / novel PSNR 27.53 / 23.13 and 27.02 / 22.78 dB (seeds 0 / 1);
+    2D term boosted: 30.73 / 23.53, 30.72 / 23.41; both boosted (now, for given tracks): 28.38 / 24.09,
+    28.10 / 23.89, 29.24 / 24.15 (seeds 0 / 1 / 2), Chamfer 5.5-5.7e-4 -> 2.6-3.3e-4. With the built-in
+    tracker (``rigpapr demo``) the 2D boost gave 27.07 / 22.05 -> 28.21 / 22.48 dB, while boosting its
+    track depth drifted the whole Fox 25 units away from the camera (novel 19.85 dB): its tracks slip at
+    thin limbs (benchmarks/fit_results.md)."""
     return FitSettings(
         phase1=Phase1Settings(iterations=400, lr_start=1e-2, lr_end=1e-3, patches=8, patch_size=16,
                               depth_points=2048, w_track=0.5, track_points=512, w_depth=1.0, w_track_depth=1.0,
-                              track_boost=9.0, track_boost_depth=False),
+                              track_boost=9.0, track_boost_depth="given"),
         track_balance="joint", depth_balance="joint", depth_truncation=0.02,
         phase2=Phase2Settings(iterations=2400, lr_mlp=1e-3, lr_logits=2e-2, lr_end=1e-4, patches=8, patch_size=16,
                               depth_points=2048, track_points=512, arap_points=1024),

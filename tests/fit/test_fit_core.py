@@ -283,6 +283,10 @@ def test_settings_round_trip_presets_and_errors():
     d["phase1"]["lr_start"] = -1
     with pytest.raises(InputError, match=r"phase1\.lr_start"):
         FitSettings.from_dict(d)
+    for bad in ("always", 1):
+        with pytest.raises(InputError, match=r"phase1\.track_boost_depth: expected true, false or \"given\""):
+            q.with_overrides([f"phase1.track_boost_depth={json.dumps(bad)}"])
+    assert q.with_overrides(['phase1.track_boost_depth="given"']).phase1.track_boost_depth == "given"
     d = json.loads(q.to_json())
     d["phase1"]["depth_scale"] = "mean"
     with pytest.raises(InputError, match=r"phase1\.depth_scale"):

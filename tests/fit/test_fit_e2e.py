@@ -276,3 +276,27 @@ def test_velocity_warm_start_follows_a_steady_swing_and_selection_stops_an_overs
     chosen = _swing_error(subject, video, om, 1.0, True)
     np.testing.assert_allclose(chosen[:4], blind[:4])  # the same up to the reversal (the extrapolation won)
     assert blind[4] > 0.1 and chosen[4] < 0.5 * blind[4], (blind, chosen)
+
+
+def test_track_boost_depth_given_boosts_only_tracks_from_a_file(subject):
+    """``phase1.track_boost_depth = "given"``: with tracks from a file Phase 1 is the fully boosted fit (true),
+    with the built-in tracker's tracks it is the 2D-only boosted fit (false); and the two differ, so the
+    setting decides something."""
+    cloud, rig, _ = subject
+
+    def run(video, mode):
+        s = tiny_settings(30)
+        s.phase1.w_track, s.phase1.w_track_depth, s.phase1.w_depth = 0.5, 1.0, 1.0
+        s.phase1.track_boost, s.phase1.track_boost_depth = 9.0, mode
+        return fit(cloud, rig, video, s, None, progress=False)
+
+    given = _video3(subject)
+    g_true, g_false, g_given = (run(given, m) for m in (True, False, "given"))
+    assert np.abs(g_true.omega - g_false.omega).max() > 1e-4
+    np.testing.assert_array_equal(g_given.omega, g_true.omega)
+    assert g_given.priors["tracks"].startswith("given")
+    builtin = _video3(subject, with_tracks=False)
+    b_true, b_false, b_given = (run(builtin, m) for m in (True, False, "given"))
+    assert b_given.priors["tracks"].startswith("built-in")
+    assert np.abs(b_true.omega - b_false.omega).max() > 1e-4
+    np.testing.assert_array_equal(b_given.omega, b_false.omega)
