@@ -315,8 +315,7 @@ def _bind_tracks(prob: FitProblem, video: VideoInputs, settings: FitSettings, ck
             note = f"built-in OpenCV tracker, {len(pid)} queries from attention seeding at frame {b}"
         keep = pid >= 0
         st = {"point_ids": torch.as_tensor(pid[keep]), "tracks": torch.as_tensor(np.asarray(tracks)[:, keep]),
-              "visibility": torch.as_tensor(np.asarray(vis, dtype=np.float32)[:, keep]), "note": note,
-              "given": video.tracks is not None}
+              "visibility": torch.as_tensor(np.asarray(vis, dtype=np.float32)[:, keep]), "note": note}
         if ckpt is not None:
             ckpt.state["tracks"] = st
             ckpt.save()
@@ -325,9 +324,9 @@ def _bind_tracks(prob: FitProblem, video: VideoInputs, settings: FitSettings, ck
     dev = prob.device
     pid = st["point_ids"].to(dev)
     prob_w = balance_by_joint(prob.dominant[pid]) if settings.track_balance == "joint" else None
-    given = bool(st.get("given", st["note"].startswith("given")))  # checkpoints before "given" was stored
+    # given tracks are part of the checkpoint's fingerprint, so a resumed fit has the same source
     return TrackBinding(pid, st["tracks"].to(dev, torch.float32), st["visibility"].to(dev, torch.float32),
-                        prob_w, given), st["note"]
+                        prob_w, video.tracks is not None), st["note"]
 
 
 def _write_outputs(out: Path, result: FitResult, prob: FitProblem, settings: FitSettings, write_assets: bool,

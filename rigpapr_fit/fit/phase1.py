@@ -92,6 +92,9 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
     t0 = time.perf_counter()
     tscale = s.translation_lr_scale * prob.extent
     hw_norm = float(max(prob.width, prob.height))
+    # whether the boost also multiplies the track-depth term (fixed for the run: it depends on the tracks' source)
+    boost_depth = s.track_boost_depth is True or (s.track_boost_depth == "given" and tracks is not None
+                                                   and tracks.given)
 
     def frame_loss(f, it, omega, tau, prev):
         """(loss, info, psnr) of frame f at iteration it (its own random stream) for the pose (omega, tau)."""
@@ -120,7 +123,6 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                 td = terms.track_depth_loss(zt, tracks.tracks[f, sel], tracks.visibility[f, sel],
                                             prob.depth[f], prob.masks[f], "median",
                                             prob.settings.track_depth_truncation)
-                boost_depth = s.track_boost_depth is True or (s.track_boost_depth == "given" and tracks.given)
                 loss = loss + (boost if boost_depth else 1.0) * s.w_track_depth * td
                 info["track_depth"] = float(td.detach())
         if s.w_rot_reg > 0:
