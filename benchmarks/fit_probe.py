@@ -53,10 +53,21 @@ def exact_motion(sample: Path, cloud, gt):
     return replace(orc, animations=[clip_from_ground_truth(gt, orc)])
 
 
+def novel_psnr(ren, feats, infl, gt, x, f: int) -> float:
+    """Mean PSNR over the ground truth's novel cameras of the points ``x`` [N, 3] rendered at frame ``f``."""
+    from rigpapr_fit.evaluate.metrics import image_metrics
+
+    ps = []
+    for k, (_, cam, _) in enumerate(gt.novel):
+        with torch.no_grad():
+            img = ren.render_image(torch.as_tensor(x, dtype=torch.float32), feats, infl, cam).rgb.clamp(0, 1)
+        ps.append(image_metrics(img, torch.as_tensor(gt.novel_frame(k, f))).psnr)
+    return float(np.mean(ps))
+
+
 def frame_errors(asset, truth, gt, frames: int):
     """Per frame 1..frames-1: (the asset's point errors against ``truth`` in the driving camera's axes [N, 3],
     the mean novel-view PSNR of the asset's render)."""
-    from rigpapr_fit.evaluate.metrics import image_metrics
     from rigpapr_io.render.renderer import renderer_from_asset_state
 
     rot = np.asarray(gt.camera.world_to_cam, np.float64)[:3, :3]
@@ -65,12 +76,7 @@ def frame_errors(asset, truth, gt, frames: int):
     for f in range(1, frames):
         x = asset.pose(f)
         err = (x.astype(np.float64) - truth.pose(f, 0).astype(np.float64)) @ rot.T
-        ps = []
-        for k, (_, cam, _) in enumerate(gt.novel):
-            with torch.no_grad():
-                img = ren.render_image(torch.as_tensor(x), feats, infl, cam).rgb.clamp(0, 1)
-            ps.append(image_metrics(img, torch.as_tensor(gt.novel_frame(k, f))).psnr)
-        yield err, float(np.mean(ps))
+        yield err, novel_psnr(ren, feats, infl, gt, x, f)
 
 
 def main(argv=None) -> int:

@@ -68,10 +68,9 @@ def fit_pose_and_weights(rig, p0, w0, targets, omegas, roots, iterations=1500):
 
 
 def main(argv=None) -> int:
-    from fit_probe import exact_motion
+    from fit_probe import exact_motion, novel_psnr
 
     from rigpapr_fit.evaluate.evaluate import load_ground_truth
-    from rigpapr_fit.evaluate.metrics import image_metrics
     from rigpapr_fit.fit.model import TorchRig
     from rigpapr_fit.rig import rig_asset
     from rigpapr_fit.rig.settings import RigSettings
@@ -115,12 +114,7 @@ def main(argv=None) -> int:
     infl = torch.as_tensor(cloud.points.influence)
 
     def novel(x, f):
-        ps = []
-        for k, (_, cam, _) in enumerate(gt.novel):
-            with torch.no_grad():
-                img = ren.render_image(torch.as_tensor(x, dtype=torch.float32), feats, infl, cam).rgb.clamp(0, 1)
-            ps.append(image_metrics(img, torch.as_tensor(gt.novel_frame(k, f))).psnr)
-        return float(np.mean(ps))
+        return novel_psnr(ren, feats, infl, gt, x, f)
 
     targets = [torch.as_tensor(truth.pose(f, 0), dtype=torch.float32) for f in frames]
     omega, root = torch.zeros(rig.num_joints, 3), rig.base_t[0].detach().clone()
