@@ -418,11 +418,15 @@ def test_mlp_first_layer_padded_backward_is_the_plain_gradient():
 
 def test_renderer_keeps_freed_memory_so_render_steps_do_not_page_fault():
     """Creating a renderer raises glibc's mmap / trim thresholds (rigpapr_io.malloc_tuning): a 200 MB tensor,
-    written, freed and allocated again, comes back from the heap without page faults; with
+    written and freed over and over, comes back from the heap without page faults; with
     ``RIGPAPR_MALLOC=default`` glibc serves it by mmap each time (200 MB is above its largest dynamic mmap
-    threshold, 32 MB), so the second one faults in all its ~51,000 pages again. Fresh interpreters, since the
-    setting is global. (Smaller sizes are not compared: below 32 MB glibc's dynamic threshold makes the
-    untuned count depend on the allocation history.)"""
+    threshold, 32 MB), so each one faults in all its ~49,000 pages again. Fresh interpreters, since the
+    setting is global. The faults are counted over three cycles after three warm-up ones: the second
+    allocation alone is not a fair probe, because torch asks for 64-byte-aligned blocks and, depending on
+    where the first block happened to land (address randomisation), the freed block can be a few bytes
+    short of the aligned request, so the heap grows once more before it settles (seen as a 1-in-4 failure
+    of an earlier version of this test). (Smaller sizes are not compared: below 32 MB glibc's dynamic
+    threshold makes the untuned count depend on the allocation history.)"""
     import os
     import platform
     import subprocess
@@ -434,9 +438,11 @@ def test_renderer_keeps_freed_memory_so_render_steps_do_not_page_fault():
             "from rigpapr_io.render import PAPRRenderer, RendererSettings\n"
             "PAPRRenderer(RendererSettings.preset('cpu'))\n"
             "from rigpapr_io.malloc_tuning import keep_freed_memory\n"
-            "x = torch.empty(50_000_000); x.fill_(1.0); del x\n"
+            "def cycle():\n"
+            "    x = torch.empty(50_000_000); x.fill_(1.0); del x\n"
+            "for _ in range(3): cycle()\n"
             "f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
-            "x = torch.empty(50_000_000); x.fill_(1.0); del x\n"
+            "for _ in range(3): cycle()\n"
             "print(keep_freed_memory(), resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)\n")
     out = {}
     for mode in ("tuned", "default"):
@@ -448,4 +454,4 @@ def test_renderer_keeps_freed_memory_so_render_steps_do_not_page_fault():
         out[mode] = (applied == "True", int(faults))
     assert out["tuned"][0] and not out["default"][0], out
     pages = 200_000_000 // 4096
-    assert out["tuned"][1] < pages // 10 and out["default"][1] > pages // 2, out
+    assert out["tuned"][1] < pages // 10 and out["default"][1] > 2 * pages, out
