@@ -1,5 +1,6 @@
 """Phase 2: Phase 1 trajectories frozen; learn a temporal correction MLP (rotations) and per-point
-skinning logits (w_i = softmax(l_i), dense B-wide inside the fit).
+skinning logits (w_i = softmax(l_i), dense B-wide inside the fit until ``support_from``, then over each
+point's top_k joints).
 
 One random frame per iteration (the binding frame excluded when there are others). Loss:
 
@@ -120,6 +121,11 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
             logits.copy_(st["logits"].to(dev))
         if opt is not None:
             opt.load_state_dict(st["opt"])
+    # support_from: from this iteration on, each point's weights live on its top_k joints of that moment
+    switch = int(round(s.support_from * s.iterations)) if s.refine_weights and s.support_from > 0 else None
+    support = None
+    if st.get("support") is not None:
+        support = torch.zeros_like(logits, dtype=torch.bool).scatter_(1, st["support"].to(dev), True)
     history = list(st.get("history", []))
     seconds = float(st.get("seconds", 0.0))
     bar = None
@@ -130,6 +136,12 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
     t0 = time.perf_counter()
     info = dict(st.get("last", {}))
     hw_norm = float(max(prob.width, prob.height))
+
+    def weights_now():
+        """softmax of the logits, over each point's support once it is fixed (``support_from``)."""
+        if support is None:
+            return torch.softmax(logits, dim=-1)
+        return torch.softmax(logits.masked_fill(~support, float("-inf")), dim=-1)
 
     def corrections():
         if not s.correction_mlp:
@@ -145,8 +157,12 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
                 opt.zero_grad(set_to_none=True)
             gen = stream(seed, PHASE2, 0, it)
             f = frames[int(torch.randint(0, len(frames), (1,), generator=gen))]
+            if switch is not None and it == switch and support is None:
+                with torch.no_grad():
+                    top = logits.topk(min(s.top_k, b), dim=-1).indices
+                support = torch.zeros_like(logits, dtype=torch.bool).scatter_(1, top, True)
             delta = corrections()
-            w = torch.softmax(logits, dim=-1)
+            w = weights_now()
             pts = prob.rig.deform(prob.points0, w, omega1_t[f], root1_t[f], delta[f])
             idx = prob.sample_patches(gen, f, s.patches, s.patch_size, s.foreground_fraction)
             loss, parts, psnr = prob.image_terms(pts, f, idx, s.w_l1, s.w_ssim, s.w_lpips, s.w_mask)
@@ -201,6 +217,7 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
 
             def snapshot(nxt=nxt, info=info):
                 st.update(it=nxt, mlp=to_cpu(mlp.state_dict()), logits=logits.detach().cpu().clone(),
+                          support=None if support is None else support.nonzero()[:, 1].reshape(len(support), -1).cpu(),
                           opt=to_cpu(opt.state_dict()) if opt is not None else None, history=list(history),
                           last=dict(info), seconds=seconds + time.perf_counter() - t0)
 
@@ -219,5 +236,5 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
         st["seconds"] = seconds
     with torch.no_grad():
         delta = corrections().cpu().numpy()
-        w = torch.softmax(logits, dim=-1).cpu().numpy()
+        w = weights_now().cpu().numpy()
     return Phase2Result(delta, w, history, info, seconds)

@@ -263,6 +263,13 @@ class Phase2Settings:
     top_k: int = 4
     """Influences per point kept in the final asset (Skin.from_dense)."""
 
+    support_from: float = 0.0
+    """Fraction of the iterations after which each point's weights are restricted to the ``top_k`` joints
+    that carry most of its weight at that moment (the other logits are masked out), so the rest of Phase 2
+    fits the weights the asset will store. 0: never (the paper's; the asset then keeps the top_k of weights
+    fitted dense: on the Fox such a fit scored 29.17 dB at the training view with its dense weights and
+    28.39 with the top 4 kept, benchmarks/fit_results.md)."""
+
 
 @dataclass
 class FitSettings:
@@ -437,6 +444,8 @@ class FitSettings:
             bad("phase1.track_boost_end", f"must lie in (0, 1], got {self.phase1.track_boost_end}")
         if not 0 < self.phase2.prior_decay_end <= 1:
             bad("phase2.prior_decay_end", f"must lie in (0, 1], got {self.phase2.prior_decay_end}")
+        if not 0 <= self.phase2.support_from < 1:
+            bad("phase2.support_from", f"must lie in [0, 1), got {self.phase2.support_from}")
         if not 0 <= self.phase2.prior_floor <= 1:
             bad("phase2.prior_floor", f"must lie in [0, 1], got {self.phase2.prior_floor}")
         if self.phase1.lr_end > self.phase1.lr_start:

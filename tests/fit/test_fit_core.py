@@ -287,6 +287,9 @@ def test_settings_round_trip_presets_and_errors():
         with pytest.raises(InputError, match=r"phase1\.track_boost_depth: expected true, false or \"given\""):
             q.with_overrides([f"phase1.track_boost_depth={json.dumps(bad)}"])
     assert q.with_overrides(['phase1.track_boost_depth="given"']).phase1.track_boost_depth == "given"
+    for bad, said in ((1.0, r"must lie in \[0, 1\), got 1.0"), (-0.1, r"must be >= 0.0, got -0.1")):
+        with pytest.raises(InputError, match=r"phase2\.support_from: " + said):
+            q.with_overrides([f"phase2.support_from={bad}"])
     d = json.loads(q.to_json())
     d["phase1"]["depth_scale"] = "mean"
     with pytest.raises(InputError, match=r"phase1\.depth_scale"):

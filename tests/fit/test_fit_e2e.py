@@ -300,3 +300,61 @@ def test_track_boost_depth_given_boosts_only_tracks_from_a_file(subject):
     assert b_given.priors["tracks"].startswith("built-in")
     assert np.abs(b_true.omega - b_false.omega).max() > 1e-4
     np.testing.assert_array_equal(b_given.omega, b_false.omega)
+
+
+def _video4(subject):
+    """Four frames: the middle joint bends a little more each frame (no tracks)."""
+    cloud, rig, cam = subject
+    om = np.zeros((4, 3, 3), np.float32)
+    for f in range(4):
+        om[f, 1] = [0, 0, 0.06 * f]
+    roots = np.zeros((4, 3), np.float32)
+    return render_video(cloud, rig, cam, om, roots, depth_scale=0.5)
+
+
+def test_phase2_support_resume_after_hard_stop(subject, tmp_path):
+    """The weights' support fixed at iteration 6 (``support_from`` 0.5, top 2 of the 3 joints), stopped hard at
+    iteration 11 and resumed from the last periodic checkpoint (after iteration 9, past the switch), equals
+    the uninterrupted fit: the support travels in the checkpoint."""
+    cloud, rig, _ = subject
+    video = _video4(subject)
+    s = tiny_settings(4, 12)
+    s.checkpoint_every = 5
+    s.phase2 = dataclasses.replace(s.phase2, support_from=0.5, top_k=2)
+    ref = fit(cloud, rig, video, s, tmp_path / "ref", progress=False, write_assets=False)
+    assert (ref.weights > 0).sum(1).max() == 2
+
+    class Killed(BaseException):
+        pass
+
+    def kill(phase, frame, it):
+        if phase == 2 and it == 11:
+            raise Killed
+
+    out = tmp_path / "int"
+    with pytest.raises(Killed):
+        fit(cloud, rig, video, s, out, progress=False, write_assets=False, callback=kill)
+    res = fit(cloud, rig, video, s, out, resume=True, progress=False, write_assets=False)
+    assert np.abs(ref.delta).max() > 0
+    np.testing.assert_allclose(res.delta, ref.delta, atol=1e-6)
+    np.testing.assert_allclose(res.weights, ref.weights, atol=1e-6)
+
+
+def test_phase2_support_from_fits_the_weights_the_asset_stores(subject):
+    """``support_from``: after the switch each point's weights live on its top_k joints, so the asset's top_k
+    skin is the fitted weights themselves (and its metrics are those of the fitted model); without it the
+    fitted weights are dense and the asset keeps a truncation of them."""
+    cloud, rig, _ = subject
+    video = _video3(subject)
+
+    def run(frac):
+        s = tiny_settings(20, 20)
+        s.phase2 = dataclasses.replace(s.phase2, top_k=2, support_from=frac)
+        return fit(cloud, rig, video, s, None, progress=False)
+
+    dense, fixed = run(0.0), run(0.5)
+    assert (dense.weights > 0).sum(1).min() == 3  # softmax: every joint keeps some weight
+    stored = dense.asset.skin.dense(3)
+    assert np.abs(stored - dense.weights).max() > 1e-5  # the truncated floor weights (1e-4 here)
+    assert (fixed.weights > 0).sum(1).max() == 2
+    np.testing.assert_allclose(fixed.asset.skin.dense(3), fixed.weights, atol=1e-6)
