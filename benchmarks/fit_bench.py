@@ -9,6 +9,8 @@ Configurations (each in its own subprocess, so wall time and peak memory are per
   corrupt_depth    corrupted depth (the sample's video/depth_corrupted when present, else the priors
                    engineer's corruption of the exact depth) + gt tracks
   no_priors        no depth, built-in tracker off (Phase 2 without tracks)
+  builtin_tracks   ground-truth depth, tracks by the built-in tracker (what `rigpapr demo` runs: a user rarely
+                   has tracks as good as ground truth)
   phase1_only, no_depth, no_tracks, no_correction_mlp, no_weight_refinement   the ablations (on "full")
 
 Expected sample layout (``rigpapr synth`` + ``rigpapr pretrain``): SAMPLE/cloud.usdc (static cloud with
@@ -30,7 +32,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIGS = ["full", "corrupt_depth", "no_priors", "phase1_only", "no_depth", "no_tracks", "no_correction_mlp",
+CONFIGS = ["full", "corrupt_depth", "no_priors", "builtin_tracks", "phase1_only", "no_depth", "no_tracks", "no_correction_mlp",
            "no_weight_refinement"]
 
 
@@ -61,12 +63,12 @@ def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | No
     s = FitSettings.preset_named("quick")
     s.max_frames = frames
     s.num_threads = threads
-    abl = {"full": "full", "corrupt_depth": "full", "no_priors": "no_priors"}.get(config, config)
+    abl = {"full": "full", "corrupt_depth": "full", "builtin_tracks": "full", "no_priors": "no_priors"}.get(config, config)
     s = ablation(s.with_overrides(list(overrides)), abl)
     bg = cloud.renderer.settings.get("bkg_colour", (1, 1, 1))
     video = load_video_inputs(sample / "video/frames", sample / "video/camera.json", masks=_find(sample, "video/masks"),
                               depth=None if config == "no_priors" else depth,
-                              tracks=None if config == "no_priors" else tracks, max_frames=frames, background=bg)
+                              tracks=None if config in ("no_priors", "builtin_tracks") else tracks, max_frames=frames, background=bg)
     t0 = time.perf_counter()
     res = fit(cloud, rig, video, s, out, progress=True)
     wall = time.perf_counter() - t0
