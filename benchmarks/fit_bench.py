@@ -12,6 +12,8 @@ Configurations (each in its own subprocess, so wall time and peak memory are per
   builtin_tracks   ground-truth depth, tracks by the built-in tracker (what `rigpapr demo` runs: a user rarely
                    has tracks as good as ground truth)
   phase1_only, no_depth, no_tracks, no_correction_mlp, no_weight_refinement   the ablations (on "full")
+  with_correction_mlp   "full" with Phase 2's correction MLP on (the quick preset has it off, so for quick
+                   this is the MLP's ablation the other way round; no_correction_mlp equals "full" there)
 
 Expected sample layout (``rigpapr synth`` + ``rigpapr pretrain``): SAMPLE/cloud.usdc (static cloud with
 renderer), optional SAMPLE/rig.usdc, SAMPLE/video/{frames,masks,depth}/, SAMPLE/video/camera.json,
@@ -32,7 +34,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIGS = ["full", "corrupt_depth", "no_priors", "builtin_tracks", "phase1_only", "no_depth", "no_tracks", "no_correction_mlp",
+CONFIGS = ["full", "corrupt_depth", "no_priors", "builtin_tracks", "phase1_only", "no_depth", "no_tracks", "with_correction_mlp",
            "no_weight_refinement"]
 
 
@@ -63,7 +65,10 @@ def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | No
     s = FitSettings.preset_named("quick")
     s.max_frames = frames
     s.num_threads = threads
-    abl = {"full": "full", "corrupt_depth": "full", "builtin_tracks": "full", "no_priors": "no_priors"}.get(config, config)
+    abl = {"full": "full", "corrupt_depth": "full", "builtin_tracks": "full", "with_correction_mlp": "full",
+           "no_priors": "no_priors"}.get(config, config)
+    if config == "with_correction_mlp":
+        overrides = list(overrides) + ["phase2.correction_mlp=true"]
     s = ablation(s.with_overrides(list(overrides)), abl)
     bg = cloud.renderer.settings.get("bkg_colour", (1, 1, 1))
     video = load_video_inputs(sample / "video/frames", sample / "video/camera.json", masks=_find(sample, "video/masks"),

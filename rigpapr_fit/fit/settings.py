@@ -538,14 +538,24 @@ def quick() -> FitSettings:
     28.10 / 23.89, 29.24 / 24.15 (seeds 0 / 1 / 2), Chamfer 5.5-5.7e-4 -> 2.6-3.3e-4. With the built-in
     tracker (``rigpapr demo``) the 2D boost gave 27.07 / 22.05 -> 28.21 / 22.48 dB, while boosting its
     track depth drifted the whole Fox 25 units away from the camera (novel 19.85 dB): its tracks slip at
-    thin limbs (benchmarks/fit_results.md)."""
+    thin limbs (benchmarks/fit_results.md).
+
+    Phase 2 refines the skinning weights only (no correction MLP), at a logit learning rate of 0.1 with
+    lighter smoothness / sparsity terms (0.01 / 0.002), and fits its second half on each point's top 4
+    joints (``support_from`` 0.5), the weights the asset stores. On the Fox (GT depth and tracks) this took
+    training / novel PSNR from 28.38 / 24.09, 28.10 / 23.89, 29.24 / 24.15 (seeds 0 / 1 / 2) to 29.12 / 24.58,
+    28.54 / 24.28, 30.03 / 24.82, and with corrupted depth from 28.45 / 23.76 to 29.01 / 24.17; the
+    correction MLP, shared by all frames, had cost 0.4 dB at the novel views at two seeds. With the
+    built-in tracker (``rigpapr demo``): 28.21 / 22.48 -> 28.68 / 22.55, where the MLP would now buy
+    +0.15 / -0.08 (benchmarks/fit_results.md, session 9)."""
     return FitSettings(
         phase1=Phase1Settings(iterations=400, lr_start=1e-2, lr_end=1e-3, patches=8, patch_size=16,
                               depth_points=2048, w_track=0.5, track_points=512, w_depth=1.0, w_track_depth=1.0,
                               track_boost=9.0, track_boost_depth="given"),
         track_balance="joint", depth_balance="joint", depth_truncation=0.02,
-        phase2=Phase2Settings(iterations=2400, lr_mlp=1e-3, lr_logits=2e-2, lr_end=1e-4, patches=8, patch_size=16,
-                              depth_points=2048, track_points=512, arap_points=1024),
+        phase2=Phase2Settings(iterations=2400, lr_mlp=1e-3, lr_logits=0.1, lr_end=1e-4, patches=8, patch_size=16,
+                              depth_points=2048, track_points=512, arap_points=1024, correction_mlp=False,
+                              support_from=0.5, w_smooth=0.01, w_sparsity=0.002),
         preset="quick", checkpoint_every=25)
 
 

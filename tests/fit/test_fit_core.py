@@ -303,7 +303,8 @@ def test_settings_round_trip_presets_and_errors():
     assert ablation(q, "phase1_only").phase2.enabled is False
     assert ablation(q, "no_depth").use_depth is False
     assert ablation(q, "no_tracks").use_tracks is False
-    assert ablation(q, "no_correction_mlp").phase2.correction_mlp is False
+    paper = FitSettings.preset_named("paper")
+    assert paper.phase2.correction_mlp and ablation(paper, "no_correction_mlp").phase2.correction_mlp is False
     assert ablation(q, "no_weight_refinement").phase2.refine_weights is False
     assert set(ABLATIONS) >= {"phase1_only", "no_depth", "no_tracks", "no_correction_mlp", "no_weight_refinement"}
     assert q.phase1.iterations == FitSettings.preset_named("quick").phase1.iterations  # ablation copies
