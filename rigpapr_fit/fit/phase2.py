@@ -123,9 +123,14 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
             opt.load_state_dict(st["opt"])
     # support_from: from this iteration on, each point's weights live on its top_k joints of that moment
     switch = int(round(s.support_from * s.iterations)) if s.refine_weights and s.support_from > 0 else None
-    support = None
-    if st.get("support") is not None:
-        support = torch.zeros_like(logits, dtype=torch.bool).scatter_(1, st["support"].to(dev), True)
+    support_idx = st["support"].to(dev) if st.get("support") is not None else None  # [N, top_k] joint indices
+    support = None  # [N, B] bool, derived from support_idx
+
+    def mask_of(idx):
+        return torch.zeros_like(logits, dtype=torch.bool).scatter_(1, idx, True)
+
+    if support_idx is not None:
+        support = mask_of(support_idx)
     history = list(st.get("history", []))
     seconds = float(st.get("seconds", 0.0))
     bar = None
@@ -159,8 +164,8 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
             f = frames[int(torch.randint(0, len(frames), (1,), generator=gen))]
             if switch is not None and it == switch and support is None:
                 with torch.no_grad():
-                    top = logits.topk(min(s.top_k, b), dim=-1).indices
-                support = torch.zeros_like(logits, dtype=torch.bool).scatter_(1, top, True)
+                    support_idx = logits.topk(min(s.top_k, b), dim=-1).indices
+                support = mask_of(support_idx)
             delta = corrections()
             w = weights_now()
             pts = prob.rig.deform(prob.points0, w, omega1_t[f], root1_t[f], delta[f])
@@ -217,7 +222,7 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
 
             def snapshot(nxt=nxt, info=info):
                 st.update(it=nxt, mlp=to_cpu(mlp.state_dict()), logits=logits.detach().cpu().clone(),
-                          support=None if support is None else support.nonzero()[:, 1].reshape(len(support), -1).cpu(),
+                          support=None if support_idx is None else support_idx.cpu(),
                           opt=to_cpu(opt.state_dict()) if opt is not None else None, history=list(history),
                           last=dict(info), seconds=seconds + time.perf_counter() - t0)
 
