@@ -3,16 +3,16 @@ a whole ~17 min fit on 2 CPU cores).
 
     python benchmarks/fit_bench.py --configs phase1_only --threads 1 --out /tmp/p1 [--set seed=1]
     (or --configs builtin_tracks --set phase2.enabled=false, for --config builtin_tracks)
-    python benchmarks/phase2_probe.py --phase1 /tmp/p1/phase1_only/checkpoint.pt --out /tmp/p2/mlp4 \\
-        [--seed 1] [--set phase2.frames_per_step=4 ...]
+    python benchmarks/phase2_probe.py --phase1 /tmp/p1/phase1_only/checkpoint.pt --out /tmp/p2/lr05 \\
+        [--set seed=1] [--set phase2.lr_logits=0.05 ...] [--config builtin_tracks]
 
 The checkpoint's Phase 1 (trajectories and the tracks it bound) is loaded in place of ``OUT/CONFIG``'s
 checkpoint and fit_bench's configuration ``--config`` (``full``: ground-truth depth and tracks, the default;
 ``builtin_tracks``: the built-in tracker's; the quick preset plus the given ``--set``) is resumed from it: Phase 1 is taken as it is, Phase 2 runs with the settings given here,
 and the result is scored as fit_bench scores it (training and novel-view PSNR, Chamfer). Phase 1 does not
 read any Phase 2 setting, so the Phase 1 of ``phase1_only`` is the Phase 1 that ``full`` would have run
-with the same seed and Phase 1 settings (that the two agree is checked: the Phase 1 settings and the seed
-must be the same as the checkpoint's, or the probe refuses). This bypasses the fit's own guard against
+with the same seed and Phase 1 settings (that the two agree is checked: every setting the fit's checkpoint
+fingerprint covers, Phase 2's apart, must be the same as the checkpoint's, or the probe refuses). This bypasses the fit's own guard against
 resuming under other settings, which is why it is a benchmark script and not a CLI option.
 """
 from __future__ import annotations
@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 import torch
@@ -44,6 +43,7 @@ def main(argv=None) -> int:
     import fit_bench
     import rigpapr_fit.fit as fitpkg
     from rigpapr_fit.fit import FitSettings
+    from rigpapr_fit.fit.api import _settings_for_fingerprint
     from rigpapr_fit.fit.checkpoint import Checkpointer
 
     src = torch.load(a.phase1, map_location="cpu", weights_only=False)
@@ -54,9 +54,16 @@ def main(argv=None) -> int:
         raise SystemExit(f"{settings_src}: missing (the probe compares Phase 1 settings with it)")
     old = FitSettings.from_json(settings_src.read_text())
     new = FitSettings.preset_named("quick").with_overrides(list(a.set))
-    shared = ("seed", "track_balance", "depth_balance", "depth_truncation", "track_depth_truncation", "binding_frame")
-    if asdict(old.phase1) != asdict(new.phase1) or any(getattr(old, k) != getattr(new, k) for k in shared):
-        raise SystemExit("the Phase 1 settings or the seed given here differ from the checkpoint's")
+    new.max_frames = a.frames  # as fit_bench.run_one sets it
+
+    def before_phase2(s):  # what the checkpoint's fingerprint covers, Phase 2's settings left out
+        d = json.loads(_settings_for_fingerprint(s))
+        d.pop("phase2")
+        return d
+
+    if before_phase2(old) != before_phase2(new):
+        raise SystemExit("the settings given here differ from the checkpoint's outside Phase 2 (Phase 1, seed, "
+                         "priors or frames)")
     out = Path(a.out)
     (out / a.config).mkdir(parents=True, exist_ok=True)
     state = {k: v for k, v in src.items() if k != "phase2"}
