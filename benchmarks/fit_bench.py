@@ -14,6 +14,9 @@ Configurations (each in its own subprocess, so wall time and peak memory are per
   phase1_only, no_depth, no_tracks, no_correction_mlp, no_weight_refinement   the ablations (on "full")
   with_correction_mlp   "full" with Phase 2's correction MLP on (the quick preset has it off, so for quick
                    this is the MLP's ablation the other way round; no_correction_mlp equals "full" there)
+  mlp_only         Phase 2 trains the correction MLP alone (with_correction_mlp without weight refinement: the
+                   paper's "no weight refinement"). On quick, no_weight_refinement itself leaves Phase 2 nothing to
+                   learn, so the fit skips Phase 2 and it equals phase1_only; it is not in the default list.
 
 Expected sample layout (``rigpapr synth`` + ``rigpapr pretrain``): SAMPLE/cloud.usdc (static cloud with
 renderer), optional SAMPLE/rig.usdc, SAMPLE/video/{frames,masks,depth}/, SAMPLE/video/camera.json,
@@ -35,7 +38,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ["full", "corrupt_depth", "no_priors", "builtin_tracks", "phase1_only", "no_depth", "no_tracks", "with_correction_mlp",
-           "no_weight_refinement"]
+           "mlp_only"]
 
 
 def _find(sample: Path, *names):
@@ -66,8 +69,8 @@ def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | No
     s.max_frames = frames
     s.num_threads = threads
     abl = {"full": "full", "corrupt_depth": "full", "builtin_tracks": "full", "with_correction_mlp": "full",
-           "no_priors": "no_priors"}.get(config, config)
-    if config == "with_correction_mlp":
+           "mlp_only": "no_weight_refinement", "no_priors": "no_priors"}.get(config, config)
+    if config in ("with_correction_mlp", "mlp_only"):
         overrides = list(overrides) + ["phase2.correction_mlp=true"]
     s = ablation(s.with_overrides(list(overrides)), abl)
     bg = cloud.renderer.settings.get("bkg_colour", (1, 1, 1))

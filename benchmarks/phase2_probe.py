@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sample", default=str(ROOT / "samples/fox"))
     ap.add_argument("--frames", type=int, default=16)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--config", default="full", choices=["full", "builtin_tracks"],
+    ap.add_argument("--config", default="full", choices=["full", "builtin_tracks", "with_correction_mlp", "mlp_only"],
                     help="fit_bench configuration to resume (its Phase 1 must be the checkpoint's)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON")
     a = ap.parse_args(argv)

@@ -205,7 +205,13 @@ def _fit(cloud_asset, rig_asset, video, settings, out_dir, resume, progress, cal
         # ------------------------------------------------------------ tracks + Phase 2
         delta = np.zeros_like(p1.omega)
         weights = w0
-        if settings.phase2.enabled:
+        p2s = settings.phase2
+        if p2s.enabled and not (p2s.correction_mlp or p2s.refine_weights):
+            # nothing to learn: skip it rather than spend its iterations rendering a fit that cannot change
+            metrics["phase2"] = {"skipped": "correction_mlp and refine_weights are both off: nothing to learn"}
+            if progress:
+                print("rigpapr fit: Phase 2 skipped (correction_mlp and refine_weights are both off)")
+        if p2s.enabled and (p2s.correction_mlp or p2s.refine_weights):
             if not (settings.use_tracks and settings.phase2.w_track > 0):
                 binding = None
                 if not tracks_bound:
@@ -218,7 +224,7 @@ def _fit(cloud_asset, rig_asset, video, settings, out_dir, resume, progress, cal
             metrics["phase2"] = {"seconds": p2.seconds, "iterations": settings.phase2.iterations,
                                  "last_iteration": p2.last}
         elif not tracks_bound:
-            priors["tracks"] = "none (phase 2 disabled)"
+            priors["tracks"] = "none (phase 2 disabled)" if not p2s.enabled else "none (phase 2 skipped)"
     # ---------------------------------------------------------------- the asset
     skin = Skin.from_dense(weights, settings.phase2.top_k)
     final_w = skin.dense(rig.num_joints)

@@ -358,3 +358,24 @@ def test_phase2_support_from_fits_the_weights_the_asset_stores(subject):
     assert np.abs(stored - dense.weights).max() > 1e-5  # the truncated floor weights (1e-4 here)
     assert (fixed.weights > 0).sum(1).max() == 2
     np.testing.assert_allclose(fixed.asset.skin.dense(3), fixed.weights, atol=1e-6)
+
+
+def test_phase2_with_nothing_to_learn_is_skipped_and_equals_phase1_only(subject):
+    """``no_weight_refinement`` on a preset whose Phase 2 has no correction MLP (``quick``) leaves Phase 2
+    nothing to train: the fit skips it (saying so) and ends exactly where the Phase 1-only fit ends, instead of
+    spending its iterations on a model that cannot move."""
+    from rigpapr_fit.fit import ablation
+
+    cloud, rig, _ = subject
+    video = _video3(subject)
+    s = tiny_settings(20, 20)
+    s.phase2 = dataclasses.replace(s.phase2, correction_mlp=False)
+    idle = fit(cloud, rig, video, ablation(s, "no_weight_refinement"), None, progress=False)
+    only = fit(cloud, rig, video, ablation(s, "phase1_only"), None, progress=False)
+    assert "nothing to learn" in idle.metrics["phase2"]["skipped"]
+    np.testing.assert_array_equal(idle.weights, only.weights)
+    np.testing.assert_array_equal(idle.asset.pose(2), only.asset.pose(2))
+    assert idle.metrics["final"]["psnr_mean"] == only.metrics["final"]["psnr_mean"]
+    # with the MLP on, the same ablation does train Phase 2 (the MLP alone)
+    mlp = fit(cloud, rig, video, ablation(tiny_settings(20, 20), "no_weight_refinement"), None, progress=False)
+    assert "seconds" in mlp.metrics["phase2"] and np.abs(mlp.delta).max() > 0
