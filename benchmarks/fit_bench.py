@@ -49,12 +49,26 @@ def _find(sample: Path, *names):
     return None
 
 
+def config_settings(config: str, frames: int, threads: int | None, overrides=()):
+    """The fit settings of one configuration: the quick preset, the overrides, then the configuration's ablation."""
+    from rigpapr_fit.fit import FitSettings, ablation
+
+    s = FitSettings.preset_named("quick")
+    s.max_frames = frames
+    s.num_threads = threads
+    abl = {"full": "full", "corrupt_depth": "full", "builtin_tracks": "full", "with_correction_mlp": "full",
+           "mlp_only": "no_weight_refinement", "no_priors": "no_priors"}.get(config, config)
+    if config in ("with_correction_mlp", "mlp_only"):
+        overrides = list(overrides) + ["phase2.correction_mlp=true"]
+    return ablation(s.with_overrides(list(overrides)), abl)
+
+
 def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | None, rig_arg: str | None = None,
             overrides=()) -> dict:
     """One fit in this process (called in a subprocess by main). rig_arg: a rig asset (e.g. the oracle rig made
     from the true skeleton), else SAMPLE/rig.{usdc,glb}, else the fit auto-rigs."""
     from rigpapr_io import load
-    from rigpapr_fit.fit import FitSettings, ablation, fit, load_video_inputs
+    from rigpapr_fit.fit import fit, load_video_inputs
 
     cloud = load(_find(sample, "cloud.usdc", "cloud.glb", "static/cloud.usdc"))
     rig_path = Path(rig_arg) if rig_arg else _find(sample, "rig.usdc", "rig.glb")
@@ -65,14 +79,7 @@ def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | No
         if depth is None:
             raise SystemExit("corrupt_depth: the sample has no video/depth_corrupted")
     tracks = _find(sample, "gt/tracks.npz")
-    s = FitSettings.preset_named("quick")
-    s.max_frames = frames
-    s.num_threads = threads
-    abl = {"full": "full", "corrupt_depth": "full", "builtin_tracks": "full", "with_correction_mlp": "full",
-           "mlp_only": "no_weight_refinement", "no_priors": "no_priors"}.get(config, config)
-    if config in ("with_correction_mlp", "mlp_only"):
-        overrides = list(overrides) + ["phase2.correction_mlp=true"]
-    s = ablation(s.with_overrides(list(overrides)), abl)
+    s = config_settings(config, frames, threads, overrides)
     bg = cloud.renderer.settings.get("bkg_colour", (1, 1, 1))
     video = load_video_inputs(sample / "video/frames", sample / "video/camera.json", masks=_find(sample, "video/masks"),
                               depth=None if config == "no_priors" else depth,

@@ -7,8 +7,9 @@ a whole ~17 min fit on 2 CPU cores).
         [--set seed=1] [--set phase2.lr_logits=0.05 ...] [--config builtin_tracks]
 
 The checkpoint's Phase 1 (trajectories and the tracks it bound) is loaded in place of ``OUT/CONFIG``'s
-checkpoint and fit_bench's configuration ``--config`` (``full``: ground-truth depth and tracks, the default;
-``builtin_tracks``: the built-in tracker's; the quick preset plus the given ``--set``) is resumed from it: Phase 1 is taken as it is, Phase 2 runs with the settings given here,
+checkpoint and fit_bench's configuration ``--config`` (any but ``phase1_only``: ``full``, ground-truth depth
+and tracks, the default; ``builtin_tracks``, the built-in tracker's; ``corrupt_depth``, ``no_priors``, ...; the
+quick preset plus the given ``--set``, then the configuration's ablation) is resumed from it: Phase 1 is taken as it is, Phase 2 runs with the settings given here,
 and the result is scored as fit_bench scores it (training and novel-view PSNR, Chamfer). Phase 1 does not
 read any Phase 2 setting, so the Phase 1 of ``phase1_only`` is the Phase 1 that ``full`` would have run
 with the same seed and Phase 1 settings (that the two agree is checked: every setting the fit's checkpoint
@@ -29,18 +30,19 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
 def main(argv=None) -> int:
+    import fit_bench
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--phase1", required=True, help="checkpoint.pt of a fit whose Phase 1 is done")
     ap.add_argument("--out", required=True)
     ap.add_argument("--sample", default=str(ROOT / "samples/fox"))
     ap.add_argument("--frames", type=int, default=16)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--config", default="full", choices=["full", "builtin_tracks", "with_correction_mlp", "mlp_only"],
+    ap.add_argument("--config", default="full", choices=[c for c in fit_bench.CONFIGS if c != "phase1_only"],
                     help="fit_bench configuration to resume (its Phase 1 must be the checkpoint's)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON")
     a = ap.parse_args(argv)
 
-    import fit_bench
     import rigpapr_fit.fit as fitpkg
     from rigpapr_fit.fit import FitSettings
     from rigpapr_fit.fit.api import _settings_for_fingerprint
@@ -53,8 +55,7 @@ def main(argv=None) -> int:
     if not settings_src.exists():
         raise SystemExit(f"{settings_src}: missing (the probe compares Phase 1 settings with it)")
     old = FitSettings.from_json(settings_src.read_text())
-    new = FitSettings.preset_named("quick").with_overrides(list(a.set))
-    new.max_frames = a.frames  # as fit_bench.run_one sets it
+    new = fit_bench.config_settings(a.config, a.frames, a.threads, a.set)  # what fit_bench.run_one will fit
 
     def before_phase2(s):  # what the checkpoint's fingerprint covers, Phase 2's settings left out
         d = json.loads(_settings_for_fingerprint(s))

@@ -104,7 +104,8 @@ def fit(cloud_asset: RiggedPointAsset, rig_asset: RiggedPointAsset | None, video
     video: the driving video and priors; settings: FitSettings (default: the "paper" preset);
     out_dir: where asset.usdc, asset.glb, fit_settings.json, metrics.json, preview.{mp4,png} and the checkpoint
     go (None: nothing is written and there is no checkpoint); resume: continue from out_dir's checkpoint.
-    callback(phase, frame, iteration): called after every iteration (progress hooks, tests).
+    callback(phase, frame, iteration): called after every iteration (progress hooks, tests); phase is 1, 2, or
+    "1b" in Phase 1's second pass (``phase1.sweep_back_iterations``).
     write_assets: write asset.usdc / asset.glb (needs the USD and glTF writers)."""
     settings = settings or FitSettings.preset_named("paper")
     settings.validate()
@@ -202,6 +203,8 @@ def _fit(cloud_asset, rig_asset, video, settings, out_dir, resume, progress, cal
         metrics["phase1"] = _frame_metrics(prob, p1.omega, p1.root_t, None, prob.weights0)
         metrics["phase1"].update(seconds=p1.seconds, iterations_per_frame=settings.phase1.iterations,
                                  last_iteration={int(k): v for k, v in p1.per_frame.items()})
+        if p1.swept:
+            metrics["phase1"]["swept"] = {int(k): v for k, v in p1.swept.items()}
         # ------------------------------------------------------------ tracks + Phase 2
         delta = np.zeros_like(p1.omega)
         weights = w0

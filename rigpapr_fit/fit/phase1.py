@@ -1,7 +1,8 @@
 """Phase 1: per-frame joint rotations and root translation with the skinning weights frozen.
 
 Frames are solved sequentially outward from the binding frame (forward to the last frame, then
-backward to the first), each warm-started from its already-solved neighbour; the binding frame
+backward to the first), each warm-started from its already-solved neighbour (optionally followed by a
+second pass the other way, ``sweep_back_iterations``, which keeps a re-fit only where it scores lower); the binding frame
 itself is the bind pose (ω = 0, root at its bind translation) and is not optimised. Per frame:
 Adam, cosine-annealed learning rate, loss
 
@@ -18,7 +19,7 @@ import numpy as np
 import torch
 
 from .checkpoint import Checkpointer, Interrupt, to_cpu
-from .problem import PHASE1, FitProblem, stream
+from .problem import PHASE1, PHASE1_SCORE, PHASE1_SWEEP, FitProblem, stream
 from . import terms
 
 
@@ -31,6 +32,8 @@ class Phase1Result:
     root_t: np.ndarray
     per_frame: dict = field(default_factory=dict)
     seconds: float = 0.0
+    swept: dict = field(default_factory=dict)
+    """{frame: {from, first_pass, re_fit, kept}} of the second pass (``sweep_back_iterations``)."""
 
 
 def frame_order(num_frames: int, binding_frame: int) -> list[tuple[int, int]]:
@@ -46,6 +49,12 @@ def track_boost(it: int, iterations: int, boost: float, end: float) -> float:
     if boost <= 0:
         return 1.0
     return 1.0 + boost * max(0.0, 1.0 - it / max(end * iterations, 1e-12))
+
+
+def sweep_order(order: list[tuple[int, int]], num_frames: int) -> list[tuple[int, int]]:
+    """(frame, other neighbour) pairs of the second pass: the first pass's frames in reverse, each re-started
+    from the neighbour on its far side (skipping the frames at either end, which have none)."""
+    return [(f, 2 * f - nb) for f, nb in reversed(order) if 0 <= 2 * f - nb < num_frames]
 
 
 def warm_start_init(omega_all: torch.Tensor, root_all: torch.Tensor, frame: int, neighbour: int, bind: int,
@@ -79,8 +88,10 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
     omega_all, root_all = st["omega"], st["root_t"]
     order = frame_order(t_len, bind)
     todo = [(f, nb) for f, nb in order if f not in st["done"]]
-    total = len(order) * s.iterations
-    done_its = (len(order) - len(todo)) * s.iterations
+    sweep = sweep_order(order, t_len) if s.sweep_back_iterations > 0 else []
+    swept = st.setdefault("swept", {})
+    total = len(order) * s.iterations + len(sweep) * s.sweep_back_iterations
+    done_its = (len(order) - len(todo)) * s.iterations + len(swept) * s.sweep_back_iterations
     cur = st.get("current")
     if cur is not None:
         done_its += cur["it"]
@@ -96,9 +107,10 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
     boost_depth = s.track_boost_depth is True or (s.track_boost_depth == "given" and tracks is not None
                                                    and tracks.given)
 
-    def frame_loss(f, it, omega, tau, prev):
-        """(loss, info, psnr) of frame f at iteration it (its own random stream) for the pose (omega, tau)."""
-        gen = stream(seed, PHASE1, f, it)
+    def frame_loss(f, it, omega, tau, prev, phase=PHASE1):
+        """(loss, info, psnr) of frame f at iteration it (its own random stream) for the pose (omega, tau);
+        outside the first pass (``phase`` another stream) the track terms are not boosted."""
+        gen = stream(seed, phase, f, it)
         root = base_root + tscale * tau
         pts = prob.rig.deform(prob.points0, prob.weights0, omega, root)
         idx = prob.sample_patches(gen, f, s.patches, s.patch_size, s.foreground_fraction)
@@ -113,7 +125,7 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
             loss = loss + s.w_silhouette * sl
             info["silhouette"] = float(sl.detach())
         if tracks is not None and s.w_track > 0:
-            boost = track_boost(it, s.iterations, s.track_boost, s.track_boost_end)
+            boost = track_boost(it, s.iterations, s.track_boost, s.track_boost_end) if phase == PHASE1 else 1.0
             sel = tracks.sample(gen, s.track_points)
             uv, zt = prob.project(pts[tracks.point_ids[sel]])
             tl = terms.track_loss(uv, tracks.tracks[f, sel], tracks.visibility[f, sel], hw_norm)
@@ -200,8 +212,50 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
             t0 = time.perf_counter()
             if ckpt is not None:
                 ckpt.save()
+        # the second pass: each swept frame is checkpointed whole (an interrupted one is redone from its start,
+        # which gives the same result: its draws depend on the frame and iteration only)
+        for f, other in sweep:
+            if int(f) in swept:
+                continue
+            prev = omega_all[other].to(dev)
+
+            def score(om, rt, f=f, prev=prev):
+                with torch.no_grad():
+                    return sum(float(frame_loss(f, j, om.to(dev), (rt.to(dev) - base_root) / tscale, prev,
+                                                PHASE1_SCORE)[0]) for j in range(s.sweep_score_samples))
+
+            first = score(omega_all[f], root_all[f])
+            omega = omega_all[other].clone().to(dev).requires_grad_(True)
+            tau = ((root_all[other].to(dev) - base_root) / tscale).clone().requires_grad_(True)
+            opt = torch.optim.Adam([{"params": [omega]}, {"params": [tau]}], lr=s.lr_start)
+            for it in range(s.sweep_back_iterations):
+                lr = terms.cosine_lr(s.lr_start, s.lr_end, it, s.sweep_back_iterations)
+                for g in opt.param_groups:
+                    g["lr"] = lr
+                opt.zero_grad(set_to_none=True)
+                loss, info, psnr = frame_loss(f, it, omega, tau, prev, PHASE1_SWEEP)
+                loss.backward()
+                opt.step()
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(frame=f, sweep="back", loss=f"{float(loss.detach()):.4f}", psnr=f"{psnr:.2f}")
+                if callback is not None:
+                    callback("1b", f, it)
+                if interrupt is not None and it + 1 < s.sweep_back_iterations:
+                    interrupt.check(ckpt)
+            om_new = omega.detach().cpu()
+            rt_new = (base_root + tscale * tau).detach().cpu()
+            second = score(om_new, rt_new)
+            kept = second < first
+            if kept:
+                omega_all[f], root_all[f] = om_new, rt_new
+            swept[int(f)] = {"from": int(other), "first_pass": first, "re_fit": second, "kept": bool(kept)}
+            st["seconds"] = st.get("seconds", 0.0) + (time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            if ckpt is not None:
+                ckpt.save()
     finally:
         if bar is not None:
             bar.close()
     return Phase1Result(omega_all.numpy().copy(), root_all.numpy().copy(), dict(st["per_frame"]),
-                        float(st.get("seconds", 0.0)))
+                        float(st.get("seconds", 0.0)), dict(swept))

@@ -14,7 +14,7 @@ from .model import TorchRig
 from .settings import FitSettings
 from . import terms
 
-PHASE1, PHASE2, SEEDING = 1, 2, 3
+PHASE1, PHASE2, SEEDING, PHASE1_SWEEP, PHASE1_SCORE = 1, 2, 3, 4, 5
 
 
 def stream(seed: int, phase: int, frame: int, it: int) -> torch.Generator:

@@ -142,6 +142,17 @@ class Phase1Settings:
     velocity). The image term only sees points within ``max_ray_distance`` of a ray, so a thin limb that
     starts a frame behind its image can stay behind it."""
 
+    sweep_back_iterations: int = 0
+    """After the first pass, a second pass back towards the binding frame: each frame (the last one and the
+    binding frame's first neighbours' far sides apart) is re-fitted for this many iterations from its other
+    neighbour's final pose (the frame after it, for frames after the binding frame) and keeps whichever pose,
+    the first pass's or the re-fit, has the lower frame loss over the same ``sweep_score_samples`` draws.
+    A sequential fit that lost a limb at one frame carries the loss into the following ones; a frame solved
+    well later on can hand its pose back. 0: off (the paper's single pass)."""
+
+    sweep_score_samples: int = 4
+    """Random draws (patches, depth points, tracks) of the frame loss that compare the two poses of a swept frame."""
+
     warm_start_select: bool = True
     """With ``warm_start_velocity`` > 0: start from the extrapolated pose only when its loss (the one the
     frame's first three iterations see) is lower than the neighbour's own pose's, else from the neighbour.
@@ -430,7 +441,7 @@ class FitSettings:
                     if not isinstance(v, bool):
                         bad(name, f"expected true/false, got {v!r}")
                 elif isinstance(f.default, int):
-                    num(name, v, 0 if f.name in ("iterations",) else 1, integer=True)
+                    num(name, v, 0 if f.name in ("iterations", "sweep_back_iterations") else 1, integer=True)
                 elif isinstance(f.default, float):
                     num(name, v, 0.0, lo_open=f.name.startswith("lr") or f.name.endswith("temperature"))
         for ph, p in ((self.phase1, "phase1"), (self.phase2, "phase2")):

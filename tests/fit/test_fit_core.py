@@ -290,6 +290,10 @@ def test_settings_round_trip_presets_and_errors():
     for bad, said in ((1.0, r"must lie in \[0, 1\), got 1.0"), (-0.1, r"must be >= 0.0, got -0.1")):
         with pytest.raises(InputError, match=r"phase2\.support_from: " + said):
             q.with_overrides([f"phase2.support_from={bad}"])
+    with pytest.raises(InputError, match=r"phase1\.sweep_back_iterations: must be >= 0, got -1"):
+        q.with_overrides(["phase1.sweep_back_iterations=-1"])
+    with pytest.raises(InputError, match=r"phase1\.sweep_score_samples: must be >= 1, got 0"):
+        q.with_overrides(["phase1.sweep_score_samples=0"])
     d = json.loads(q.to_json())
     d["phase1"]["depth_scale"] = "mean"
     with pytest.raises(InputError, match=r"phase1\.depth_scale"):

@@ -379,3 +379,51 @@ def test_phase2_with_nothing_to_learn_is_skipped_and_equals_phase1_only(subject)
     # with the MLP on, the same ablation does train Phase 2 (the MLP alone)
     mlp = fit(cloud, rig, video, ablation(tiny_settings(20, 20), "no_weight_refinement"), None, progress=False)
     assert "seconds" in mlp.metrics["phase2"] and np.abs(mlp.delta).max() > 0
+
+
+def test_phase1_sweep_back_hands_a_later_frames_pose_back(subject, tmp_path):
+    """Frames 1-3 hold the same 0.35 rad bend. The first pass starts frame 1 from the rest pose and, with 8
+    iterations, leaves it far short; frame 3, started from frame 2's pose, gets closer. The second pass
+    re-fits frames 2 and 1 from their later neighbours' poses and keeps a re-fit only where it scores lower:
+    frame 1 ends nearer the truth. Interrupted (SIGINT) inside the second pass and resumed, the fit ends
+    where the uninterrupted one does."""
+    from rigpapr_fit.fit.phase1 import frame_order, sweep_order
+
+    assert sweep_order(frame_order(5, 0), 5) == [(3, 4), (2, 3), (1, 2)]
+    assert sweep_order(frame_order(5, 2), 5) == [(1, 0), (3, 4)]  # the two ends have no far neighbour
+    cloud, rig, cam = subject
+    om = np.zeros((4, 3, 3), np.float32)
+    om[1:, 1] = [0.0, 0.0, 0.35]
+    video = render_video(cloud, rig, cam, om, np.zeros((4, 3), np.float32), depth_scale=0.5)
+
+    def settings(sweep):
+        s = tiny_settings(8, 0)
+        s.phase1 = dataclasses.replace(s.phase1, sweep_back_iterations=sweep)
+        return s
+
+    one = fit(cloud, rig, video, settings(0), None, progress=False)
+    two = fit(cloud, rig, video, settings(8), tmp_path / "ref", progress=False, write_assets=False)
+    err1 = np.abs(one.omega[1] - om[1]).max()
+    err2 = np.abs(two.omega[1] - om[1]).max()
+    assert err2 < 0.5 * err1, (err1, err2)
+    swept = two.metrics["phase1"]["swept"]
+    assert sorted(swept) == [1, 2] and swept[2]["from"] == 3 and swept[1]["from"] == 2
+    for f, rec in swept.items():  # a re-fit replaces the first pass's pose only where it scored lower
+        same = np.array_equal(two.omega[f], one.omega[f])
+        assert same != rec["kept"] and rec["kept"] == (rec["re_fit"] < rec["first_pass"])
+    np.testing.assert_array_equal(two.omega[3], one.omega[3])  # the last frame is not swept
+
+    out = tmp_path / "int"
+
+    def sigint(phase, frame, it):
+        if (phase, frame, it) == ("1b", 1, 3):
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        fit(cloud, rig, video, settings(8), out, progress=False, write_assets=False, callback=sigint)
+    calls = []
+    res = fit(cloud, rig, video, settings(8), out, resume=True, progress=False, write_assets=False,
+              callback=lambda p, f, i: calls.append((p, f, i)))
+    assert calls[0] == ("1b", 1, 0), "an interrupted swept frame is redone from its start"
+    np.testing.assert_array_equal(res.omega, two.omega)
+    np.testing.assert_array_equal(res.root_t, two.root_t)
