@@ -558,11 +558,17 @@ def quick() -> FitSettings:
     28.54 / 24.28, 30.03 / 24.82, and with corrupted depth from 28.45 / 23.76 to 29.01 / 24.17; the
     correction MLP, shared by all frames, had cost 0.4 dB at the novel views at two seeds. With the
     built-in tracker (``rigpapr demo``): 28.21 / 22.48 -> 28.68 / 22.55, where the MLP would now buy
-    +0.15 / -0.08 (benchmarks/fit_results.md, session 9)."""
+    +0.15 / -0.08 (benchmarks/fit_results.md, session 9).
+
+    Phase 1 ends with a second pass back towards the binding frame (``sweep_back_iterations`` 200): frames
+    that the first pass left with the swinging front leg behind (frames 6-8 of seed 1 at 21-23 dB) take the
+    re-fit from their later neighbour's pose where it scores lower. On the Fox (GT depth and tracks, seeds
+    0 / 1) training / novel PSNR 29.12 / 24.58, 28.54 / 24.28 -> 30.42 / 24.33, 29.95 / 24.17, Chamfer
+    2.6 / 3.1e-4 -> 2.3 / 2.4e-4; Phase 1 takes ~40 % longer (benchmarks/fit_results.md, session 10)."""
     return FitSettings(
         phase1=Phase1Settings(iterations=400, lr_start=1e-2, lr_end=1e-3, patches=8, patch_size=16,
                               depth_points=2048, w_track=0.5, track_points=512, w_depth=1.0, w_track_depth=1.0,
-                              track_boost=9.0, track_boost_depth="given"),
+                              track_boost=9.0, track_boost_depth="given", sweep_back_iterations=200),
         track_balance="joint", depth_balance="joint", depth_truncation=0.02,
         phase2=Phase2Settings(iterations=2400, lr_mlp=1e-3, lr_logits=0.1, lr_end=1e-4, patches=8, patch_size=16,
                               depth_points=2048, track_points=512, arap_points=1024, correction_mlp=False,
