@@ -4,7 +4,7 @@ a whole ~17 min fit on 2 CPU cores).
     python benchmarks/fit_bench.py --configs phase1_only --threads 1 --out /tmp/p1 [--set seed=1]
     (or --configs builtin_tracks --set phase2.enabled=false, for --config builtin_tracks)
     python benchmarks/phase2_probe.py --phase1 /tmp/p1/phase1_only/checkpoint.pt --out /tmp/p2/lr05 \\
-        [--set seed=1] [--set phase2.lr_logits=0.05 ...] [--config builtin_tracks]
+        [--set seed=1] [--set phase2.lr_logits=0.05 ...] [--config builtin_tracks] [--resweep]
 
 The checkpoint's Phase 1 (trajectories and the tracks it bound) is loaded in place of ``OUT/CONFIG``'s
 checkpoint and fit_bench's configuration ``--config`` (any but ``phase1_only``: ``full``, ground-truth depth
@@ -41,6 +41,10 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default="full", choices=[c for c in fit_bench.CONFIGS if c != "phase1_only"],
                     help="fit_bench configuration to resume (its Phase 1 must be the checkpoint's)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON")
+    ap.add_argument("--resweep", action="store_true",
+                    help="drop the checkpoint's second Phase 1 pass (if any) and run the one the settings ask for: "
+                         "the first pass reads no sweep setting, so a checkpoint made without the sweep (or with "
+                         "another) is finished as a fit with these settings would be")
     a = ap.parse_args(argv)
 
     import rigpapr_fit.fit as fitpkg
@@ -60,6 +64,9 @@ def main(argv=None) -> int:
     def before_phase2(s):  # what the checkpoint's fingerprint covers, Phase 2's settings left out
         d = json.loads(_settings_for_fingerprint(s))
         d.pop("phase2")
+        if a.resweep:
+            d["phase1"].pop("sweep_back_iterations", None)
+            d["phase1"].pop("sweep_score_samples", None)
         return d
 
     if before_phase2(old) != before_phase2(new):
@@ -68,6 +75,8 @@ def main(argv=None) -> int:
     out = Path(a.out)
     (out / a.config).mkdir(parents=True, exist_ok=True)
     state = {k: v for k, v in src.items() if k != "phase2"}
+    if a.resweep:
+        state["phase1"] = {k: v for k, v in state["phase1"].items() if k != "swept"}
 
     real_load = Checkpointer.load
 
@@ -89,7 +98,7 @@ def main(argv=None) -> int:
     finally:
         Checkpointer.load = real_load
         fitpkg.fit = real_fit
-    row["probe"] = {"phase1_from": str(a.phase1), "set": a.set}
+    row["probe"] = {"phase1_from": str(a.phase1), "set": a.set, "resweep": a.resweep}
     print("RESULT " + json.dumps(row))
     (out / "row.json").write_text(json.dumps(row, indent=2))
     return 0
