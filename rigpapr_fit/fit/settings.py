@@ -366,7 +366,7 @@ class FitSettings:
     # ------------------------------------------------------------------ presets
     @classmethod
     def preset_named(cls, name: str) -> "FitSettings":
-        """``"paper"`` (the published budget) or ``"quick"`` (the Fox benchmark on 2 CPU cores, ~16 min)."""
+        """``"paper"`` (the published budget) or ``"quick"`` (the Fox benchmark on 2 CPU cores, ~18 min)."""
         if name not in PRESETS:
             raise InputError(f"fit preset: unknown preset {name!r}; known: {', '.join(PRESETS)}")
         return PRESETS[name]()
@@ -528,7 +528,8 @@ def paper() -> FitSettings:
 
 def quick() -> FitSettings:
     """Sized for the Fox benchmark (16 frames, 128², the bundled ~6.5k-point cloud, renderer preset
-    "cpu") on 2 idle CPU cores: the whole `rigpapr demo` took 14.4 min on 2026-12-13 and 16.3 min on a
+    "cpu") on 2 idle CPU cores: the whole `rigpapr demo` took 18.0 min on 2026-12-18 with the second Phase 1
+    pass (below), and before it 14.4 min on 2026-12-13 and 16.3 min on a
     slower VM on 2026-12-17 (Phase 1 ~9 iterations/s, Phase 2 ~6.5), 12.0 min on a faster one the same
     day (Phase 1 11-12 iterations/s). 100 iterations per frame and
     600 in Phase 2 (6 patches) took 3 minutes but gave 23.5 dB at the training view; 400 / 2,400
@@ -564,7 +565,8 @@ def quick() -> FitSettings:
     that the first pass left with the swinging front leg behind (frames 6-8 of seed 1 at 21-23 dB) take the
     re-fit from their later neighbour's pose where it scores lower. On the Fox (GT depth and tracks, seeds
     0 / 1) training / novel PSNR 29.12 / 24.58, 28.54 / 24.28 -> 30.42 / 24.33, 29.95 / 24.17, Chamfer
-    2.6 / 3.1e-4 -> 2.3 / 2.4e-4; Phase 1 takes ~40 % longer (benchmarks/fit_results.md, session 10)."""
+    2.6 / 3.1e-4 -> 2.3 / 2.4e-4; Phase 1 takes ~47 % longer (the demo alone: 12.7 -> 18.0 min;
+    with its built-in tracker 29.33 / 22.39 -> 28.70 / 22.52 dB) (benchmarks/fit_results.md, session 10)."""
     return FitSettings(
         phase1=Phase1Settings(iterations=400, lr_start=1e-2, lr_end=1e-3, patches=8, patch_size=16,
                               depth_points=2048, w_track=0.5, track_points=512, w_depth=1.0, w_track_depth=1.0,
