@@ -2,8 +2,9 @@
 
 Frames are solved sequentially outward from the binding frame (forward to the last frame, then
 backward to the first), each warm-started from its already-solved neighbour (optionally followed by a
-second pass the other way, ``sweep_back_iterations``, which keeps a re-fit only where it scores lower); the binding frame
-itself is the bind pose (ω = 0, root at its bind translation) and is not optimised. Per frame:
+second pass the other way, ``sweep_back_iterations``, which keeps a re-fit only where it scores lower);
+the binding frame itself is the bind pose (ω = 0, root at its bind translation) and is not optimised.
+Per frame:
 Adam, cosine-annealed learning rate, loss
 
     w_l1·L1 + w_ssim·(1 − SSIM) [+ w_lpips·LPIPS]   on random ray patches
