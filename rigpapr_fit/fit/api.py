@@ -209,12 +209,13 @@ def _fit(cloud_asset, rig_asset, video, settings, out_dir, resume, progress, cal
         delta = np.zeros_like(p1.omega)
         weights = w0
         p2s = settings.phase2
-        if p2s.enabled and not (p2s.correction_mlp or p2s.refine_weights):
+        p2_learns = p2s.correction_mlp or p2s.refine_weights
+        if p2s.enabled and not p2_learns:
             # nothing to learn: skip it rather than spend its iterations rendering a fit that cannot change
             metrics["phase2"] = {"skipped": "correction_mlp and refine_weights are both off: nothing to learn"}
             if progress:
                 print("rigpapr fit: Phase 2 skipped (correction_mlp and refine_weights are both off)")
-        if p2s.enabled and (p2s.correction_mlp or p2s.refine_weights):
+        if p2s.enabled and p2_learns:
             if not (settings.use_tracks and settings.phase2.w_track > 0):
                 binding = None
                 if not tracks_bound:
