@@ -146,6 +146,30 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
             loss = loss + s.w_temporal * (omega - prev).square().sum(-1).mean()
         return loss, info, psnr
 
+    def descend(f, omega, tau, prev, phase, start, iterations, opt_state, after_step, **postfix):
+        """Adam on frame f's pose (omega, tau) in place, iterations start..iterations-1 of a cosine-annealed
+        learning rate (lr_start -> lr_end over ``iterations``), the loss drawn from stream ``phase``;
+        ``opt_state`` resumes the optimiser; ``after_step(it, opt, info)`` runs after every step (checkpoints,
+        callback, interrupt). Both passes use this loop. Returns the last step's info."""
+        opt = torch.optim.Adam([{"params": [omega]}, {"params": [tau]}], lr=s.lr_start)
+        if opt_state is not None:
+            opt.load_state_dict(opt_state)
+        info = {}
+        for it in range(start, iterations):
+            lr = terms.cosine_lr(s.lr_start, s.lr_end, it, iterations)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            opt.zero_grad(set_to_none=True)
+            loss, info, psnr = frame_loss(f, it, omega, tau, prev, phase)
+            loss.backward()
+            opt.step()
+            info["loss"] = float(loss.detach())
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(frame=f, **postfix, loss=f"{info['loss']:.4f}", psnr=f"{psnr:.2f}")
+            after_step(it, opt, info)
+        return info
+
     try:
         for f, nb in todo:
             if cur is not None and cur["frame"] == f:
@@ -171,23 +195,10 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                 omega = om0.to(dev).requires_grad_(True)
                 tau = ((rt0.to(dev) - base_root) / tscale).clone().requires_grad_(True)
                 start = 0
-            opt = torch.optim.Adam([{"params": [omega]}, {"params": [tau]}], lr=s.lr_start)
-            if cur is not None:
-                opt.load_state_dict(cur["opt"])
             prev = omega_all[nb].to(dev)
-            info = {}
-            for it in range(start, s.iterations):
-                lr = terms.cosine_lr(s.lr_start, s.lr_end, it, s.iterations)
-                for g in opt.param_groups:
-                    g["lr"] = lr
-                opt.zero_grad(set_to_none=True)
-                loss, info, psnr = frame_loss(f, it, omega, tau, prev)
-                loss.backward()
-                opt.step()
-                info["loss"] = float(loss.detach())
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(frame=f, loss=f"{info['loss']:.4f}", psnr=f"{psnr:.2f}")
+
+            def after_step(it, opt, info, f=f, omega=omega, tau=tau):
+                nonlocal t0
                 nxt = it + 1
 
                 def snapshot(nxt=nxt, f=f, omega=omega, tau=tau, opt=opt):
@@ -203,6 +214,9 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                     callback(1, f, it)
                 if interrupt is not None and nxt < s.iterations:
                     interrupt.check(ckpt, snapshot)
+
+            info = descend(f, omega, tau, prev, PHASE1, start, s.iterations, cur["opt"] if cur is not None else None,
+                           after_step)
             omega_all[f] = omega.detach().cpu()
             root_all[f] = (base_root + tscale * tau).detach().cpu()
             st["per_frame"][int(f)] = info
@@ -228,22 +242,15 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
             first = score(omega_all[f], root_all[f])
             omega = omega_all[other].clone().to(dev).requires_grad_(True)
             tau = ((root_all[other].to(dev) - base_root) / tscale).clone().requires_grad_(True)
-            opt = torch.optim.Adam([{"params": [omega]}, {"params": [tau]}], lr=s.lr_start)
-            for it in range(s.sweep_back_iterations):
-                lr = terms.cosine_lr(s.lr_start, s.lr_end, it, s.sweep_back_iterations)
-                for g in opt.param_groups:
-                    g["lr"] = lr
-                opt.zero_grad(set_to_none=True)
-                loss, info, psnr = frame_loss(f, it, omega, tau, prev, PHASE1_SWEEP)
-                loss.backward()
-                opt.step()
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(frame=f, sweep="back", loss=f"{float(loss.detach()):.4f}", psnr=f"{psnr:.2f}")
+
+            def after_sweep_step(it, opt, info, f=f):
                 if callback is not None:
                     callback("1b", f, it)
                 if interrupt is not None and it + 1 < s.sweep_back_iterations:
                     interrupt.check(ckpt)
+
+            descend(f, omega, tau, prev, PHASE1_SWEEP, 0, s.sweep_back_iterations, None, after_sweep_step,
+                    sweep="back")
             om_new = omega.detach().cpu()
             rt_new = (base_root + tscale * tau).detach().cpu()
             second = score(om_new, rt_new)
