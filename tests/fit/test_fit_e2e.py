@@ -427,3 +427,39 @@ def test_phase1_sweep_back_hands_a_later_frames_pose_back(subject, tmp_path):
     assert calls[0] == ("1b", 1, 0), "an interrupted swept frame is redone from its start"
     np.testing.assert_array_equal(res.omega, two.omega)
     np.testing.assert_array_equal(res.root_t, two.root_t)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_fit_on_cuda_recovers_the_rotation_and_resumes(subject, tmp_path):
+    """The same code on a CUDA device: Phase 1 recovers the known rotation as on the CPU, Phase 2 runs and the
+    assets are written; a fit interrupted on CUDA resumes there and ends where the uninterrupted CUDA fit
+    does (the checkpoint holds CPU tensors, so it also resumes on the CPU)."""
+    import rigpapr_io
+
+    cloud, rig, _ = subject
+    om, roots, video = _bent_video(subject)
+    s = tiny_settings(300, 20)
+    s.device = "cuda"
+    res = fit(cloud, rig, video, s, tmp_path / "ref", progress=False)
+    assert np.abs(res.omega[1] - om[1]).max() < 0.03, res.omega[1]
+    assert np.abs(res.root_t[1] - roots[1]).max() < 0.02, res.root_t[1]
+    assert res.metrics["phase1"]["psnr"][1] > 30.0 and "seconds" in res.metrics["phase2"]
+    back = rigpapr_io.load(tmp_path / "ref" / "asset.usdc")
+    np.testing.assert_allclose(back.pose(1), res.asset.pose(1), atol=1e-5)
+
+    out = tmp_path / "int"
+
+    def sigint(phase, frame, it):
+        if (phase, frame, it) == (1, 1, 150):
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        fit(cloud, rig, video, s, out, progress=False, write_assets=False, callback=sigint)
+    again = fit(cloud, rig, video, s, out, resume=True, progress=False, write_assets=False)
+    np.testing.assert_allclose(again.omega, res.omega, atol=1e-5)
+    np.testing.assert_allclose(again.weights, res.weights, atol=1e-5)
+    cpu = dataclasses.replace(s, device="cpu")
+    with pytest.raises(KeyboardInterrupt):
+        fit(cloud, rig, video, s, tmp_path / "x", progress=False, write_assets=False, callback=sigint)
+    on_cpu = fit(cloud, rig, video, cpu, tmp_path / "x", resume=True, progress=False, write_assets=False)
+    assert np.abs(on_cpu.omega[1] - om[1]).max() < 0.03, on_cpu.omega[1]
