@@ -561,16 +561,18 @@ def quick() -> FitSettings:
     built-in tracker (``rigpapr demo``): 28.21 / 22.48 -> 28.68 / 22.55, where the MLP would now buy
     +0.15 / -0.08 (benchmarks/fit_results.md, session 9).
 
-    Phase 1 ends with a second pass back towards the binding frame (``sweep_back_iterations`` 200): frames
+    Phase 1 ends with a second pass back towards the binding frame (``sweep_back_iterations`` 100): frames
     that the first pass left with the swinging front leg behind (frames 6-8 of seed 1 at 21-23 dB) take the
     re-fit from their later neighbour's pose where it scores lower. On the Fox (GT depth and tracks, seeds
-    0 / 1) training / novel PSNR 29.12 / 24.58, 28.54 / 24.28 -> 30.42 / 24.33, 29.95 / 24.17, Chamfer
-    2.6 / 3.1e-4 -> 2.3 / 2.4e-4; Phase 1 takes ~47 % longer (the demo alone: 12.7 -> 18.0 min;
-    with its built-in tracker 29.33 / 22.39 -> 28.70 / 22.52 dB) (benchmarks/fit_results.md, session 10)."""
+    0 / 1 / 2), training / novel PSNR without it 29.12 / 24.58, 28.54 / 24.28, 30.03 / 24.82; with 200
+    iterations 30.42 / 24.33, 29.95 / 24.17, 30.22 / 24.72 (the demo alone 12.7 -> 18.0 min); with 100
+    29.69 / 24.74, 29.11 / 24.50, 30.12 / 24.77, Chamfer 2.3 / 2.5 / 2.3e-4 (150 at seed 1: 29.46 / 24.58).
+    Fewer re-fits are kept at 100 (3-6 frames instead of 7-8), among them fewer of those that sat nearer
+    the true surface yet rendered worse from the side cameras (benchmarks/fit_results.md, sessions 10-11)."""
     return FitSettings(
         phase1=Phase1Settings(iterations=400, lr_start=1e-2, lr_end=1e-3, patches=8, patch_size=16,
                               depth_points=2048, w_track=0.5, track_points=512, w_depth=1.0, w_track_depth=1.0,
-                              track_boost=9.0, track_boost_depth="given", sweep_back_iterations=200),
+                              track_boost=9.0, track_boost_depth="given", sweep_back_iterations=100),
         track_balance="joint", depth_balance="joint", depth_truncation=0.02,
         phase2=Phase2Settings(iterations=2400, lr_mlp=1e-3, lr_logits=0.1, lr_end=1e-4, patches=8, patch_size=16,
                               depth_points=2048, track_points=512, arap_points=1024, correction_mlp=False,
