@@ -528,8 +528,8 @@ def paper() -> FitSettings:
 
 def quick() -> FitSettings:
     """Sized for the Fox benchmark (16 frames, 128², the bundled ~6.5k-point cloud, renderer preset
-    "cpu") on 2 idle CPU cores: the whole `rigpapr demo` took 18.0 min on 2026-12-18 with the second Phase 1
-    pass (below), and before it 14.4 min on 2026-12-13 and 16.3 min on a
+    "cpu") on 2 idle CPU cores: the whole `rigpapr demo` took 17.1 min on 2026-12-18 with the second Phase 1
+    pass at 100 iterations (18.0 at 200 on a faster VM; below), and before it 14.4 min on 2026-12-13 and 16.3 min on a
     slower VM on 2026-12-17 (Phase 1 ~9 iterations/s, Phase 2 ~6.5), 12.0 min on a faster one the same
     day (Phase 1 11-12 iterations/s). 100 iterations per frame and
     600 in Phase 2 (6 patches) took 3 minutes but gave 23.5 dB at the training view; 400 / 2,400
