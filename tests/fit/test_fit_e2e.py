@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 import signal
 
 import numpy as np
@@ -30,6 +31,14 @@ def _truth_points(cloud, rig, omega, root):
     return tr.deform(torch.as_tensor(cloud.points.positions, dtype=torch.float64),
                      torch.as_tensor(rig.skin.dense(3), dtype=torch.float64),
                      torch.as_tensor(omega, dtype=torch.float64), torch.as_tensor(root, dtype=torch.float64)).numpy()
+
+
+def _sigint_at(point):
+    """A fit callback that sends this process SIGINT at (phase, frame, iteration) ``point``, as Ctrl-C would."""
+    def callback(phase, frame, it):
+        if (phase, frame, it) == point:
+            os.kill(os.getpid(), signal.SIGINT)
+    return callback
 
 
 def _bent_video(subject):
@@ -111,13 +120,8 @@ def test_resume_after_interruption_matches_uninterrupted(subject, tmp_path):
     ref = fit(cloud, rig, video, s, tmp_path / "ref", progress=False, write_assets=False)
 
     out = tmp_path / "int"
-
-    def sigint(phase, frame, it):
-        if (phase, frame, it) == (1, 2, 7):
-            os.kill(os.getpid(), signal.SIGINT)
-
     with pytest.raises(KeyboardInterrupt):
-        fit(cloud, rig, video, s, out, progress=False, write_assets=False, callback=sigint)
+        fit(cloud, rig, video, s, out, progress=False, write_assets=False, callback=_sigint_at((1, 2, 7)))
     assert (out / "checkpoint.pt").exists()
 
     class Killed(BaseException):
@@ -414,13 +418,8 @@ def test_phase1_sweep_back_hands_a_later_frames_pose_back(subject, tmp_path):
     np.testing.assert_array_equal(two.omega[3], one.omega[3])  # the last frame is not swept
 
     out = tmp_path / "int"
-
-    def sigint(phase, frame, it):
-        if (phase, frame, it) == ("1b", 1, 3):
-            os.kill(os.getpid(), signal.SIGINT)
-
     with pytest.raises(KeyboardInterrupt):
-        fit(cloud, rig, video, settings(8), out, progress=False, write_assets=False, callback=sigint)
+        fit(cloud, rig, video, settings(8), out, progress=False, write_assets=False, callback=_sigint_at(("1b", 1, 3)))
     calls = []
     res = fit(cloud, rig, video, settings(8), out, resume=True, progress=False, write_assets=False,
               callback=lambda p, f, i: calls.append((p, f, i)))
@@ -448,18 +447,12 @@ def test_fit_on_cuda_recovers_the_rotation_and_resumes(subject, tmp_path):
     np.testing.assert_allclose(back.pose(1), res.asset.pose(1), atol=1e-5)
 
     out = tmp_path / "int"
-
-    def sigint(phase, frame, it):
-        if (phase, frame, it) == (1, 1, 150):
-            os.kill(os.getpid(), signal.SIGINT)
-
     with pytest.raises(KeyboardInterrupt):
-        fit(cloud, rig, video, s, out, progress=False, write_assets=False, callback=sigint)
+        fit(cloud, rig, video, s, out, progress=False, write_assets=False, callback=_sigint_at((1, 1, 150)))
+    shutil.copytree(out, tmp_path / "x")  # the same interrupted fit, to resume on the CPU below
     again = fit(cloud, rig, video, s, out, resume=True, progress=False, write_assets=False)
     np.testing.assert_allclose(again.omega, res.omega, atol=1e-5)
     np.testing.assert_allclose(again.weights, res.weights, atol=1e-5)
     cpu = dataclasses.replace(s, device="cpu")
-    with pytest.raises(KeyboardInterrupt):
-        fit(cloud, rig, video, s, tmp_path / "x", progress=False, write_assets=False, callback=sigint)
     on_cpu = fit(cloud, rig, video, cpu, tmp_path / "x", resume=True, progress=False, write_assets=False)
     assert np.abs(on_cpu.omega[1] - om[1]).max() < 0.03, on_cpu.omega[1]
