@@ -97,8 +97,7 @@ def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | No
     res = fit(cloud, rig, video, s, out, progress=True, resume=resumed)
     wall = time.perf_counter() - t0
     dev = res.metrics.get("device", "cpu")
-    fit_s = res.metrics["phase1"]["seconds"] + (res.metrics.get("phase2", {}).get("seconds") or 0.0)
-    row = {"config": config, "preset": preset, "device": dev, "wall_s": wall, "resumed": resumed, "fit_s": fit_s,
+    row = {"config": config, "preset": preset, "device": dev, "wall_s": wall, "resumed": resumed,
            "train_psnr": res.metrics["final"]["psnr_mean"],
            "train_ssim": res.metrics["final"]["ssim_mean"], "phase1_psnr": res.metrics["phase1"]["psnr_mean"],
            "phase1_s": res.metrics["phase1"]["seconds"], "phase2_s": res.metrics.get("phase2", {}).get("seconds"),

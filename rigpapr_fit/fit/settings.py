@@ -366,7 +366,7 @@ class FitSettings:
     # ------------------------------------------------------------------ presets
     @classmethod
     def preset_named(cls, name: str) -> "FitSettings":
-        """``"paper"`` (the published budget) or ``"quick"`` (the Fox benchmark on 2 CPU cores, ~18 min)."""
+        """``"paper"`` (the published budget) or ``"quick"`` (the Fox benchmark on 2 CPU cores, ~16-17 min)."""
         if name not in PRESETS:
             raise InputError(f"fit preset: unknown preset {name!r}; known: {', '.join(PRESETS)}")
         return PRESETS[name]()
