@@ -1,7 +1,7 @@
 """Benchmark of the motion fit on the bundled Fox sample (issue 5).
 
     python benchmarks/fit_bench.py [--sample samples/fox] [--frames 16] [--configs full,corrupt_depth,...]
-                                   [--threads N] [--out /tmp/fit_bench] [--write-md benchmarks/fit_results.md]
+                                   [--threads N] [--out runs/fit_bench] [--write-md benchmarks/fit_results.md]
                                    [--set KEY=JSON ...]   (e.g. --set phase1.w_depth=1.0 --set 'track_balance="joint"')
                                    [--preset quick|paper] [--resume]
 
@@ -170,7 +170,7 @@ def main(argv=None) -> int:
     ap.add_argument("--configs", default=",".join(CONFIGS))
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--rig", default=None, help="rig asset to fit (default: SAMPLE/rig.*, else the auto-rig)")
-    ap.add_argument("--out", default="/tmp/fit_bench")
+    ap.add_argument("--out", default="runs/fit_bench")
     ap.add_argument("--write-md", default=None, help="write the results table to this Markdown file")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
                     help="override a quick-preset setting before the configuration's ablation (repeatable)")

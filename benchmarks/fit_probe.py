@@ -1,6 +1,6 @@
 """Short fit probes on the first frames of the Fox sample, scored in 3D against the exact motion.
 
-    python benchmarks/fit_probe.py --out /tmp/probe/base [--frames 5] [--phase2] [--rig RIG]
+    python benchmarks/fit_probe.py --out runs/probe/base [--frames 5] [--phase2] [--rig RIG]
         [--set phase1.w_depth=10.0 --set 'phase1.depth_scale="median"' ...] [--tracks gt] [--no-depth]
 
 Why: a full 16-frame fit takes ~15 minutes on 2 cores, and its PSNR cannot say *where* the motion is

@@ -1,9 +1,9 @@
 """Phase 2 variants from one Phase 1: a research probe for issue 5 (Phase 2 only, ~6 min a variant instead of
 a whole ~17 min fit on 2 CPU cores).
 
-    python benchmarks/fit_bench.py --configs phase1_only --threads 1 --out /tmp/p1 [--set seed=1]
+    python benchmarks/fit_bench.py --configs phase1_only --threads 1 --out runs/p1 [--set seed=1]
     (or --configs builtin_tracks --set phase2.enabled=false, for --config builtin_tracks)
-    python benchmarks/phase2_probe.py --phase1 /tmp/p1/phase1_only/checkpoint.pt --out /tmp/p2/lr05 \\
+    python benchmarks/phase2_probe.py --phase1 runs/p1/phase1_only/checkpoint.pt --out runs/p2/lr05 \\
         [--set seed=1] [--set phase2.lr_logits=0.05 ...] [--config builtin_tracks] [--resweep]
 
 The checkpoint's Phase 1 (trajectories and the tracks it bound) is loaded in place of ``OUT/CONFIG``'s

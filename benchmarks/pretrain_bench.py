@@ -4,7 +4,7 @@
     python benchmarks/pretrain_bench.py --data runs/fox/static --iters 3000 --eval-every 250
     python benchmarks/pretrain_bench.py --set K=12 --set num_points=3000 --label "K12"
 
-Data: ``rigpapr synth ../shared/assets/Fox.glb --clip Walk --frames 16 --size 128`` (its
+Data: ``rigpapr synth assets/Fox.glb --clip Walk --frames 16 --size 128`` (its
 ``static/`` folder: 64 training views and 8 held-out views at the binding frame, RGBA on
 white), synthesized into ``--work`` when ``--data`` is not given.
 
@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-FOX = HERE.parent.parent / "shared" / "assets" / "Fox.glb"
+FOX = HERE.parent / "assets" / "Fox.glb"
 
 
 def machine() -> str:
@@ -59,7 +59,7 @@ def parse_value(v: str):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", default=None, help="NeRF-synthetic folder (default: synthesize the Fox into --work)")
-    ap.add_argument("--work", default="/tmp/rigpapr_pretrain_bench", help="scratch folder")
+    ap.add_argument("--work", default="runs/pretrain_bench", help="scratch folder")
     ap.add_argument("--preset", default="quick")
     ap.add_argument("--iters", type=int, default=None)
     ap.add_argument("--eval-every", type=int, default=500)

@@ -40,7 +40,7 @@ sys.path.insert(0, str(ROOT))
 from rigpapr_io.camera import Camera  # noqa: E402
 from rigpapr_io.render import PAPRRenderer, RendererSettings, select_topk_bruteforce, select_topk_numba  # noqa: E402
 
-FOX = Path("/work/shared/assets/Fox.glb")
+FOX = ROOT / "assets" / "Fox.glb"
 
 
 def fox_points(n: int, seed: int = 0) -> np.ndarray:

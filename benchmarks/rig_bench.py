@@ -29,7 +29,7 @@ from rigpapr_fit.rig.draw import save_rig_image  # noqa: E402
 from rigpapr_fit.rig.metrics import (displacement, map_weights, match_joints, reference_from_gltf,  # noqa: E402
                                      score_skeleton, score_skinning, unit_cube)
 
-FOX = "/work/shared/assets/Fox.glb"
+FOX = str(Path(__file__).resolve().parents[1] / "assets" / "Fox.glb")
 
 
 def run_case(ref, settings, run_mats, scale, label):

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-FOX = ROOT.parent / "shared" / "assets" / "Fox.glb"
+FOX = ROOT / "assets" / "Fox.glb"
 
 
 def synth(size: int, frames: int, work: Path) -> Path:
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[128, 256])
     ap.add_argument("--frames", type=int, default=16)
     ap.add_argument("--presets", nargs="+", default=["default", "chain", "farneback"])
-    ap.add_argument("--work", default="/tmp/rigpapr_tracking_bench")
+    ap.add_argument("--work", default="runs/tracking_bench")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "tracking_results.md"))
     args = ap.parse_args(argv)
     work = Path(args.work)
@@ -140,7 +140,7 @@ def write_md(path: Path, args, track_rows, pnp_rows) -> None:
         f"Python {platform.python_version()}",
         f"- date: {dt.date.today().isoformat()}",
         f"- command: `python benchmarks/tracking_bench.py --sizes {' '.join(map(str, args.sizes))} --frames {args.frames}`",
-        "- data: `rigpapr synth` of `../shared/assets/Fox.glb`, clip `Walk`, driving camera (azimuth 45°, elevation 20°), "
+        "- data: `rigpapr synth` of `assets/Fox.glb`, clip `Walk`, driving camera (azimuth 45°, elevation 20°), "
         "1024 GT tracks queried at frame 0; errors over frames 1..T-1.", "",
         "## Tracker", "",
         "median / p90: error (px) of GT-visible samples; vis acc: (weight > 0.5) == GT visibility; kept: fraction of "

@@ -2,7 +2,7 @@
 rooted joint tree, bone-heat skinning weights, and bring-your-own rigs (RigNet text, glTF, USD).
 
 Classical, offline stand-ins for the paper's learned OffsetOPT + Puppeteer (see
-/work/shared/docs/autorig.md for what was measured)."""
+benchmarks/rig_results.md for what was measured)."""
 from .autorig import METHOD, RigResult, autorig, rig_asset, skin_skeleton
 from .metrics import score_skeleton, score_skinning
 from .proxy import Proxy, build_proxy, check_points

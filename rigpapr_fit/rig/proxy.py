@@ -1,6 +1,6 @@
 """The transient proxy: a watertight, single-component mesh of the cloud, by voxel closing.
 
-Steps (docs in /work/shared/docs/autorig.md, section 1): drop statistical outliers; voxelise the
+Steps (measured in benchmarks/rig_results.md): drop statistical outliers; voxelise the
 points on a grid; dilate by a closing radius r (from the voxel size and the point spacing);
 fill holes, and the empty voxels enclosed from (almost) every direction when they add up to an
 interior (a leaky shell, e.g. a trained cloud: hole filling leaves it hollow), growing r until

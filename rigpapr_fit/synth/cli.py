@@ -1,6 +1,6 @@
 """``rigpapr synth``: render a skinned glTF into training data with exact ground truth.
 
-    rigpapr synth ../shared/assets/Fox.glb --clip Walk --frames 16 --size 128 --out runs/fox_walk
+    rigpapr synth assets/Fox.glb --clip Walk --frames 16 --size 128 --out runs/fox_walk
 
 A thin layer over ``rigpapr_fit.synth.pipeline.synthesize``: flags override the chosen preset.
 """
@@ -19,7 +19,7 @@ _FLAGS = {
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("source", help="skinned glTF 2.0 file (.glb/.gltf), e.g. ../shared/assets/Fox.glb")
+    p.add_argument("source", help="skinned glTF 2.0 file (.glb/.gltf), e.g. assets/Fox.glb")
     p.add_argument("--out", required=True, help="output folder (must not exist or be empty, unless --overwrite)")
     p.add_argument("--preset", default="default", help="settings preset: default, quick, paper (default: default)")
     p.add_argument("--clip", default=None, help="animation to render (default: the file's first clip)")

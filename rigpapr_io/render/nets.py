@@ -1,7 +1,7 @@
 """The networks of the PAPR renderer: positional encoding, the official LayerNorm, MLPs.
 
 Pure functions plus three small modules; no selection, no rays. Layouts follow the
-published method (see /work/shared/docs/papr-renderer.md) so an official checkpoint maps
+published method (Zhang et al., PAPR, NeurIPS 2023, and its public reference code) so an official checkpoint maps
 onto them one tensor to one tensor (``official.py``).
 """
 from __future__ import annotations

@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# Regenerate samples/fox from ../shared/assets/Fox.glb: the Walk driving clip (16 frames, 128x128)
+# Regenerate samples/fox from assets/Fox.glb: the Walk driving clip (16 frames, 128x128)
 # with its ground truth, and the static cloud trained with `rigpapr pretrain --preset quick`.
 #   usage (from the repository root):  bash samples/fox/make_sample.sh [--threads 1]
 # Extra arguments go to `rigpapr pretrain` (e.g. --threads 1 on a CPU shared with other jobs).
 set -euo pipefail
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 ROOT="$(cd "$HERE/../.." && pwd)"
-FOX="${FOX_GLB:-$ROOT/../shared/assets/Fox.glb}"
+FOX="${FOX_GLB:-$ROOT/assets/Fox.glb}"
 WORK="$(mktemp -d)"
 trap 'rm -rf "$WORK"' EXIT
 
@@ -31,7 +31,13 @@ S = 4000
 d["samples"], d["sample_face"], d["sample_barycentric"] = d["samples"][:, :S], d["sample_face"][:S], d["sample_barycentric"][:S]
 np.savez_compressed(sys.argv[2], **d)
 PY
-cp "$WORK/fox_walk/manifest.json" "$HERE/manifest.json"
+# record the source relative to the repository, not as this machine's absolute path
+python - "$WORK/fox_walk/manifest.json" "$HERE/manifest.json" <<'PY'
+import json, sys
+m = json.load(open(sys.argv[1]))
+m["subject"]["source"] = m["settings"]["source"] = "assets/Fox.glb"
+json.dump(m, open(sys.argv[2], "w"), indent=2)
+PY
 cp "$WORK/cloud.usdc" "$HERE/cloud.usdc"
 cp "$WORK/cloud_preview.png" "$HERE/cloud_preview.png"
 cp "$WORK/cloud_curve.png" "$HERE/cloud_curve.png"

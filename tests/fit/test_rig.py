@@ -14,7 +14,7 @@ from rigpapr_fit.rig.creatures import CREATURES, biped, quadruped, segment_dista
 from rigpapr_fit.rig.metrics import chamfer, sample_bones, score_skeleton, score_skinning
 from rigpapr_fit.rig.weights import bone_hops, bone_segments, heat_solve
 
-FOX = "/work/shared/assets/Fox.glb"
+from testkit import FOX
 SAMPLE_CLOUD = Path(__file__).resolve().parents[2] / "samples" / "fox" / "cloud.usdc"
 
 

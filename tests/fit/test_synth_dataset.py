@@ -12,7 +12,7 @@ from PIL import Image
 from rigpapr_io.camera import load_camera, load_nerf_transforms, validate_json
 from rigpapr_fit.synth import SynthSettings, cast_rays_reference, load_depth_exr, pose_gltf, read_manifest, synthesize
 
-FOX = Path(__file__).resolve().parents[2].parent / "shared" / "assets" / "Fox.glb"
+from testkit import FOX
 SIZE, T = 32, 4
 
 

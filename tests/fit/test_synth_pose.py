@@ -16,9 +16,7 @@ from rigpapr_io.errors import FormatError
 from rigpapr_fit.synth import pose_gltf, quat_slerp
 from rigpapr_fit.synth.gltf_pose import Material, sample_texture
 
-ASSETS = Path(__file__).resolve().parents[2].parent / "shared" / "assets"
-FOX = ASSETS / "Fox.glb"
-SIMPLE = ASSETS / "SimpleSkin.gltf"
+from testkit import FOX, SIMPLE_SKIN as SIMPLE
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ from rigpapr_io.camera import Camera
 from rigpapr_fit.synth import RenderSettings, cast_rays, cast_rays_reference, face_lod, pose_gltf, render_mesh
 from rigpapr_fit.synth.pipeline import frame_subject, orbit_camera
 
-FOX = Path(__file__).resolve().parents[2].parent / "shared" / "assets" / "Fox.glb"
+from testkit import FOX
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ import rigpapr_io
 from rigpapr_fit.cli import main
 from rigpapr_io.synthetic import random_asset
 
-FOX = Path(__file__).resolve().parents[2].parent / "shared" / "assets" / "Fox.glb"
+from testkit import FOX
 
 
 def test_help_lists_every_verb(capsys):

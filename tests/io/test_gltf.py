@@ -24,10 +24,7 @@ from rigpapr_io.gltf_check import _File, _skin_prims, _world, _prim_data, indepe
 from rigpapr_io.kinematics import axis_angle_to_quat, compose_trs, forward_kinematics
 from rigpapr_io.validation import ValidationReport
 
-ASSETS = Path("/work/shared/assets")
-if not ASSETS.is_dir():  # a clone elsewhere: the shared folder beside the repository
-    ASSETS = Path(__file__).resolve().parents[3] / "shared" / "assets"
-FOX, SIMPLE = ASSETS / "Fox.glb", ASSETS / "SimpleSkin.gltf"
+from testkit import FOX, SIMPLE_SKIN as SIMPLE
 JS = Path(__file__).resolve().parents[1] / "js"
 
 

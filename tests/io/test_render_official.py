@@ -8,8 +8,7 @@ import torch
 from rigpapr_io.errors import FormatError
 from rigpapr_io.render import load_official_checkpoint
 
-FIX = Path("/work/shared/fixtures/papr-official")
-pytestmark = pytest.mark.skipif(not (FIX / "model.pth").exists(), reason="official PAPR fixture not present")
+from testkit import PAPR_OFFICIAL as FIX
 
 
 @pytest.fixture(scope="module")
