@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import __version__
+from ._version import __version__
 from .camera import Camera
 from .errors import AssetError
 
@@ -594,3 +594,25 @@ def static_asset(points: PointCloud, renderer: RendererState | None = None, came
     skin = Skin(np.zeros((n, 1), np.int32), np.ones((n, 1), np.float32))
     anim = Animation.from_rotations("bind", 30.0, skel, np.array([[[1, 0, 0, 0]]], np.float32), np.zeros((1, 3)), 0)
     return RiggedPointAsset(points, skel, skin, [anim], renderer, list(cameras), provenance or Provenance(), name)
+
+
+# ----------------------------------------------------------------------------- pose at any time
+def pose_at_time(asset: RiggedPointAsset, clip: int | str, time: float) -> np.ndarray:
+    """Skinned positions [N, 3] float32 at ``time`` seconds: the clip's frames interpolated as glTF
+    LINEAR does (lerp translations/scales, slerp rotations), then the project's FK + LBS."""
+    from .kinematics import compose_trs, forward_kinematics, lbs, quat_slerp
+
+    a = asset.clip(clip)
+    x = float(np.clip(time * a.fps, 0, a.num_frames - 1))
+    f0 = int(np.floor(x))
+    if abs(x - round(x)) < 1e-9:
+        return asset.pose(int(round(x)), clip)
+    f1, u = min(f0 + 1, a.num_frames - 1), x - f0
+    f64 = torch.float64
+    q = quat_slerp(torch.as_tensor(a.rotations[f0], dtype=f64), torch.as_tensor(a.rotations[f1], dtype=f64), u)
+    t = torch.as_tensor(a.translations[f0] * (1 - u) + a.translations[f1].astype(np.float64) * u, dtype=f64)
+    s = torch.as_tensor(a.scales[f0] * (1 - u) + a.scales[f1].astype(np.float64) * u, dtype=f64)
+    world = forward_kinematics(asset.skeleton.parents, compose_trs(t, q, s))
+    mats = world.numpy() @ np.linalg.inv(asset.skeleton.bind_matrices)
+    return lbs(torch.as_tensor(asset.points.positions), torch.as_tensor(asset.skin.joint_indices),
+               torch.as_tensor(asset.skin.joint_weights), torch.as_tensor(mats, dtype=torch.float32)).numpy()

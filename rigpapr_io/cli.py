@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None, verbs: dict[str, Verb] | None = None, pr
         print(f"\n'{prog} VERB --help' for a verb's options.")
         return 0 if argv else 2
     if argv[0] == "--version":
-        from . import __version__
+        from ._version import __version__
 
         print(__version__)
         return 0

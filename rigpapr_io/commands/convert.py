@@ -14,7 +14,7 @@ def add_arguments(p):
 def run(args) -> int:
     from pathlib import Path
 
-    from rigpapr_io import load, save
+    from rigpapr_io.formats import load, save
 
     asset = load(args.input)
     opts = {}

@@ -51,7 +51,7 @@ def _tree_lines(asset) -> list[str]:
 
 
 def run(args) -> int:
-    from rigpapr_io import load
+    from rigpapr_io.formats import load
 
     asset = load(args.file)
     d = summary(asset, args.file)

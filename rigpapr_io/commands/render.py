@@ -45,7 +45,7 @@ def run(args) -> int:
     import torch
     from tqdm import tqdm
 
-    from rigpapr_io import load
+    from rigpapr_io.formats import load
     from rigpapr_io.camera import load_camera
     from rigpapr_io.errors import InputError
     from rigpapr_io.imageio_util import contact_sheet, save_mp4, save_png

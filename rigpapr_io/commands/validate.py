@@ -31,7 +31,7 @@ def run(args) -> int:
         _dump(args.json, report)
         return 0 if report["failed"] == 0 and report["passed"] > 0 else 1
 
-    from rigpapr_io import validate
+    from rigpapr_io.formats import validate
 
     rep = validate(args.path)
     for p in rep.problems:

@@ -121,8 +121,8 @@ def check_glb(path) -> dict:
     """Parse ``path`` as glTF (FormatError when it is not one) and summarise what the page can show:
     {"skinned_proxy": bool, "clips": [names], "camera": Camera JSON or None}."""
     from rigpapr_io.errors import FormatError
-    from rigpapr_io.gltf_container import read_container
-    from rigpapr_io.gltf_write import EXTRAS_KEY
+    from rigpapr_io.gltf.container import read_container
+    from rigpapr_io.gltf.schema import EXTRAS_KEY
 
     path = Path(path)
     if not path.is_file():
@@ -421,7 +421,7 @@ def run(args) -> int:
     with tempfile.TemporaryDirectory(prefix="rigpapr-view-") as tmp:
         glb = src
         if src.suffix.lower() != ".glb":
-            from rigpapr_io import load, save
+            from rigpapr_io.formats import load, save
 
             glb = Path(tmp) / (src.stem + ".glb")
             save(load(src), glb)

@@ -17,10 +17,11 @@ import pytest
 import torch
 
 from rigpapr_io import gltf
-from rigpapr_io.asset import Animation, PointCloud, Provenance, RendererState, RiggedPointAsset, Skeleton, Skin
+from rigpapr_io.asset import Animation, PointCloud, Provenance, RendererState, RiggedPointAsset, Skeleton, Skin, pose_at_time
 from rigpapr_io.camera import Camera
+from rigpapr_io.gltf.schema import proxy_weights
 from rigpapr_io.errors import AssetError, FormatError, InputError
-from rigpapr_io.gltf_check import _File, _skin_prims, _world, _prim_data, independent_check
+from rigpapr_io.gltf.check import _File, _skin_prims, _world, _prim_data, independent_check
 from rigpapr_io.kinematics import axis_angle_to_quat, compose_trs, forward_kinematics
 from rigpapr_io.validation import ValidationReport
 
@@ -155,7 +156,7 @@ def test_layout(tmp_path, asset8):
         if "mesh" in node:
             assert ni in scene and node["skin"] == 0
             assert not any(k in node for k in ("translation", "rotation", "scale", "matrix"))
-    from rigpapr_io.gltf_container import read_container
+    from rigpapr_io.gltf.container import read_container
 
     c = read_container(p)
     ibm = c.accessor(doc["skins"][0]["inverseBindMatrices"], "ibm")
@@ -208,7 +209,7 @@ def test_proxy_subset(tmp_path):
     doc = _glb_json(p)
     ext = doc["extras"]["RIGPAPR_point_cloud"]["proxy"]
     assert ext["count"] == 50
-    from rigpapr_io.gltf_container import read_container
+    from rigpapr_io.gltf.container import read_container
 
     c = read_container(p)
     prim = doc["meshes"][ext["mesh"]]["primitives"][0]
@@ -325,7 +326,7 @@ def test_between_keys_numpy_twin(tmp_path, asset4):
     clip = asset4.animations[1]
     t = 2.5 / clip.fps
     ind = _skin_prims(f, prims, _world(f, doc.animations[1], t), doc.skins[0])
-    ours = gltf.pose_at_time(asset4, 1, t)
+    ours = pose_at_time(asset4, 1, t)
     size = _size(asset4)
     assert np.abs(ind - ours).max() / size < 1e-5
     assert np.abs(ind - asset4.pose(2, 1)).max() / size > 1e-3 and np.abs(ind - asset4.pose(3, 1)).max() / size > 1e-3
@@ -334,7 +335,7 @@ def test_between_keys_numpy_twin(tmp_path, asset4):
 def test_sampler_interpolations():
     """The reader's sampler against closed forms: CUBICSPLINE with derivative tangents reproduces a cubic,
     STEP holds the previous key, LINEAR slerp matches the independent twin, keys come back exactly."""
-    from rigpapr_io.gltf_check import _slerp
+    from rigpapr_io.gltf.check import _slerp
 
     times = np.array([0.0, 1.0, 2.0])
     f, df = times**3, 3 * times**2
@@ -394,7 +395,7 @@ def test_fox_skinning_matches_numpy_evaluation():
         assert np.abs(ind - a.pose(frame, ci)).max() / size < 1e-5
         tb = (frame + 0.5) / a.animations[ci].fps
         ind_b = _skin_prims(f, prims, _world(f, anim, tb), f.g.skins[0])
-        assert np.abs(ind_b - gltf.pose_at_time(a, ci, tb)).max() / size < 1e-5
+        assert np.abs(ind_b - pose_at_time(a, ci, tb)).max() / size < 1e-5
         assert np.abs(ind_b - ind).max() / size > 1e-4  # the pose really moves between the two times
     r = gltf.validate(FOX, khronos=True)
     assert r.ok and r.checks["independent.max_rel_err"] < 1e-5
@@ -446,7 +447,7 @@ def test_ancestors_and_intermediate_nodes_are_handled(tmp_path, asset4):
     p.write_text(json.dumps(doc))
     # (JOINTS still index the old slots; make weights of joint 1.. consistent by using a fresh skin)
     raw = bytearray(base64.b64decode(doc["buffers"][0]["uri"].split(",", 1)[1]))
-    from rigpapr_io.gltf_container import read_container
+    from rigpapr_io.gltf.container import read_container
 
     c = read_container(p)
     attrs = doc["meshes"][0]["primitives"][0]["attributes"]
@@ -519,7 +520,7 @@ def test_threejs_k8_proxy_uses_renormalized_top4(tmp_path, asset8):
     r = three(p, 0, [3 / clip.fps])
     idx = np.array(r["points"])
     assert len(idx) == 100
-    j4, w4 = gltf.proxy_weights(asset8, idx)
+    j4, w4 = proxy_weights(asset8, idx)
     ref = lbs(torch.as_tensor(asset8.points.positions[idx]), torch.as_tensor(j4), torch.as_tensor(w4),
               torch.as_tensor(asset8.skinning_matrices(3, 0), dtype=torch.float32)).numpy()
     cen = np.array(r["centroids"][0]).reshape(-1, 3)
@@ -646,7 +647,7 @@ def test_atomic_overwrite_glb(tmp_path, asset4, monkeypatch):
         gltf.save(bad, p)
     assert p.read_bytes() == before
     # a crash while writing (the disk fills up mid-file): the old file stays, no temporary is left
-    import rigpapr_io.gltf_write as gw
+    import rigpapr_io.gltf.write as gw
 
     monkeypatch.setattr(gw, "write_glb", _failing_after_partial_write(gw.write_glb))
     other = make_asset(n=80, b=5, clips=1, seed=9)
@@ -676,7 +677,7 @@ def test_atomic_overwrite_gltf_sidecar(tmp_path, asset4, monkeypatch):
     assert len(first_bin) == 1
     other = make_asset(n=80, b=5, clips=1, seed=9)
     # the .gltf rename fails after the new sidecar exists: the old pair stays consistent, the new .bin is removed
-    import rigpapr_io.gltf_write as gw
+    import rigpapr_io.gltf.write as gw
 
     real_replace = os.replace
 

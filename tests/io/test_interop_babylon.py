@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "interop"))
 import interop_ref as R  # noqa: E402
 
 from rigpapr_io import save  # noqa: E402
-from rigpapr_io.gltf import pose_at_time  # noqa: E402
+from rigpapr_io.asset import pose_at_time  # noqa: E402
 from rigpapr_io.synthetic import random_asset  # noqa: E402
 
 _WHY = R.node_available("@babylonjs/core", "@babylonjs/loaders")

@@ -79,7 +79,7 @@ def diag(a):
 
 # ----------------------------------------------------------------------------- independent UsdSkel evaluation
 def usdskel_world(path, prim_path, anim_path, times):
-    """UsdSkel's own skinning, written independently of rigpapr_io.usd_check: bind ``anim_path`` in the
+    """UsdSkel's own skinning, written independently of rigpapr_io.usd.check: bind ``anim_path`` in the
     session layer, SkelQuery skinning transforms -> SkinningQuery.ComputeSkinnedPoints -> Skeleton world."""
     stage = Usd.Stage.Open(str(path))
     root = stage.GetDefaultPrim()
@@ -608,7 +608,7 @@ def test_failing_save_leaves_old_file_intact_and_no_temp_files(tmp_path, assets,
     def boom(*args, **kwargs):
         raise RuntimeError("disk full (injected)")
 
-    monkeypatch.setattr(usd, "_write_camera", boom)  # fail half-way through authoring
+    monkeypatch.setattr(usd.write, "_write_camera", boom)  # fail half-way through authoring
     with pytest.raises(RuntimeError, match="injected"):
         usd.save(assets[8], target)
     monkeypatch.undo()

@@ -1,222 +1,28 @@
-"""USD (UsdSkel) writer, reader and validator for ``RiggedPointAsset`` (docs/conventions.md).
-
-Layout of a file written here (``<root>`` is the sanitised asset name, the default prim)::
-
-    /<root>                 SkelRoot (identity)    rigpapr:formatVersion, assetName, provenance (JSON)
-      Skel                  Skeleton (identity)    joints (path tokens), bindTransforms, restTransforms,
-                                                   rigpapr:jointNames, exact rest TRS copies,
-                                                   skel:animationSource -> the primary clip
-      Animations/<clip>     SkelAnimation          translations, rotations, scales at 0..T-1,
-                                                   rigpapr:clipName/clipIndex/fps/bindingFrame, exact scales
-      Cloud                 Points (BindingAPI)    points, widths, ids, jointIndices/jointWeights (K),
-                                                   primvars:rigpapr:features (D), primvars:rigpapr:influence,
-                                                   displayColor, rigpapr:radius
-      Proxy                 Mesh (BindingAPI)      optional octahedron per point, skinned the same way
-      Cameras/<camera>      Camera                 xformOp:transform = cam_to_world^T, lens attributes,
-                                                   exact rigpapr:fx/fy/cx/cy/width/height/near/far/name
-      Renderer              Scope                  rigpapr:renderer:* (settings JSON, one array per weight)
-
-Every ``rigpapr:`` attribute is listed in ``schemas/usd_namespace.md``. USD stores row-vector
-matrices, so matrices are transposed here and nowhere else; USD's ``GfQuatf`` memory order is
-(x, y, z, w), so quaternion arrays are reordered here and nowhere else.
-
-Public API: ``save``, ``load``, ``read`` (asset + warnings), ``validate``, ``UsdWriteSettings``,
-``UsdReadResult``, ``usdskel_skinned_points`` (UsdSkel's own skinning of a file, for checks).
-"""
+"""USD (UsdSkel) writer for RiggedPointAsset (the layout: ``rigpapr_io.usd.schema``; the options:
+``settings``). Bad input raises AssetError before anything is written; files are written atomically."""
 from __future__ import annotations
 
-import contextlib
 import json
-import math
-import re
 import tempfile
-from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from .asset import RiggedPointAsset
-from .atomic import atomic_path
-from .errors import AssetError, FormatError
+from .._version import __version__
+from ..asset import WEIGHT_SUM_TOL, RiggedPointAsset, Skin
+from ..atomic import atomic_path
+from ..errors import AssetError, FormatError
+from ..transforms import compose_trs_np
+from .schema import (A_ASSET_NAME, A_BINDING_FRAME, A_CAM, A_CLIP_INDEX, A_CLIP_NAME, A_FEATURE_DIM, A_FORMAT_VERSION,
+                     A_FPS, A_JOINT_NAMES, A_NUM_FRAMES, A_PROVENANCE, A_R_DTYPES, A_R_NAMES, A_R_SETTINGS, A_R_WEIGHT,
+                     A_RADIUS, A_REST_R, A_REST_S, A_REST_T, A_ROLE, A_SCALES, A_WRITER, ANIMS, CAMERAS, CLOUD,
+                     FORMAT_VERSION, HALF_MAX, PROXY, PV_FEATURES, PV_INFLUENCE, PV_POINT_INDEX, RENDERER, ROLE_POINTS,
+                     ROLE_PROXY, SKEL, USD_SUFFIXES, WEIGHT_STORE, WEIGHT_TYPES, camera_lens, joint_paths, row_matrices,
+                     sanitize_identifier, unique_identifiers, wxyz_to_quatf_layout)
+from .settings import UsdWriteSettings, resolve_settings
+from .stage import require_pxr, tf_errors_as_format_errors
 
-NS = "rigpapr"
-FORMAT_VERSION = 1
-USD_SUFFIXES = (".usdc", ".usda", ".usdz", ".usd")
-
-# prim names below the root
-SKEL, CLOUD, PROXY, ANIMS, CAMERAS, RENDERER = "Skel", "Cloud", "Proxy", "Animations", "Cameras", "Renderer"
-
-# attribute names (documented in schemas/usd_namespace.md)
-A_FORMAT_VERSION = f"{NS}:formatVersion"
-A_WRITER = f"{NS}:writer"
-A_ASSET_NAME = f"{NS}:assetName"
-A_PROVENANCE = f"{NS}:provenance"
-A_ROLE = f"{NS}:role"
-A_JOINT_NAMES = f"{NS}:jointNames"
-A_REST_T = f"{NS}:restTranslations"
-A_REST_R = f"{NS}:restRotations"
-A_REST_S = f"{NS}:restScales"
-A_CLIP_NAME = f"{NS}:clipName"
-A_CLIP_INDEX = f"{NS}:clipIndex"
-A_FPS = f"{NS}:fps"
-A_BINDING_FRAME = f"{NS}:bindingFrame"
-A_NUM_FRAMES = f"{NS}:numFrames"
-A_SCALES = f"{NS}:scales"
-A_RADIUS = f"{NS}:radius"
-A_FEATURE_DIM = f"{NS}:featureDim"
-PV_FEATURES = f"{NS}:features"  # primvar base name -> attribute primvars:rigpapr:features
-PV_INFLUENCE = f"{NS}:influence"
-PV_POINT_INDEX = f"{NS}:pointIndex"
-A_CAM = {k: f"{NS}:{k}" for k in ("name", "index", "fx", "fy", "cx", "cy", "width", "height", "near", "far")}
-A_R_SETTINGS = f"{NS}:renderer:settings"
-A_R_NAMES = f"{NS}:renderer:weightNames"
-A_R_DTYPES = f"{NS}:renderer:weightDtypes"
-A_R_WEIGHT = f"{NS}:renderer:w{{:04d}}"  # .format(i); its shape under  + ":shape"
-
-ROLE_POINTS, ROLE_PROXY = "points", "meshProxy"
-HALF_MAX = 65504.0
-# camera lens convention: the horizontal aperture is fixed, the focal length follows fx
-HORIZONTAL_APERTURE = 36.0
-
-
-def _pxr():
-    """Import usd-core lazily (its import is slow and it is an optional dependency of the runtime)."""
-    try:
-        from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, UsdUtils, Vt  # noqa: F401
-    except ImportError as exc:  # pragma: no cover - environment dependent
-        raise ImportError(f"{exc}; the USD format needs usd-core (pip install usd-core)") from exc
-    import pxr
-
-    return pxr
-
-
-# ----------------------------------------------------------------------------- settings
-@dataclass(frozen=True)
-class UsdWriteSettings:
-    """Options of the USD writer. ``save(asset, path, preset=..., **fields)`` overrides fields."""
-
-    mesh_proxy: bool = False
-    """Also write a skinned ``UsdGeom.Mesh`` proxy (an octahedron per point, 6 vertices / 8 triangles,
-    scaled by the point radius) bound to the same skeleton, so DCCs (Blender) show it moving. The
-    reader ignores it."""
-    proxy_influences: int | None = None
-    """Influences per proxy vertex: None keeps all K (the proxy centroids then equal the skinned
-    points); 4 keeps the top 4 renormalized (for importers limited to 4)."""
-    proxy_scale: float = 1.0
-    """Proxy octahedron size as a multiple of the point radius."""
-    exact_copies: bool = True
-    """Store float32-exact copies of data a native USD type would round (half scales, rest TRS as
-    matrices, float lens attributes), so ``load`` is bit-exact. Off gives a pure-UsdSkel file whose
-    reload loses those bits."""
-
-
-PRESETS: dict[str, UsdWriteSettings] = {
-    "default": UsdWriteSettings(),
-    "dcc": UsdWriteSettings(mesh_proxy=True, proxy_influences=None),
-    "engine": UsdWriteSettings(mesh_proxy=True, proxy_influences=4),
-}
-
-
-def _settings(preset: str | UsdWriteSettings | None, options: dict) -> UsdWriteSettings:
-    if isinstance(preset, UsdWriteSettings):
-        base = preset
-    else:
-        name = preset or "default"
-        if name not in PRESETS:
-            raise AssetError("usd.preset", f"unknown preset {name!r}; expected one of {sorted(PRESETS)}")
-        base = PRESETS[name]
-    known = set(UsdWriteSettings.__dataclass_fields__)
-    bad = sorted(set(options) - known)
-    if bad:
-        raise AssetError("usd.options", f"unknown option(s) {bad}; expected some of {sorted(known)}")
-    s = replace(base, **options)
-    if s.proxy_influences is not None and int(s.proxy_influences) < 1:
-        raise AssetError("usd.proxy_influences", f"must be None or >= 1, got {s.proxy_influences}")
-    if not (math.isfinite(s.proxy_scale) and s.proxy_scale > 0):
-        raise AssetError("usd.proxy_scale", f"must be > 0, got {s.proxy_scale}")
-    return s
-
-
-# ----------------------------------------------------------------------------- helpers
-def sanitize_identifier(name: str) -> str:
-    """A valid USD prim name (identifier) for ``name``: invalid characters become '_', a leading
-    digit gets a '_' prefix, the empty name becomes '_'."""
-    s = re.sub(r"[^A-Za-z0-9_]", "_", str(name))
-    if not s or s[0].isdigit():
-        s = "_" + s
-    return s
-
-
-def unique_identifiers(names) -> list[str]:
-    """Sanitised identifiers for ``names``, made unique by a numeric suffix where they collide."""
-    out, used = [], set()
-    for n in names:
-        base = sanitize_identifier(n)
-        s, i = base, 1
-        while s in used:
-            s, i = f"{base}_{i}", i + 1
-        used.add(s)
-        out.append(s)
-    return out
-
-
-def joint_paths(names, parents) -> list[str]:
-    """UsdSkel joint path tokens (``root``, ``root/spine``, ...) from names and parents (parents first)."""
-    ids = unique_identifiers(names)
-    paths: list[str] = []
-    for j, p in enumerate(parents):
-        paths.append(ids[j] if p < 0 else f"{paths[int(p)]}/{ids[j]}")
-    return paths
-
-
-def wxyz_to_quatf_layout(q: np.ndarray) -> np.ndarray:
-    """[..., 4] wxyz -> GfQuatf memory order (x, y, z, w), float32 contiguous."""
-    return np.ascontiguousarray(np.asarray(q, dtype=np.float32)[..., [1, 2, 3, 0]])
-
-
-def quatf_layout_to_wxyz(q: np.ndarray) -> np.ndarray:
-    """[..., 4] GfQuatf memory order (x, y, z, w) -> wxyz, float32 contiguous."""
-    return np.ascontiguousarray(np.asarray(q, dtype=np.float32)[..., [3, 0, 1, 2]])
-
-
-def row_matrices(m: np.ndarray) -> np.ndarray:
-    """Column-vector [..., 4, 4] -> USD row-vector matrices (the transpose), float64 contiguous."""
-    return np.ascontiguousarray(np.swapaxes(np.asarray(m, dtype=np.float64), -1, -2))
-
-
-def compose_trs_np(t, q, s) -> np.ndarray:
-    """Local T·R·S [..., 4, 4] float64 (column vectors) from t [..., 3], q [..., 4] wxyz, s [..., 3]."""
-    import torch
-
-    from .kinematics import compose_trs
-
-    f64 = torch.float64
-    return compose_trs(torch.as_tensor(np.asarray(t), dtype=f64), torch.as_tensor(np.asarray(q), dtype=f64),
-                       torch.as_tensor(np.asarray(s), dtype=f64)).numpy()
-
-
-def decompose_trs_np(m: np.ndarray, where: str = "matrix"):
-    """Column-vector [B, 4, 4] -> (t [B,3], q [B,4] wxyz, s [B,3]) float64 with local = T·R·S.
-
-    Raises ValueError naming ``where`` for sheared or singular matrices (not a TRS)."""
-    import torch
-
-    from .kinematics import matrix_to_quat
-
-    m = np.asarray(m, dtype=np.float64)
-    t = m[:, :3, 3].copy()
-    rs = m[:, :3, :3]
-    s = np.linalg.norm(rs, axis=1)  # R·diag(s) scales the columns of R
-    if np.any(s < 1e-12):
-        raise ValueError(f"{where}: singular transform (zero scale) at joint {int(np.argwhere(s < 1e-12)[0][0])}")
-    neg = np.linalg.det(rs) < 0
-    s[neg, 0] *= -1
-    r = rs / s[:, None, :]
-    err = np.abs(np.swapaxes(r, 1, 2) @ r - np.eye(3)).max(axis=(1, 2)) if len(r) else np.zeros(0)
-    if np.any(err > 1e-4):
-        raise ValueError(f"{where}: joint {int(np.argmax(err))} is sheared (not a translate-rotate-scale)")
-    q = matrix_to_quat(torch.as_tensor(r)).numpy()
-    return t, q, s
+__all__ = ["save", "check_asset", "octahedron_proxy"]
 
 
 def _json_dumps(obj, field_name: str) -> str:
@@ -224,41 +30,6 @@ def _json_dumps(obj, field_name: str) -> str:
         return json.dumps(obj, sort_keys=True)
     except (TypeError, ValueError) as exc:
         raise AssetError(field_name, f"must be JSON-serialisable: {exc}") from None
-
-
-@contextlib.contextmanager
-def tf_errors_as_format_errors(path, action: str):
-    """Turn USD's own error reporting (``pxr.Tf.ErrorException``) into a FormatError naming ``path``."""
-    from pxr import Tf
-
-    try:
-        yield
-    except Tf.ErrorException as exc:
-        msgs = [" ".join(str(a.commentary).split()) for a in exc.args if getattr(a, "commentary", None)]
-        msgs = [re.sub(r"pxrInternal_v\d+_\d+_\d+__pxrReserved__::", "", m) for m in msgs] or [" ".join(str(exc).split())]
-        detail = msgs[0] if len(msgs) == 1 else f"{msgs[0]} ({msgs[-1]})"
-        raise FormatError(path, f"USD could not {action}: {detail[:600]}") from None
-
-
-def open_stage(path, warnings_out: list | None = None):
-    """``Usd.Stage.Open`` that sees the file as it is on disk now: USD keeps layers in a registry by
-    path, so a layer loaded before the file was replaced would be reused stale; a clean one is
-    reloaded (an in-memory layer with unsaved edits is left alone, with a warning). Tf errors become
-    FormatError naming ``path``."""
-    from pxr import Sdf, Usd
-
-    with tf_errors_as_format_errors(path, "open the file"):
-        existing = Sdf.Layer.Find(str(path))
-        if existing:
-            if existing.dirty:
-                if warnings_out is not None:
-                    warnings_out.append("the file is open in this process with unsaved edits; reading those edits")
-            else:
-                existing.Reload(True)
-        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
-    if stage is None:
-        raise FormatError(path, "USD could not open the file")
-    return stage
 
 
 def check_asset(asset) -> None:
@@ -280,8 +51,6 @@ def check_asset(asset) -> None:
 
 def _check_skin_fast(skin) -> None:
     """``Skin``'s invariants, re-checked without temporaries (Skin.__post_init__ costs ~0.3 s at 1M x 8)."""
-    from .asset import WEIGHT_SUM_TOL
-
     idx, w = skin.joint_indices, skin.joint_weights
     if not (isinstance(idx, np.ndarray) and isinstance(w, np.ndarray) and idx.dtype == np.int32
             and w.dtype == np.float32 and idx.ndim == 2 and idx.shape == w.shape and w.shape[1] >= 1):
@@ -309,11 +78,11 @@ def save(asset: RiggedPointAsset, path, *, preset: str | UsdWriteSettings | None
     suffix = path.suffix.lower()
     if suffix not in USD_SUFFIXES:
         raise FormatError(path, f"not a USD suffix '{path.suffix}'; expected one of {list(USD_SUFFIXES)}")
-    settings = _settings(preset, options)
+    settings = resolve_settings(preset, options)
     check_asset(asset)
     prov_json = _json_dumps(asset.provenance.to_dict(), "provenance")
     settings_json = _json_dumps(asset.renderer.settings, "renderer.settings") if asset.renderer is not None else None
-    _pxr()
+    require_pxr()
     try:
         with tf_errors_as_format_errors(path, "write the file"):
             if suffix == ".usdz":
@@ -345,8 +114,6 @@ def _package_usdz(usdc: Path, out: Path) -> None:
 def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov_json: str,
                  settings_json: str | None) -> None:
     from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
-
-    from . import __version__
 
     stage = Usd.Stage.CreateNew(str(path))
     if stage is None:
@@ -495,8 +262,6 @@ def octahedron_proxy(positions: np.ndarray, radius: float):
 def _write_proxy(stage, path, skel, asset: RiggedPointAsset, st: UsdWriteSettings) -> None:
     from pxr import Sdf, UsdGeom, Vt
 
-    from .asset import Skin
-
     pc, skin = asset.points, asset.skin
     n = pc.num_points
     verts, faces = octahedron_proxy(pc.positions, pc.radius * st.proxy_scale)
@@ -518,25 +283,6 @@ def _write_proxy(stage, path, skel, asset: RiggedPointAsset, st: UsdWriteSetting
     mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex).Set(Vt.Vec3fArray.FromNumpy(np.repeat(col, 6, axis=0)))
     UsdGeom.PrimvarsAPI(mp).CreatePrimvar(PV_POINT_INDEX, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex).Set(
         Vt.IntArray.FromNumpy(np.repeat(np.arange(n, dtype=np.int32), 6)))
-
-
-def camera_lens(c) -> dict:
-    """USD lens attributes (focalLength, apertures and their offsets, in one unit) for a pinhole camera."""
-    hap = HORIZONTAL_APERTURE
-    focal = c.fx * hap / c.width
-    vap = focal * c.height / c.fy
-    return {"focalLength": focal, "horizontalAperture": hap, "verticalAperture": vap,
-            "horizontalApertureOffset": (0.5 * c.width - c.cx) * hap / c.width,
-            "verticalApertureOffset": (c.cy - 0.5 * c.height) * vap / c.height}
-
-
-def intrinsics_from_lens(lens: dict, width: int, height: int) -> tuple[float, float, float, float]:
-    """(fx, fy, cx, cy) from USD lens attributes and an image size (inverse of ``camera_lens``)."""
-    f, hap, vap = lens["focalLength"], lens["horizontalAperture"], lens["verticalAperture"]
-    fx, fy = f * width / hap, f * height / vap
-    cx = 0.5 * width - lens["horizontalApertureOffset"] * width / hap
-    cy = 0.5 * height + lens["verticalApertureOffset"] * height / vap
-    return fx, fy, cx, cy
 
 
 def _write_camera(stage, path, c, index: int, st: UsdWriteSettings) -> None:
@@ -562,15 +308,6 @@ def _write_camera(stage, path, c, index: int, st: UsdWriteSettings) -> None:
             p.CreateAttribute(A_CAM[k], Sdf.ValueTypeNames.Double, custom=True).Set(float(getattr(c, k)))
 
 
-# numpy dtype -> (Sdf type name attribute, Vt array class name); the reader casts back to the dtype
-_WEIGHT_TYPES = {
-    "float32": ("FloatArray", "FloatArray"), "int8": ("IntArray", "IntArray"), "int16": ("IntArray", "IntArray"),
-    "int32": ("IntArray", "IntArray"), "int64": ("Int64Array", "Int64Array"), "uint8": ("UCharArray", "UCharArray"),
-    "uint16": ("UIntArray", "UIntArray"), "uint32": ("UIntArray", "UIntArray"), "uint64": ("UInt64Array", "UInt64Array"),
-}
-_WEIGHT_STORE = {"int8": np.int32, "int16": np.int32, "uint16": np.uint32}
-
-
 def _write_renderer(stage, path, r, settings_json: str) -> None:
     from pxr import Sdf, UsdGeom, Vt
 
@@ -580,71 +317,15 @@ def _write_renderer(stage, path, r, settings_json: str) -> None:
     names = list(r.weights)
     dtypes = [r.weights[k].dtype.name for k in names]
     for k, dt in zip(names, dtypes):
-        if dt not in _WEIGHT_TYPES:
-            raise AssetError(f"renderer.weights[{k}]", f"dtype {dt} has no USD array type; expected one of {sorted(_WEIGHT_TYPES)}")
+        if dt not in WEIGHT_TYPES:
+            raise AssetError(f"renderer.weights[{k}]", f"dtype {dt} has no USD array type; expected one of {sorted(WEIGHT_TYPES)}")
     p.CreateAttribute(A_R_NAMES, Sdf.ValueTypeNames.StringArray, custom=True).Set(Vt.StringArray(names))
     p.CreateAttribute(A_R_DTYPES, Sdf.ValueTypeNames.StringArray, custom=True).Set(Vt.StringArray(dtypes))
     for i, (k, dt) in enumerate(zip(names, dtypes)):
         a = r.weights[k]
-        tname, vname = _WEIGHT_TYPES[dt]
-        flat = np.ascontiguousarray(a.reshape(-1).astype(_WEIGHT_STORE.get(dt, a.dtype), copy=False))
+        tname, vname = WEIGHT_TYPES[dt]
+        flat = np.ascontiguousarray(a.reshape(-1).astype(WEIGHT_STORE.get(dt, a.dtype), copy=False))
         attr = A_R_WEIGHT.format(i)
         p.CreateAttribute(attr, getattr(Sdf.ValueTypeNames, tname), custom=True).Set(getattr(Vt, vname).FromNumpy(flat))
         p.CreateAttribute(attr + ":shape", Sdf.ValueTypeNames.Int64Array, custom=True).Set(
             Vt.Int64Array.FromNumpy(np.asarray(a.shape, dtype=np.int64)))
-
-
-# ----------------------------------------------------------------------------- reader / validator
-@dataclass
-class UsdReadResult:
-    """What ``read`` found: the asset plus where it came from in the file."""
-
-    asset: RiggedPointAsset
-    warnings: list = field(default_factory=list)
-    """Human-readable notes: native data that disagreed with the exact copies, foreign-file fallbacks."""
-    foreign: bool = False
-    """True when the file was not written by RigPAPR (no rigpapr:formatVersion)."""
-    skeleton_prim: str = ""
-    points_prim: str = ""
-    proxy_prim: str | None = None
-    clip_prims: list = field(default_factory=list)
-    """Prim path of each clip's SkelAnimation, in ``asset.animations`` order."""
-    clip_time_codes: list = field(default_factory=list)
-    """For each clip, the USD time code of each frame ([T] float64)."""
-
-
-def read(path) -> UsdReadResult:
-    """Read a USD file into a RiggedPointAsset with the reader's warnings (see ``load``)."""
-    from .usd_reader import read_usd
-
-    return read_usd(path)
-
-
-def load(path) -> RiggedPointAsset:
-    """Read a RiggedPointAsset from a USD file; warnings of the reader are issued with ``warnings.warn``.
-
-    Our own files round-trip bit-exactly; foreign UsdSkel files load their skinned Points or Mesh
-    prim (features empty, influence zeros, no renderer). Bad files raise FormatError naming the file."""
-    import warnings
-
-    res = read(path)
-    for w in res.warnings:
-        warnings.warn(f"{path}: {w}", stacklevel=2)
-    return res.asset
-
-
-def validate(path, **options):
-    """UsdValidation plus the project's checks and UsdSkel-vs-``asset.pose`` skinning; see ``usd_check``."""
-    from .usd_check import validate_usd
-
-    return validate_usd(path, **options)
-
-
-def usdskel_skinned_points(path, clip: int = 0, frames=None, prim: str | None = None):
-    """UsdSkel's own skinning (SkelQuery.ComputeSkinningTransforms + SkinningQuery.ComputeSkinnedPoints,
-    then the Skeleton's local-to-world) of ``prim`` (default: the cloud) of ``path`` for ``clip``.
-
-    Returns [F, V, 3] float64 world positions for the given frame indices (default: all)."""
-    from .usd_check import usdskel_skin_file
-
-    return usdskel_skin_file(path, clip, frames, prim)

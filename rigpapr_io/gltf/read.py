@@ -1,120 +1,23 @@
-"""glTF 2.0 writer, reader and validator for RiggedPointAsset.
-
-Layout of a written file (described for readers in ``extras.RIGPAPR_point_cloud``, whose JSON
-Schema is ``schemas/gltf_extension.schema.json``):
-
-- node j = joint j (rest TRS, rotation xyzw), one skin over them, inverse bind matrices
-  ``inv(bind)`` as float32 with an exact last row; the float64 bind matrices also as raw bytes of
-  buffer 0 (the reader prefers them when they agree with ``inv(IBM)`` to float32 precision);
-- a POINTS (mode 0) primitive with POSITION (bind space), JOINTS_n / WEIGHTS_n (K padded to a
-  multiple of 4 with joint 0 / weight 0), ``_FEATURE_k`` VEC4 float (D padded to a multiple of 4),
-  ``_INFLUENCE`` VEC4 = (tau, 0, 0, 0), COLOR_0 when the cloud has colours;
-- a skinned triangle proxy (mode 4, on by default): one octahedron per point (6 vertices, half-size
-  ``proxy_scale * points.radius``), top-4 influences renormalized, ``_POINT_INDEX`` VEC4 float =
-  (i mod 2^24, i div 2^24, 0, 0), COLOR_0, an unlit material. For clouds over
-  ``proxy_max_points`` the proxy covers a deterministic random subset (the link says which);
-- one animation per clip (primary first): rotation channels for every joint, translation channels
-  for the root and any joint whose track differs from its rest, scale channels only where scales
-  differ from rest; LINEAR, key times frame / fps;
-- the cameras as glTF perspective cameras (yfov, aspectRatio) on nodes with the camera pose
-  (glTF cameras look down -Z like ours); the exact intrinsics in the extras;
-- renderer weights as raw little-endian byte ranges of buffer 0 with (name, dtype, shape,
-  byteOffset, byteLength) descriptors; settings and provenance as JSON.
-
-Why extras and raw byte ranges rather than an ``extensions`` entry and bufferViews: the Khronos
-validator reports an unknown extension (UNSUPPORTED_EXTENSION) and every bufferView no accessor
-uses (UNUSED_OBJECT) as infos; extras and unreferenced buffer bytes give 0 errors, 0 warnings,
-0 infos.
-
-``load`` reads these files back exactly and also ordinary skinned-mesh glTF files (see
-``_load_generic``). ``validate`` runs the Khronos validator (Node, ``tests/js``) plus an
-independent numeric evaluation (``rigpapr_io.gltf_check``).
+"""glTF 2.0 reader: a file written by ``rigpapr_io.gltf.write`` exactly, or an ordinary skinned-mesh
+glTF (``_load_generic``), into a RiggedPointAsset. The containers (GLB/JSON, buffers, accessors) are
+parsed by ``container``; the layout is in ``schema``.
 """
 from __future__ import annotations
 
-import dataclasses
 import io
-import os
-import shutil
-import subprocess
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from .asset import Animation, PointCloud, Provenance, RendererState, RiggedPointAsset, Skeleton, Skin
-from .camera import Camera, validate_json
-from .errors import AssetError, FormatError, InputError
-from .gltf_container import GltfContainer, read_container
-from .gltf_write import EXTRAS_KEY, POINT_INDEX_ATTR, POINT_INDEX_BASE, proxy_subset, proxy_weights  # noqa: F401
-from .validation import ValidationReport
+from ..asset import Animation, PointCloud, Provenance, RendererState, RiggedPointAsset, Skeleton, Skin
+from ..camera import Camera, validate_json
+from ..errors import AssetError, FormatError
+from .container import GltfContainer, read_container
+from .schema import CLAMP_TO_EDGE, EXTRAS_KEY, INTERPOLATIONS, MIRRORED_REPEAT, REPEAT, SCHEMA_FILE
 
-__all__ = ["GltfSettings", "PRESETS", "EXTRAS_KEY", "save", "load", "validate", "pose_at_time",
-           "run_khronos_validator", "js_dir"]
-
-SCHEMA_FILE = "gltf_extension.schema.json"
-
-
-# ----------------------------------------------------------------------------- settings
-@dataclass(frozen=True)
-class GltfSettings:
-    """Options of the glTF writer."""
-
-    proxy: bool = True
-    """Write the skinned triangle proxy (one octahedron per point) that every engine animates."""
-    proxy_max_points: int | None = 65536
-    """The proxy covers at most this many points (a deterministic random subset, linked back by
-    ``_POINT_INDEX``); None = every point. 65536 points = 393k vertices, which viewers handle;
-    a full proxy of a 1M-point cloud would be 6M vertices and larger than the cloud itself."""
-    proxy_scale: float = 1.0
-    """Octahedron half-size as a multiple of ``points.radius``."""
-    gltf_buffer: str = "sidecar"
-    """For ``.gltf`` only: 'sidecar' (a ``<stem>.<hash>.bin`` written beside it, atomically) or
-    'embed' (a base64 data URI, 4/3 larger)."""
-
-    def __post_init__(self):
-        if self.proxy_max_points is not None and int(self.proxy_max_points) < 1:
-            raise InputError(f"GltfSettings.proxy_max_points: must be >= 1 or None, got {self.proxy_max_points}")
-        if not (np.isfinite(self.proxy_scale) and self.proxy_scale > 0):
-            raise InputError(f"GltfSettings.proxy_scale: must be > 0, got {self.proxy_scale}")
-        if self.gltf_buffer not in ("sidecar", "embed"):
-            raise InputError(f"GltfSettings.gltf_buffer: expected 'sidecar' or 'embed', got {self.gltf_buffer!r}")
-
-
-PRESETS = {
-    "default": GltfSettings(),
-    "full_proxy": GltfSettings(proxy_max_points=None),
-    "no_proxy": GltfSettings(proxy=False),
-    "embedded": GltfSettings(gltf_buffer="embed"),
-}
-
-
-def resolve_settings(settings=None, **options) -> GltfSettings:
-    """A GltfSettings from a preset name / instance / None, with keyword overrides."""
-    if settings is None:
-        settings = PRESETS["default"]
-    elif isinstance(settings, str):
-        if settings not in PRESETS:
-            raise InputError(f"unknown glTF preset {settings!r}; presets: {sorted(PRESETS)}")
-        settings = PRESETS[settings]
-    elif not isinstance(settings, GltfSettings):
-        raise InputError(f"settings: expected GltfSettings or a preset name, got {type(settings).__name__}")
-    names = {f.name for f in dataclasses.fields(GltfSettings)}
-    unknown = sorted(set(options) - names)
-    if unknown:
-        raise InputError(f"unknown glTF writer option(s) {unknown}; options: {sorted(names)}")
-    return dataclasses.replace(settings, **options) if options else settings
-
-
-# ----------------------------------------------------------------------------- save
-def save(asset: RiggedPointAsset, path, settings: GltfSettings | str | None = None, **options) -> Path:
-    """Write ``asset`` as ``.glb`` or ``.gltf`` (atomically). ``options`` override ``settings`` fields,
-    e.g. ``save(asset, "a.glb", proxy=False)``."""
-    from .gltf_write import save as _save
-
-    return _save(asset, path, resolve_settings(settings, **options))
+__all__ = ["load", "sample_channel"]
 
 
 # ----------------------------------------------------------------------------- small math
@@ -132,7 +35,7 @@ def _unit(q: np.ndarray) -> np.ndarray:
 
 def _compose(t, q_wxyz, s) -> np.ndarray:
     """[..., 4, 4] float64 T*R*S (project kinematics)."""
-    from .kinematics import compose_trs
+    from ..kinematics import compose_trs
 
     f = torch.float64
     return compose_trs(torch.as_tensor(np.asarray(t, np.float64), dtype=f), torch.as_tensor(np.asarray(q_wxyz, np.float64), dtype=f),
@@ -141,7 +44,7 @@ def _compose(t, q_wxyz, s) -> np.ndarray:
 
 def _decompose(m: np.ndarray, c: GltfContainer, where: str):
     """[..., 4, 4] -> (t [...,3], q wxyz [...,4], s [...,3]) float64; refuses shear / projection."""
-    from .kinematics import matrix_to_quat
+    from ..kinematics import matrix_to_quat
 
     m = np.asarray(m, np.float64)
     if np.abs(m[..., 3, :] - [0, 0, 0, 1]).max() > 1e-9:
@@ -302,7 +205,7 @@ def _channel_data(c: GltfContainer, anim: dict, ai: int, si, path: str):
         c.fail(f"sampler {si!r} out of range", f"/animations/{ai}/samplers")
     smp = samplers[si]
     interp = smp.get("interpolation", "LINEAR")
-    if interp not in ("LINEAR", "STEP", "CUBICSPLINE"):
+    if interp not in INTERPOLATIONS:
         c.fail(f"interpolation {interp!r} is not LINEAR, STEP or CUBICSPLINE", where + "/interpolation")
     times = c.accessor(smp.get("input"), where + "/input").astype(np.float64)
     if times.shape[1] != 1 or not np.all(np.isfinite(times)):
@@ -332,7 +235,7 @@ def sample_channel(times: np.ndarray, vals: np.ndarray, interp: str, query: np.n
     """Values [Q, C] of a glTF sampler at ``query`` times (float64); exact key values at key times.
 
     times [K]; vals [K, C] (or [3K, C] for CUBICSPLINE: in-tangent, value, out-tangent); rotations wxyz."""
-    from .kinematics import quat_normalize, quat_slerp
+    from ..kinematics import quat_normalize, quat_slerp
 
     k = len(times)
     if interp == "CUBICSPLINE":
@@ -627,7 +530,7 @@ def _load_generic(c: GltfContainer) -> RiggedPointAsset:
         tt, qq, ss = _decompose(acc @ _compose(rest[0][0], rest[1][0], rest[2][0]), c, f"/nodes/{rig.nodes[0]}")
         rest[0][0], rest[1][0], rest[2][0] = tt, qq, ss
     # bind: inv(IBM) for skin joints; the rest world transform for joints the skin does not list
-    from .kinematics import forward_kinematics
+    from ..kinematics import forward_kinematics
 
     world_rest = forward_kinematics(rig.parents, torch.as_tensor(_compose(*rest))).numpy()
     bind = world_rest.copy()
@@ -699,9 +602,9 @@ def _sample_texture(c: GltfContainer, ti, uv: np.ndarray) -> np.ndarray:
     h, w = im.shape[:2]
 
     def wrap(x, size, mode):
-        if mode == 33071:  # CLAMP_TO_EDGE
+        if mode == CLAMP_TO_EDGE:
             return np.clip(x, 0, size - 1)
-        if mode == 33648:  # MIRRORED_REPEAT
+        if mode == MIRRORED_REPEAT:
             p = np.mod(x, 2 * size)
             return np.where(p >= size, 2 * size - 1 - p, p)
         return np.mod(x, size)  # REPEAT
@@ -710,97 +613,8 @@ def _sample_texture(c: GltfContainer, ti, uv: np.ndarray) -> np.ndarray:
     y = uv[:, 1] * h - 0.5
     x0, y0 = np.floor(x), np.floor(y)
     fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-    ws, wt = smp.get("wrapS", 10497), smp.get("wrapT", 10497)
+    ws, wt = smp.get("wrapS", REPEAT), smp.get("wrapT", REPEAT)
     xa, xb = wrap(x0, w, ws).astype(np.int64), wrap(x0 + 1, w, ws).astype(np.int64)
     ya, yb = wrap(y0, h, wt).astype(np.int64), wrap(y0 + 1, h, wt).astype(np.int64)
     return ((1 - fx) * (1 - fy) * im[ya, xa] + fx * (1 - fy) * im[ya, xb] + (1 - fx) * fy * im[yb, xa]
             + fx * fy * im[yb, xb])
-
-
-# ----------------------------------------------------------------------------- pose at any time
-def pose_at_time(asset: RiggedPointAsset, clip: int | str, time: float) -> np.ndarray:
-    """Skinned positions [N, 3] float32 at ``time`` seconds: the clip's frames interpolated as glTF
-    LINEAR does (lerp translations/scales, slerp rotations), then the project's FK + LBS."""
-    from .kinematics import compose_trs, forward_kinematics, lbs, quat_slerp
-
-    a = asset.clip(clip)
-    x = float(np.clip(time * a.fps, 0, a.num_frames - 1))
-    f0 = int(np.floor(x))
-    if abs(x - round(x)) < 1e-9:
-        return asset.pose(int(round(x)), clip)
-    f1, u = min(f0 + 1, a.num_frames - 1), x - f0
-    f64 = torch.float64
-    q = quat_slerp(torch.as_tensor(a.rotations[f0], dtype=f64), torch.as_tensor(a.rotations[f1], dtype=f64), u)
-    t = torch.as_tensor(a.translations[f0] * (1 - u) + a.translations[f1].astype(np.float64) * u, dtype=f64)
-    s = torch.as_tensor(a.scales[f0] * (1 - u) + a.scales[f1].astype(np.float64) * u, dtype=f64)
-    world = forward_kinematics(asset.skeleton.parents, compose_trs(t, q, s))
-    mats = world.numpy() @ np.linalg.inv(asset.skeleton.bind_matrices)
-    return lbs(torch.as_tensor(asset.points.positions), torch.as_tensor(asset.skin.joint_indices),
-               torch.as_tensor(asset.skin.joint_weights), torch.as_tensor(mats, dtype=torch.float32)).numpy()
-
-
-# ----------------------------------------------------------------------------- Khronos validator
-def js_dir() -> Path:
-    """Folder holding the Node checks and their node_modules: $RIGPAPR_JS_DIR or <repo>/tests/js."""
-    env = os.environ.get("RIGPAPR_JS_DIR")
-    return Path(env) if env else Path(__file__).resolve().parent.parent / "tests" / "js"
-
-
-def khronos_available() -> str | None:
-    """None when the validator can run, else why not (with the fix)."""
-    if shutil.which("node") is None:
-        return "Node.js ('node') is not on PATH"
-    if not (js_dir() / "node_modules" / "gltf-validator").is_dir():
-        return f"npm package gltf-validator is missing in {js_dir()}: run `npm ci --prefix tests/js`"
-    return None
-
-
-def run_khronos_validator(path, max_issues: int = 200, timeout: float = 600.0) -> dict:
-    """The Khronos glTF-Validator's report (its JSON) for ``path``; raises FormatError if it cannot run."""
-    why = khronos_available()
-    if why:
-        raise FormatError(path, f"cannot run the Khronos glTF validator: {why}")
-    proc = subprocess.run(["node", str(js_dir() / "validate.mjs"), str(Path(path).resolve()), str(max_issues)],
-                          capture_output=True, text=True, timeout=timeout)
-    if proc.returncode != 0:
-        raise FormatError(path, f"the Khronos validator failed (exit {proc.returncode}): {proc.stderr.strip()[-500:]}")
-    return json.loads(proc.stdout)
-
-
-# ----------------------------------------------------------------------------- validate
-def validate(path, *, khronos: bool | None = None, times_per_clip: int = 3, tolerance: float = 1e-5) -> ValidationReport:
-    """Khronos validator + an independent evaluation of nodes, skin and animation (``gltf_check``).
-
-    khronos: True = required (an error when it cannot run), None = run when available (a warning
-    otherwise), False = skip. The independent skinning of the file must match the project's LBS of
-    the loaded asset to ``tolerance`` relative to the cloud's size, at key times and between keys."""
-    from .gltf_check import independent_check
-
-    path = Path(path)
-    report = ValidationReport(str(path))
-    if khronos is not False:
-        why = khronos_available()
-        if why:
-            (report.error if khronos else report.warning)("", f"Khronos validator not run: {why}", "gltf-validator")
-        else:
-            res = run_khronos_validator(path)
-            sev = {0: "error", 1: "warning", 2: "info", 3: "info"}
-            issues = res.get("issues", {})
-            for m in issues.get("messages", []):
-                report.problems.append(_problem(sev.get(m.get("severity"), "error"), m.get("pointer", ""),
-                                                f"{m.get('code')}: {m.get('message')}"))
-            for k in ("numErrors", "numWarnings", "numInfos", "numHints"):
-                report.checks[f"khronos.{k}"] = issues.get(k, 0)
-    try:
-        asset = load(path)
-    except FormatError as exc:
-        report.error(exc.field or "", f"the rigpapr reader refused the file: {exc}")
-        return report
-    independent_check(path, asset, report, times_per_clip=times_per_clip, tolerance=tolerance)
-    return report
-
-
-def _problem(severity, where, message):
-    from .validation import Problem
-
-    return Problem(severity, where, message, "gltf-validator")

@@ -1,4 +1,4 @@
-"""USD reader: a UsdSkel stage -> RiggedPointAsset (see rigpapr_io/usd.py for the layout).
+"""USD reader: a UsdSkel stage -> RiggedPointAsset (the layout: ``rigpapr_io.usd.schema``).
 
 Files written by RigPAPR (``rigpapr:formatVersion`` on the default prim) are read strictly and
 bit-exactly: native attributes are read, and the float32-exact copies under ``rigpapr:`` replace
@@ -10,17 +10,43 @@ SkelAnimation of the root (sparse ones filled from the rest pose) and the camera
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .asset import (Animation, PointCloud, Provenance, RendererState, RiggedPointAsset, Skeleton, Skin,
-                    WEIGHT_SUM_TOL)
-from .camera import Camera
-from .errors import AssetError, FormatError
-from . import usd as U
+from ..asset import (WEIGHT_SUM_TOL, Animation, PointCloud, Provenance, RendererState, RiggedPointAsset, Skeleton,
+                     Skin)
+from ..camera import Camera
+from ..errors import AssetError, FormatError
+from ..transforms import compose_trs_np, decompose_trs_np
+from .schema import (A_ASSET_NAME, A_BINDING_FRAME, A_CAM, A_CLIP_INDEX, A_CLIP_NAME, A_FEATURE_DIM, A_FORMAT_VERSION,
+                     A_FPS, A_JOINT_NAMES, A_NUM_FRAMES, A_PROVENANCE, A_RADIUS, A_REST_R, A_REST_S, A_REST_T, A_ROLE,
+                     A_R_DTYPES, A_R_NAMES, A_R_SETTINGS, A_R_WEIGHT, A_SCALES, FORMAT_VERSION, NS, PV_FEATURES,
+                     PV_INFLUENCE, ROLE_POINTS, ROLE_PROXY, WEIGHT_TYPES, intrinsics_from_lens, quatf_layout_to_wxyz)
+from .stage import open_stage, require_pxr, tf_errors_as_format_errors
+
+__all__ = ["UsdReadResult", "read", "load"]
 
 _EYE4 = np.eye(4)
+
+
+@dataclass
+class UsdReadResult:
+    """What ``read`` found: the asset plus where it came from in the file."""
+
+    asset: RiggedPointAsset
+    warnings: list = field(default_factory=list)
+    """Human-readable notes: native data that disagreed with the exact copies, foreign-file fallbacks."""
+    foreign: bool = False
+    """True when the file was not written by RigPAPR (no rigpapr:formatVersion)."""
+    skeleton_prim: str = ""
+    points_prim: str = ""
+    proxy_prim: str | None = None
+    clip_prims: list = field(default_factory=list)
+    """Prim path of each clip's SkelAnimation, in ``asset.animations`` order."""
+    clip_time_codes: list = field(default_factory=list)
+    """For each clip, the USD time code of each frame ([T] float64)."""
 
 
 class _Reader:
@@ -53,9 +79,9 @@ class _Reader:
 
     # ---------------------------------------------------------------- main
     def open(self):
-        return U.open_stage(self.path, self.warnings)
+        return open_stage(self.path, self.warnings)
 
-    def read(self) -> "U.UsdReadResult":
+    def read(self) -> UsdReadResult:
         from pxr import Usd, UsdGeom, UsdSkel
 
         stage = self.stage = self.open()
@@ -67,11 +93,11 @@ class _Reader:
                 self.fail("no UsdSkel.Root (SkelRoot) prim above the skeleton", "SkelRoot")
             self.fail("no skeleton: the file has no SkelRoot and no Skeleton prim", "Skeleton")
         self.root = root
-        version = self.get(root, U.A_FORMAT_VERSION)
+        version = self.get(root, A_FORMAT_VERSION)
         self.ours = version is not None
-        if self.ours and int(version) > U.FORMAT_VERSION:
-            self.fail(f"written with format version {version}; this reader knows up to {U.FORMAT_VERSION}",
-                      f"{root.GetPath()}.{U.A_FORMAT_VERSION}")
+        if self.ours and int(version) > FORMAT_VERSION:
+            self.fail(f"written with format version {version}; this reader knows up to {FORMAT_VERSION}",
+                      f"{root.GetPath()}.{A_FORMAT_VERSION}")
 
         skel_prims = [p for p in Usd.PrimRange(root) if p.IsA(UsdSkel.Skeleton)]
         if not skel_prims:
@@ -86,11 +112,11 @@ class _Reader:
         for bnd in bindings:
             for sq in bnd.GetSkinningTargets():
                 p = sq.GetPrim()
-                role = self.get(p, U.A_ROLE)
-                if role == U.ROLE_PROXY:
+                role = self.get(p, A_ROLE)
+                if role == ROLE_PROXY:
                     proxy_prim = p
                     continue
-                rank = (0 if role == U.ROLE_POINTS else 1 if p.IsA(UsdGeom.Points) else 2 if p.IsA(UsdGeom.Mesh) else 9)
+                rank = (0 if role == ROLE_POINTS else 1 if p.IsA(UsdGeom.Points) else 2 if p.IsA(UsdGeom.Mesh) else 9)
                 if rank < 9:
                     cands.append((rank, str(p.GetPath()), p, sq, bnd.GetSkeleton()))
         if not cands:
@@ -111,7 +137,7 @@ class _Reader:
         cameras = self.read_cameras(stage)
         renderer = self.read_renderer(root)
         prov = self.read_provenance(root)
-        name = self.get(root, U.A_ASSET_NAME, root.GetName())
+        name = self.get(root, A_ASSET_NAME, root.GetName())
         up = UsdGeom.GetStageUpAxis(stage)
         if up not in ("Y", "Z"):
             self.warn(f"upAxis {up!r} not understood; using Y")
@@ -121,7 +147,7 @@ class _Reader:
             asset = RiggedPointAsset(pc, skeleton, skin, anims, renderer, cameras, prov, str(name), up, mpu)
         except AssetError as exc:
             self.fail(str(exc).removeprefix(f"{exc.field}: "), exc.field)
-        return U.UsdReadResult(asset, self.warnings, not self.ours, str(skel.GetPath()), str(points_prim.GetPath()),
+        return UsdReadResult(asset, self.warnings, not self.ours, str(skel.GetPath()), str(points_prim.GetPath()),
                                str(proxy_prim.GetPath()) if proxy_prim else None, clip_prims, clip_times)
 
     # ---------------------------------------------------------------- skeleton
@@ -188,7 +214,7 @@ class _Reader:
         rt, rr, rs = self.exact_rest(sp, rest_native, b)
         if rt is None:
             try:
-                t, q, s = U.decompose_trs_np(rest_native, f"{where}.restTransforms")
+                t, q, s = decompose_trs_np(rest_native, f"{where}.restTransforms")
             except ValueError as exc:
                 self.fail(str(exc), f"{where}.restTransforms")
             rt, rr, rs = t.astype(np.float32), q.astype(np.float32), s.astype(np.float32)
@@ -202,7 +228,7 @@ class _Reader:
 
     def joint_names(self, sp, tokens) -> list[str]:
         b = len(tokens)
-        for attr in (U.A_JOINT_NAMES, "jointNames"):
+        for attr in (A_JOINT_NAMES, "jointNames"):
             v = self.get(sp, attr)
             if v is not None:
                 names = [str(x) for x in v]
@@ -214,16 +240,16 @@ class _Reader:
 
     def exact_rest(self, sp, rest_native: np.ndarray, b: int):
         """The exact float32 rest TRS copies if present and consistent with restTransforms, else (None,)*3."""
-        vals = [self.get(sp, a) for a in (U.A_REST_T, U.A_REST_R, U.A_REST_S)]
+        vals = [self.get(sp, a) for a in (A_REST_T, A_REST_R, A_REST_S)]
         if any(v is None for v in vals):
             return None, None, None
-        t = self.array(vals[0], np.float32, f"{sp.GetPath()}.{U.A_REST_T}")
-        q = U.quatf_layout_to_wxyz(self.array(vals[1], np.float32, f"{sp.GetPath()}.{U.A_REST_R}"))
-        s = self.array(vals[2], np.float32, f"{sp.GetPath()}.{U.A_REST_S}")
+        t = self.array(vals[0], np.float32, f"{sp.GetPath()}.{A_REST_T}")
+        q = quatf_layout_to_wxyz(self.array(vals[1], np.float32, f"{sp.GetPath()}.{A_REST_R}"))
+        s = self.array(vals[2], np.float32, f"{sp.GetPath()}.{A_REST_S}")
         if t.shape != (b, 3) or q.shape != (b, 4) or s.shape != (b, 3):
             self.warn(f"{sp.GetPath()}: exact rest copies have the wrong shape; using restTransforms")
             return None, None, None
-        m = U.compose_trs_np(t, q, s)
+        m = compose_trs_np(t, q, s)
         tol = 1e-6 * max(1.0, float(np.abs(rest_native).max()))
         err = float(np.abs(m - rest_native).max())
         if err > tol:
@@ -234,9 +260,9 @@ class _Reader:
 
     def bake_root(self, skel_xf, t, q, s, where):
         """Premultiply the root joint's local transform by the Skeleton prim's world transform."""
-        m = skel_xf @ U.compose_trs_np(t[:1], q[:1], s[:1])
+        m = skel_xf @ compose_trs_np(t[:1], q[:1], s[:1])
         try:
-            t0, q0, s0 = U.decompose_trs_np(m, where)
+            t0, q0, s0 = decompose_trs_np(m, where)
         except ValueError as exc:
             self.fail(f"cannot bake the Skeleton prim's transform into the root joint: {exc}", where)
         t, q, s = t.copy(), q.copy(), s.copy()
@@ -319,30 +345,30 @@ class _Reader:
         # features, influence, colours, radius
         pva = UsdGeom.PrimvarsAPI(prim)
         feats = np.zeros((n, 0), np.float32)
-        fp = pva.GetPrimvar(U.PV_FEATURES)
+        fp = pva.GetPrimvar(PV_FEATURES)
         if fp and fp.HasAuthoredValue():
             d = int(fp.GetElementSize())
-            f = self.array(fp.Get(), np.float32, f"{where}.primvars:{U.PV_FEATURES}")
+            f = self.array(fp.Get(), np.float32, f"{where}.primvars:{PV_FEATURES}")
             if f.size != n * d:
                 self.fail(f"features hold {f.size} floats with elementSize {d}; expected N*D = {n}*{d} = {n * d}",
-                          f"{where}.primvars:{U.PV_FEATURES}")
-            declared = self.get(prim, U.A_FEATURE_DIM)
+                          f"{where}.primvars:{PV_FEATURES}")
+            declared = self.get(prim, A_FEATURE_DIM)
             if declared is not None and int(declared) != d:
-                self.fail(f"feature elementSize {d} disagrees with {U.NS}:featureDim = {declared}",
-                          f"{where}.primvars:{U.PV_FEATURES}")
+                self.fail(f"feature elementSize {d} disagrees with {NS}:featureDim = {declared}",
+                          f"{where}.primvars:{PV_FEATURES}")
             feats = f.reshape(n, d)
-        elif self.ours and int(self.get(prim, U.A_FEATURE_DIM, 0)) != 0:
-            self.fail(f"{U.NS}:featureDim says {self.get(prim, U.A_FEATURE_DIM)} but the features primvar is missing",
-                      f"{where}.primvars:{U.PV_FEATURES}")
-        ip = pva.GetPrimvar(U.PV_INFLUENCE)
+        elif self.ours and int(self.get(prim, A_FEATURE_DIM, 0)) != 0:
+            self.fail(f"{NS}:featureDim says {self.get(prim, A_FEATURE_DIM)} but the features primvar is missing",
+                      f"{where}.primvars:{PV_FEATURES}")
+        ip = pva.GetPrimvar(PV_INFLUENCE)
         if ip and ip.HasAuthoredValue():
-            infl = self.array(ip.Get(), np.float32, f"{where}.primvars:{U.PV_INFLUENCE}")
+            infl = self.array(ip.Get(), np.float32, f"{where}.primvars:{PV_INFLUENCE}")
             if infl.shape != (n,):
                 self.fail(f"influence must hold one float per point ({n}), found shape {list(infl.shape)}",
-                          f"{where}.primvars:{U.PV_INFLUENCE}")
+                          f"{where}.primvars:{PV_INFLUENCE}")
         else:
             if self.ours:
-                self.fail("the influence primvar is missing", f"{where}.primvars:{U.PV_INFLUENCE}")
+                self.fail("the influence primvar is missing", f"{where}.primvars:{PV_INFLUENCE}")
             infl = np.zeros(n, np.float32)
         colors = None
         cp = pva.GetPrimvar("displayColor")
@@ -363,12 +389,12 @@ class _Reader:
             wv = UsdGeom.Points(prim).GetWidthsAttr().Get()
             if wv is not None and len(wv):
                 widths = np.asarray(wv, dtype=np.float64)
-        exact_r = self.get(prim, U.A_RADIUS)
+        exact_r = self.get(prim, A_RADIUS)
         if exact_r is not None and (widths is None or abs(widths.mean() / 2 - exact_r) <= 1e-6 * max(abs(exact_r), 1e-30)):
             radius = float(exact_r)
         elif widths is not None:
             if exact_r is not None:
-                self.warn(f"{where}.widths disagree with {U.A_RADIUS}; using the widths")
+                self.warn(f"{where}.widths disagree with {A_RADIUS}; using the widths")
             radius = float(widths.mean() / 2)
         try:
             pc = PointCloud(pos, feats, infl, colors, radius)
@@ -387,7 +413,7 @@ class _Reader:
             prims.insert(0, bound.GetPrim())  # bound from outside the SkelRoot
 
         def key(p):
-            ci = self.get(p, U.A_CLIP_INDEX)
+            ci = self.get(p, A_CLIP_INDEX)
             return (0 if p.GetPath() == bound_path else 1, ci if ci is not None else 10 ** 9, str(p.GetPath()))
 
         prims.sort(key=key)
@@ -441,7 +467,7 @@ class _Reader:
             return None, None
         all_times = sorted(set().union(*[set(s) for s in authored]))
         if self.ours:
-            nf = self.get(prim, U.A_NUM_FRAMES)
+            nf = self.get(prim, A_NUM_FRAMES)
             expect = list(range(int(nf))) if nf is not None else list(range(len(all_times)))
             for nm, s in samples.items():
                 if [float(x) for x in s] != [float(x) for x in expect]:
@@ -459,7 +485,7 @@ class _Reader:
         rt = np.broadcast_to(skeleton.rest_translations, (t_n, b, 3)).copy()
         rr = np.broadcast_to(skeleton.rest_rotations, (t_n, b, 4)).copy()
         rs = np.broadcast_to(skeleton.rest_scales, (t_n, b, 3)).copy()
-        exact_attr = prim.GetAttribute(U.A_SCALES) if self.ours else None
+        exact_attr = prim.GetAttribute(A_SCALES) if self.ours else None
         use_exact = bool(exact_attr) and exact_attr.HasAuthoredValue()
         scale_err = 0.0
         for f, tm in enumerate(all_times):
@@ -480,12 +506,12 @@ class _Reader:
             if "translations" in vals:
                 rt[f, cols] = vals["translations"]
             if "rotations" in vals:
-                rr[f, cols] = U.quatf_layout_to_wxyz(vals["rotations"])
+                rr[f, cols] = quatf_layout_to_wxyz(vals["rotations"])
             if "scales" in vals:
                 s_native = vals["scales"]
                 if use_exact:
                     ev = exact_attr.Get(tc)
-                    ex = self.array(ev, np.float32, f"{where}.{U.A_SCALES}") if ev is not None else None
+                    ex = self.array(ev, np.float32, f"{where}.{A_SCALES}") if ev is not None else None
                     if ex is None or ex.shape != s_native.shape:
                         use_exact = False
                     else:
@@ -498,7 +524,7 @@ class _Reader:
                 rs[f, cols] = s_native
         if self.ours and exact_attr and exact_attr.HasAuthoredValue() and not use_exact:
             # the exact copies disagree with the native half scales somewhere: trust native everywhere
-            self.warn(f"{where}: scales differ from the exact {U.A_SCALES} copies (edited outside RigPAPR?); "
+            self.warn(f"{where}: scales differ from the exact {A_SCALES} copies (edited outside RigPAPR?); "
                       "using the native half-precision scales")
             for f, tm in enumerate(all_times):
                 rs[f, cols] = self.array(attrs["scales"].Get(Usd.TimeCode(tm)), np.float32, f"{where}.scales")
@@ -511,11 +537,11 @@ class _Reader:
         if not np.array_equal(skel_xf, _EYE4):
             for f in range(t_n):
                 rt[f], rr[f], rs[f] = self.bake_root(skel_xf, rt[f], rr[f], rs[f], f"{where} frame {f}")
-        name = self.get(prim, U.A_CLIP_NAME, prim.GetName())
-        fps = self.get(prim, U.A_FPS)
+        name = self.get(prim, A_CLIP_NAME, prim.GetName())
+        fps = self.get(prim, A_FPS)
         if fps is None:
             fps = self.stage.GetTimeCodesPerSecond()
-        bf = self.get(prim, U.A_BINDING_FRAME)
+        bf = self.get(prim, A_BINDING_FRAME)
         bf = None if bf is None or int(bf) < 0 else int(bf)
         try:
             anim = Animation(str(name), float(fps), rr, rt, rs, bf)
@@ -540,59 +566,59 @@ class _Reader:
             lens = {k: float(self.get(p, k, d)) for k, d in (
                 ("focalLength", 50.0), ("horizontalAperture", 20.955), ("verticalAperture", 15.2908),
                 ("horizontalApertureOffset", 0.0), ("verticalApertureOffset", 0.0))}
-            width, height = self.get(p, U.A_CAM["width"]), self.get(p, U.A_CAM["height"])
+            width, height = self.get(p, A_CAM["width"]), self.get(p, A_CAM["height"])
             if width is None or height is None:
                 width = 1024
                 height = max(1, int(round(width * lens["verticalAperture"] / lens["horizontalAperture"])))
                 self.warn(f"{where}: no image size recorded; assuming {width}x{height}")
             width, height = int(width), int(height)
             try:
-                fx, fy, cx, cy = U.intrinsics_from_lens(lens, width, height)
+                fx, fy, cx, cy = intrinsics_from_lens(lens, width, height)
             except ZeroDivisionError:
                 self.fail("zero aperture", where)
             clip = cam.GetClippingRangeAttr().Get()
             near, far = (float(clip[0]), float(clip[1])) if clip is not None else (1e-3, 1e6)
-            exact = {k: self.get(p, U.A_CAM[k]) for k in ("fx", "fy", "cx", "cy", "near", "far")}
+            exact = {k: self.get(p, A_CAM[k]) for k in ("fx", "fy", "cx", "cy", "near", "far")}
             native = {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "near": near, "far": far}
             vals = dict(native)
             if all(v is not None for v in exact.values()):
                 bad = [k for k in native if abs(exact[k] - native[k]) > 1e-5 * max(1.0, abs(exact[k]))]
                 if bad:
-                    self.warn(f"{where}: lens attributes disagree with the exact {U.NS}: copies ({bad}); using the lens")
+                    self.warn(f"{where}: lens attributes disagree with the exact {NS}: copies ({bad}); using the lens")
                 else:
                     vals = {k: float(v) for k, v in exact.items()}
-            name = str(self.get(p, U.A_CAM["name"], p.GetName()))
+            name = str(self.get(p, A_CAM["name"], p.GetName()))
             try:
                 c = Camera(m, vals["fx"], vals["fy"], vals["cx"], vals["cy"], width, height, name, vals["near"], vals["far"])
             except AssetError as exc:
                 self.fail(str(exc), where)
-            found.append((self.get(p, U.A_CAM["index"], 10 ** 9), len(found), c))
+            found.append((self.get(p, A_CAM["index"], 10 ** 9), len(found), c))
         found.sort(key=lambda x: x[:2])
         return [c for _, _, c in found]
 
     def read_renderer(self, root):
         from pxr import Usd
 
-        prim = next((p for p in Usd.PrimRange(root) if p.GetAttribute(U.A_R_SETTINGS)), None)
+        prim = next((p for p in Usd.PrimRange(root) if p.GetAttribute(A_R_SETTINGS)), None)
         if prim is None:
             return None
         where = str(prim.GetPath())
         try:
-            settings = json.loads(self.get(prim, U.A_R_SETTINGS, "{}"))
+            settings = json.loads(self.get(prim, A_R_SETTINGS, "{}"))
         except json.JSONDecodeError as exc:
-            self.fail(f"renderer settings are not valid JSON: {exc}", f"{where}.{U.A_R_SETTINGS}")
-        names = [str(x) for x in self.get(prim, U.A_R_NAMES, [])]
-        dtypes = [str(x) for x in self.get(prim, U.A_R_DTYPES, [])]
+            self.fail(f"renderer settings are not valid JSON: {exc}", f"{where}.{A_R_SETTINGS}")
+        names = [str(x) for x in self.get(prim, A_R_NAMES, [])]
+        dtypes = [str(x) for x in self.get(prim, A_R_DTYPES, [])]
         if len(names) != len(dtypes):
-            self.fail(f"{len(names)} weight names but {len(dtypes)} dtypes", f"{where}.{U.A_R_DTYPES}")
+            self.fail(f"{len(names)} weight names but {len(dtypes)} dtypes", f"{where}.{A_R_DTYPES}")
         weights = {}
         for i, (nm, dt) in enumerate(zip(names, dtypes)):
-            attr = U.A_R_WEIGHT.format(i)
+            attr = A_R_WEIGHT.format(i)
             v, shape = self.get(prim, attr), self.get(prim, attr + ":shape")
             if v is None or shape is None:
                 self.fail(f"renderer weight {nm!r} is missing its values or shape", f"{where}.{attr}")
-            if dt not in U._WEIGHT_TYPES:
-                self.fail(f"unknown dtype {dt!r} for renderer weight {nm!r}", f"{where}.{U.A_R_DTYPES}")
+            if dt not in WEIGHT_TYPES:
+                self.fail(f"unknown dtype {dt!r} for renderer weight {nm!r}", f"{where}.{A_R_DTYPES}")
             a = self.array(v, np.dtype(dt), f"{where}.{attr}")
             shape = tuple(int(x) for x in shape)
             if int(np.prod(shape)) != a.size:
@@ -604,7 +630,7 @@ class _Reader:
             self.fail(str(exc).removeprefix(f"{exc.field}: "), exc.field)
 
     def read_provenance(self, root) -> Provenance:
-        s = self.get(root, U.A_PROVENANCE)
+        s = self.get(root, A_PROVENANCE)
         if s is None:
             return Provenance(tool="unknown", version="", created=Provenance.file_time(self.path),
                               notes={"imported_from": str(self.path)})
@@ -614,7 +640,7 @@ class _Reader:
                 raise ValueError("not a JSON object")
             return Provenance.from_dict(d)
         except (ValueError, TypeError) as exc:
-            self.fail(f"provenance is not a valid JSON object: {exc}", f"{root.GetPath()}.{U.A_PROVENANCE}")
+            self.fail(f"provenance is not a valid JSON object: {exc}", f"{root.GetPath()}.{A_PROVENANCE}")
 
 
 def _check_zip(path: Path) -> None:
@@ -631,8 +657,8 @@ def _check_zip(path: Path) -> None:
         raise FormatError(path, f"the first file of a usdz package must be a USD layer, found {names[:1]}")
 
 
-def read_usd(path) -> "U.UsdReadResult":
-    """See ``rigpapr_io.usd.read``."""
+def read(path) -> UsdReadResult:
+    """Read a USD file into a RiggedPointAsset with the reader's warnings (see ``load``)."""
     from pxr import Tf
 
     path = Path(path)
@@ -640,12 +666,12 @@ def read_usd(path) -> "U.UsdReadResult":
         raise FormatError(path, "file does not exist")
     if path.suffix.lower() == ".usdz":
         _check_zip(path)
-    U._pxr()
+    require_pxr()
     reader = _Reader(path)
     error = None
     with Tf.DiagnosticTrap() as trap:  # USD's warnings go into the result instead of stderr
         try:
-            with U.tf_errors_as_format_errors(path, "read the file"):
+            with tf_errors_as_format_errors(path, "read the file"):
                 res = reader.read()
         except (FormatError, AssetError) as exc:
             error = exc  # raised after the trap closed: a trap left by an exception re-posts its warnings
@@ -656,3 +682,16 @@ def read_usd(path) -> "U.UsdReadResult":
         raise error
     res.warnings.extend(f"USD: {w}" for w in tf_warnings)
     return res
+
+
+def load(path) -> RiggedPointAsset:
+    """Read a RiggedPointAsset from a USD file; warnings of the reader are issued with ``warnings.warn``.
+
+    Our own files round-trip bit-exactly; foreign UsdSkel files load their skinned Points or Mesh
+    prim (features empty, influence zeros, no renderer). Bad files raise FormatError naming the file."""
+    import warnings
+
+    res = read(path)
+    for w in res.warnings:
+        warnings.warn(f"{path}: {w}", stacklevel=2)
+    return res.asset

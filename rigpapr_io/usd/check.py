@@ -12,10 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .asset import Animation
-from .errors import AssetError, FormatError
-from .validation import ValidationReport
-from . import usd as U
+from ..asset import Animation
+from ..errors import AssetError, FormatError
+from ..validation import Problem, ValidationReport
+from .read import _check_zip, read
+from .schema import A_FEATURE_DIM, A_FORMAT_VERSION, NS, PV_FEATURES
+from .stage import open_stage, require_pxr
+
+__all__ = ["UsdValidateSettings", "validate", "usdskel_skinned_points", "usdskel_skin_stage", "run_usd_validators"]
 
 
 @dataclass(frozen=True)
@@ -70,8 +74,6 @@ def run_usd_validators(stage, report: ValidationReport) -> int:
 
 
 def _problem(sev, where, msg, source):
-    from .validation import Problem
-
     return Problem(sev, where, msg, source)
 
 
@@ -93,16 +95,16 @@ def structural_checks(stage, report: ValidationReport, ours: bool) -> None:
             _check_animation(prim, report)
         if prim.HasAPI(UsdSkel.BindingAPI) and prim.IsA(UsdGeom.PointBased):
             _check_influences(prim, report, ours)
-        pv = UsdGeom.PrimvarsAPI(prim).GetPrimvar(U.PV_FEATURES) if prim.IsA(UsdGeom.Imageable) else None
+        pv = UsdGeom.PrimvarsAPI(prim).GetPrimvar(PV_FEATURES) if prim.IsA(UsdGeom.Imageable) else None
         if pv and pv.HasAuthoredValue():
             n = len(UsdGeom.PointBased(prim).GetPointsAttr().Get() or []) if prim.IsA(UsdGeom.PointBased) else None
             d, size = pv.GetElementSize(), len(pv.Get())
-            declared = prim.GetAttribute(U.A_FEATURE_DIM).Get() if prim.GetAttribute(U.A_FEATURE_DIM) else None
+            declared = prim.GetAttribute(A_FEATURE_DIM).Get() if prim.GetAttribute(A_FEATURE_DIM) else None
             if n is not None and size != n * d:
-                report.error(f"{where}.primvars:{U.PV_FEATURES}",
+                report.error(f"{where}.primvars:{PV_FEATURES}",
                              f"{size} floats with elementSize {d}; expected N*D = {n}*{d} = {n * d}")
             if declared is not None and int(declared) != d:
-                report.error(f"{where}.primvars:{U.PV_FEATURES}", f"elementSize {d} but {U.NS}:featureDim = {declared}")
+                report.error(f"{where}.primvars:{PV_FEATURES}", f"elementSize {d} but {NS}:featureDim = {declared}")
 
 
 def _check_influences(prim, report: ValidationReport, ours: bool) -> None:
@@ -218,13 +220,16 @@ def usdskel_skin_stage(stage, root_path: str, skel_path: str, target_path: str, 
             session.Clear()
 
 
-def usdskel_skin_file(path, clip: int = 0, frames=None, prim: str | None = None) -> np.ndarray:
-    """See ``rigpapr_io.usd.usdskel_skinned_points``."""
-    res = U.read(path)
+def usdskel_skinned_points(path, clip: int = 0, frames=None, prim: str | None = None) -> np.ndarray:
+    """UsdSkel's own skinning (SkelQuery.ComputeSkinningTransforms + SkinningQuery.ComputeSkinnedPoints,
+    then the Skeleton's local-to-world) of ``prim`` (default: the cloud) of ``path`` for ``clip``.
+
+    Returns [F, V, 3] float64 world positions for the given frame indices (default: all)."""
+    res = read(path)
     a = res.asset.clip(clip)
     clip = res.asset.animations.index(a)
     frames = range(a.num_frames) if frames is None else frames
-    stage = U.open_stage(path)
+    stage = open_stage(path)
     root_path = _skel_root_of(stage, res.skeleton_prim)
     return usdskel_skin_stage(stage, root_path, res.skeleton_prim, prim or res.points_prim, res.clip_prims[clip],
                               [res.clip_time_codes[clip][f] for f in frames])
@@ -249,8 +254,10 @@ def check_frames(num_frames: int, count: int, binding_frame) -> list[int]:
 
 
 # ----------------------------------------------------------------------------- entry point
-def validate_usd(path, **options) -> ValidationReport:
-    """Validate a USD file; problems are reported (never raised) with where they are."""
+def validate(path, **options) -> ValidationReport:
+    """UsdValidation plus the project's checks and UsdSkel-vs-``asset.pose`` skinning of a USD file.
+
+    options: fields of ``UsdValidateSettings``. Problems are reported (never raised) with where they are."""
     from pxr import Tf
 
     bad = sorted(set(options) - set(UsdValidateSettings.__dataclass_fields__))
@@ -260,7 +267,7 @@ def validate_usd(path, **options) -> ValidationReport:
     st = replace(UsdValidateSettings(), **options)
     path = Path(path)
     report = ValidationReport(str(path))
-    U._pxr()
+    require_pxr()
     with Tf.DiagnosticTrap() as trap:
         try:
             _validate(path, st, report)
@@ -276,15 +283,13 @@ def _validate(path: Path, st: UsdValidateSettings, report: ValidationReport) -> 
 
     try:
         if path.suffix.lower() == ".usdz":
-            from .usd_reader import _check_zip
-
             _check_zip(path)
-        stage = U.open_stage(path)
+        stage = open_stage(path)
     except FormatError as exc:
         report.error(str(path), str(exc).removeprefix(f"{path}: "))
         return
     root = stage.GetDefaultPrim()
-    ours = bool(root) and bool(root.GetAttribute(U.A_FORMAT_VERSION))
+    ours = bool(root) and bool(root.GetAttribute(A_FORMAT_VERSION))
     report.checks["written_by_rigpapr"] = ours
     try:
         if st.usd_validators:
@@ -294,7 +299,7 @@ def _validate(path: Path, st: UsdValidateSettings, report: ValidationReport) -> 
         report.error(str(path), f"USD raised while validating: {' '.join(str(exc).split())[:400]}")
 
     try:
-        res = U.read(path)
+        res = read(path)
     except (FormatError, AssetError) as exc:
         report.error(getattr(exc, "field", None) or str(path), f"the file does not load: {exc}")
         for w in getattr(exc, "usd_warnings", []):

@@ -1,4 +1,4 @@
-"""glTF 2.0 writer for RiggedPointAsset (see rigpapr_io.gltf for the layout and the settings).
+"""glTF 2.0 writer for RiggedPointAsset (the layout: ``rigpapr_io.gltf.schema``; the options: ``settings``).
 
 Builds the glTF JSON and a list of byte chunks (numpy buffers, written without concatenation),
 then writes ``.glb`` or ``.gltf`` (+ sidecar ``.bin`` or a data URI) atomically.
@@ -17,23 +17,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import __version__
-from .asset import RiggedPointAsset, normalize_float32
-from .atomic import atomic_path
-from .errors import AssetError, FormatError
-from .gltf_container import ARRAY_BUFFER, CHUNK_BIN, CHUNK_JSON, ELEMENT_ARRAY_BUFFER, GLB_MAGIC
-
-EXTRAS_KEY = "RIGPAPR_point_cloud"
-SCHEMA_ID = "rigpapr.gltf/1"
-FLOAT, UBYTE, USHORT, UINT = 5126, 5121, 5123, 5125
-POINT_INDEX_ATTR = "_POINT_INDEX"
-INFLUENCE_ATTR = "_INFLUENCE"
-POINT_INDEX_BASE = 1 << 24  # floats hold integers exactly below 2**24: index = x + 2**24 * y
-MAX_VERTEX_STRIDE = 252  # glTF byteStride limit for vertex attributes
-
-# octahedron: +x, -x, +y, -y, +z, -z; 8 outward (counter-clockwise) faces
-OCTA_OFFSETS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float32)
-OCTA_FACES = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]], np.int64)
+from .._version import __version__
+from ..asset import RiggedPointAsset, normalize_float32
+from ..atomic import atomic_path
+from ..errors import AssetError, FormatError
+from .schema import (ARRAY_BUFFER, CHUNK_BIN, CHUNK_JSON, ELEMENT_ARRAY_BUFFER, EXTRAS_KEY, FLOAT, GLB_MAGIC,
+                     INFLUENCE_ATTR, MAX_VERTEX_STRIDE, OCTA_FACES, OCTA_OFFSETS, POINT_INDEX_ATTR, POINT_INDEX_BASE,
+                     SCHEMA_ID, UBYTE, UINT, USHORT, proxy_subset, proxy_weights)
+from .settings import GltfSettings, resolve_settings
 
 
 class _Builder:
@@ -161,7 +152,7 @@ def _camera_trs(cam) -> tuple:
     rn = r / s
     if np.abs(rn.T @ rn - np.eye(3)).max() > 1e-6:
         raise AssetError(f"camera[{cam.name}].cam_to_world", "has shear; glTF nodes need translation/rotation/scale")
-    from .kinematics import matrix_to_quat
+    from ..kinematics import matrix_to_quat
 
     q = matrix_to_quat(torch.as_tensor(rn)).numpy()
     return m[:3, 3], q, s
@@ -176,27 +167,6 @@ def _validator_normalized(w: np.ndarray) -> np.ndarray:
     if np.abs(s - 1).max() <= 1e-7:
         return w
     return normalize_float32(w.astype(np.float64))
-
-
-def proxy_subset(num_points: int, max_points: int | None) -> np.ndarray:
-    """Indices of the points that get a proxy octahedron: all, or a deterministic sorted random subset."""
-    if max_points is None or num_points <= max_points:
-        return np.arange(num_points, dtype=np.int64)
-    rng = np.random.default_rng(0)
-    return np.sort(rng.choice(num_points, size=int(max_points), replace=False))
-
-
-def proxy_weights(asset: RiggedPointAsset, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Top-4 influences of points ``idx`` renormalized (what every engine skins): (joints [M,4] int64, weights [M,4] f32)."""
-    k = min(4, asset.skin.k)
-    j = asset.skin.joint_indices[idx, :k].astype(np.int64)
-    w = asset.skin.joint_weights[idx, :k].astype(np.float64)
-    w32 = normalize_float32(w)
-    j = np.where(w32 > 0, j, 0)
-    if k < 4:
-        j = np.pad(j, ((0, 0), (0, 4 - k)))
-        w32 = np.pad(w32, ((0, 0), (0, 4 - k)))
-    return j, w32
 
 
 # ----------------------------------------------------------------------------- build
@@ -456,15 +426,17 @@ def _our_sidecar(path: Path) -> Path | None:
     return None
 
 
-def save(asset: RiggedPointAsset, path, settings) -> Path:
+def save(asset: RiggedPointAsset, path, settings: GltfSettings | str | None = None, **options) -> Path:
+    """Write ``asset`` as ``.glb`` or ``.gltf`` (atomically). ``settings``: a GltfSettings or a preset
+    name (``PRESETS``); ``options`` override its fields, e.g. ``save(asset, "a.glb", proxy=False)``."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".glb", ".gltf"):
         raise FormatError(path, f"glTF writer expects a .glb or .gltf path, got '{suffix}'")
+    settings = resolve_settings(settings, **options)
     doc, b = build(asset, settings)
     if suffix == ".glb":
         write_glb(path, doc, b)
     else:
         write_gltf(path, doc, b, settings.gltf_buffer == "embed")
     return path
-

@@ -1,4 +1,4 @@
-"""An independent evaluation of a glTF file's skinning, for ``rigpapr_io.gltf.validate``.
+"""``validate`` for glTF: the Khronos validator plus an independent evaluation of the file's skinning.
 
 Written apart from the reader and the writer on purpose: it parses the file with pygltflib, reads
 accessors with its own code, samples animation channels with its own interpolation (glTF 2.0 spec:
@@ -11,17 +11,24 @@ keys), relative to the size of the cloud.
 from __future__ import annotations
 
 import base64
+import json
+import os
+import shutil
+import subprocess
 import urllib.parse
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from .validation import ValidationReport
+from ..asset import pose_at_time
+from ..errors import FormatError
+from ..kinematics import lbs
+from ..validation import Problem, ValidationReport
+from .read import load
+from .schema import COMPONENT_DTYPES, EXTRAS_KEY, TYPE_SIZES, proxy_weights
 
-_DT = {5120: "i1", 5121: "u1", 5122: "i2", 5123: "u2", 5125: "u4", 5126: "f4"}
-_N = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
-KEY = "RIGPAPR_point_cloud"
+__all__ = ["validate", "independent_check", "run_khronos_validator", "khronos_available", "js_dir"]
 
 
 class _File:
@@ -44,8 +51,8 @@ class _File:
         a = self.g.accessors[i]
         if a.sparse is not None:
             raise NotImplementedError("sparse accessors")
-        dt = np.dtype("<" + _DT[a.componentType])
-        n = _N[a.type]
+        dt = np.dtype(COMPONENT_DTYPES[a.componentType]).newbyteorder("<")
+        n = TYPE_SIZES[a.type]
         v = self.g.bufferViews[a.bufferView]
         stride = v.byteStride or dt.itemsize * n
         base = (v.byteOffset or 0) + (a.byteOffset or 0)
@@ -163,8 +170,6 @@ def _prim_data(f: _File, prim):
 
 def independent_check(path, asset, report: ValidationReport, *, times_per_clip: int = 3, tolerance: float = 1e-5) -> None:
     """Append the independent evaluation's figures (and an error when above ``tolerance``) to ``report``."""
-    from .gltf import pose_at_time
-
     path = Path(path)
     try:
         f = _File(path)
@@ -172,7 +177,7 @@ def independent_check(path, asset, report: ValidationReport, *, times_per_clip: 
         report.error("", f"pygltflib cannot parse the file for the independent check: {exc}")
         return
     g = f.g
-    ext = (g.extras or {}).get(KEY) if isinstance(g.extras, dict) else None
+    ext = (g.extras or {}).get(EXTRAS_KEY) if isinstance(g.extras, dict) else None
     skin = g.skins[0]
     if ext is not None:
         prim_list = [g.meshes[ext["points"]["mesh"]].primitives[0]]
@@ -238,9 +243,6 @@ def independent_check(path, asset, report: ValidationReport, *, times_per_clip: 
 def _proxy_err(f, g, ext, world, skin, asset, ci, fr, size) -> float:
     """Skin the proxy independently; its octahedron centroids vs the project's LBS with the proxy's
     top-4 renormalized weights of the linked points."""
-    from .gltf import proxy_weights
-    from .kinematics import lbs
-
     prim = g.meshes[ext["proxy"]["mesh"]].primitives[0]
     pos, sets = _prim_data(f, prim)
     verts = _skin_prims(f, [(pos, sets)], world, skin)
@@ -251,3 +253,66 @@ def _proxy_err(f, g, ext, world, skin, asset, ci, fr, size) -> float:
     ref = lbs(torch.as_tensor(asset.points.positions[idx]), torch.as_tensor(j4), torch.as_tensor(w4),
               torch.as_tensor(asset.skinning_matrices(fr, ci), dtype=torch.float32)).numpy()
     return float(np.abs(cent - ref).max()) / size
+
+
+# ----------------------------------------------------------------------------- Khronos validator
+def js_dir() -> Path:
+    """Folder holding the Node checks and their node_modules: $RIGPAPR_JS_DIR or <repo>/tests/js."""
+    env = os.environ.get("RIGPAPR_JS_DIR")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "tests" / "js"
+
+
+def khronos_available() -> str | None:
+    """None when the validator can run, else why not (with the fix)."""
+    if shutil.which("node") is None:
+        return "Node.js ('node') is not on PATH"
+    if not (js_dir() / "node_modules" / "gltf-validator").is_dir():
+        return f"npm package gltf-validator is missing in {js_dir()}: run `npm ci --prefix tests/js`"
+    return None
+
+
+def run_khronos_validator(path, max_issues: int = 200, timeout: float = 600.0) -> dict:
+    """The Khronos glTF-Validator's report (its JSON) for ``path``; raises FormatError if it cannot run."""
+    why = khronos_available()
+    if why:
+        raise FormatError(path, f"cannot run the Khronos glTF validator: {why}")
+    proc = subprocess.run(["node", str(js_dir() / "validate.mjs"), str(Path(path).resolve()), str(max_issues)],
+                          capture_output=True, text=True, timeout=timeout)
+    if proc.returncode != 0:
+        raise FormatError(path, f"the Khronos validator failed (exit {proc.returncode}): {proc.stderr.strip()[-500:]}")
+    return json.loads(proc.stdout)
+
+
+# ----------------------------------------------------------------------------- validate
+def validate(path, *, khronos: bool | None = None, times_per_clip: int = 3, tolerance: float = 1e-5) -> ValidationReport:
+    """Khronos validator + an independent evaluation of nodes, skin and animation (``independent_check``).
+
+    khronos: True = required (an error when it cannot run), None = run when available (a warning
+    otherwise), False = skip. The independent skinning of the file must match the project's LBS of
+    the loaded asset to ``tolerance`` relative to the cloud's size, at key times and between keys."""
+    path = Path(path)
+    report = ValidationReport(str(path))
+    if khronos is not False:
+        why = khronos_available()
+        if why:
+            (report.error if khronos else report.warning)("", f"Khronos validator not run: {why}", "gltf-validator")
+        else:
+            res = run_khronos_validator(path)
+            sev = {0: "error", 1: "warning", 2: "info", 3: "info"}
+            issues = res.get("issues", {})
+            for m in issues.get("messages", []):
+                report.problems.append(_problem(sev.get(m.get("severity"), "error"), m.get("pointer", ""),
+                                                f"{m.get('code')}: {m.get('message')}"))
+            for k in ("numErrors", "numWarnings", "numInfos", "numHints"):
+                report.checks[f"khronos.{k}"] = issues.get(k, 0)
+    try:
+        asset = load(path)
+    except FormatError as exc:
+        report.error(exc.field or "", f"the rigpapr reader refused the file: {exc}")
+        return report
+    independent_check(path, asset, report, times_per_clip=times_per_clip, tolerance=tolerance)
+    return report
+
+
+def _problem(severity, where, message):
+    return Problem(severity, where, message, "gltf-validator")

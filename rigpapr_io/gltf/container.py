@@ -3,7 +3,7 @@
 Plain data only (no asset building): every structural problem -- truncated GLB, bad JSON,
 an index out of range, an accessor running past its buffer, attributes of different counts --
 raises ``FormatError`` naming the file and a JSON pointer, before any large array is touched.
-Used by ``rigpapr_io.gltf`` (the reader); the independent check in ``gltf_check`` does not use it.
+Used by the reader (``read``) and ``rigpapr view``; the independent check (``check``) does not use it.
 """
 from __future__ import annotations
 
@@ -17,15 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FormatError
-
-GLB_MAGIC = 0x46546C67  # b"glTF"
-CHUNK_JSON = 0x4E4F534A
-CHUNK_BIN = 0x004E4942
-
-COMPONENT_DTYPES = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
-TYPE_SIZES = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
-ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
+from ..errors import FormatError
+from .schema import CHUNK_BIN, CHUNK_JSON, COMPONENT_DTYPES, GLB_MAGIC, TYPE_SIZES
 
 
 @dataclass

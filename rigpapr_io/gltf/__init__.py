@@ -1,0 +1,18 @@
+"""glTF 2.0 for RiggedPointAsset: ``save``, ``load``, ``validate`` and the writer's settings.
+
+The package's rooms: ``schema`` (names, constants and the file layout the others agree on),
+``container`` (GLB/JSON, buffers and accessors as plain data), ``read`` (files written here exactly,
+and ordinary skinned-mesh glTF files), ``write`` (atomic ``.glb`` / ``.gltf`` writer), ``settings``
+(``GltfSettings`` and its presets) and ``check`` (the Khronos validator plus an independent
+evaluation of the skinning). Imports run one way: schema <- container <- read <- check, and
+schema/settings <- write.
+"""
+from .check import js_dir, khronos_available, run_khronos_validator, validate
+from .container import read_container
+from .read import load, sample_channel
+from .schema import EXTRAS_KEY
+from .settings import PRESETS, GltfSettings, resolve_settings
+from .write import save
+
+__all__ = ["GltfSettings", "PRESETS", "EXTRAS_KEY", "resolve_settings", "save", "load", "validate",
+           "read_container", "sample_channel", "run_khronos_validator", "khronos_available", "js_dir"]
