@@ -38,8 +38,7 @@ class Phase1Settings:
     translation_lr_scale: float = 0.1
     """The root translation's learning rate is ``lr * translation_lr_scale * scene_extent``, so its
     step is in the subject's own units (rotations are in radians). The extent is the bounding-box diagonal;
-    1.0 moved the root by ~1 % of it per Adam step and made Phase 1 diverge on the Fox (measured: root off by
-    5 units after 20 iterations from a 0.5-unit start); 0.1 is stable."""
+    values near 1 move the root by about 1 % of it per Adam step, which makes Phase 1 unstable."""
 
     patches: int = 8
     """Random square ray patches rendered per iteration (SSIM needs patches)."""
@@ -65,10 +64,9 @@ class Phase1Settings:
 
     w_depth: float = 0.1
     """Weight of the relative-depth loss (0 = the ablation "Phase 1 without relative depth"). The depth term is
-    a mean relative residual (~0.005-0.01 at the right pose), the image term ~0.02, and the image alone barely
-    constrains a limb's depth from one view: on the Fox (frames 0-4, exact depth, median scale) novel-view PSNR
-    was 23.3 / 23.5 / 23.9 / 24.0 / 24.6 dB at 0.1 / 1 / 3 / 5 / 10 and fell to 21.9 at 30; over frames 0-8,
-    22.3 at 0.1 and 23.5 at 10 (benchmarks/fit_results.md). The ``quick`` preset sets its own weight."""
+    a mean relative residual (unitless; typically 0.005-0.01 at the right pose, against ~0.02 for the image
+    term), and the image alone barely constrains a limb's depth from one view. The ``quick`` preset sets its
+    own weight; benchmarks/fit_results.md has the sweeps."""
 
     depth_points: int = 4096
     """Canonical points subsampled per iteration for the closed-form depth scale and the depth loss."""
@@ -77,9 +75,7 @@ class Phase1Settings:
     """How the depth prior's scale is found (``terms.depth_loss``): "median" of z/d per frame and iteration,
     "least_squares" per frame, or "binding": the median of z/d at the binding frame, whose pose is known, held for
     every frame (for exact, metric or video-consistent depth only: a per-frame relative depth changes scale
-    between frames). On the Fox (frames 0-8, exact depth, w_depth 10) it changed nothing measurable: novel-view
-    PSNR 23.5 both ways; the points' mean error along the camera axis (up to 2.7 units) is the far-side legs,
-    not the scale (benchmarks/fit_results.md)."""
+    between frames)."""
 
     w_silhouette: float = 0.0
     """Weight of the 2D silhouette Chamfer between projected points and the foreground mask (in units of
@@ -113,8 +109,7 @@ class Phase1Settings:
     """Whether the boost also multiplies ``w_track_depth`` (false: only the 2D track term is boosted).
     ``"given"``: only when the tracks were given (a file: CoTracker's, or ground truth), not when the built-in
     tracker made them: boosting the depth read at a track's pixel pulls the point to whatever surface its
-    track slipped onto, and the built-in tracker slips at thin limbs (on the Fox it drifted the whole subject
-    away from the camera; benchmarks/fit_results.md)."""
+    track slipped onto, and the built-in tracker slips at thin limbs."""
 
     w_track_depth: float = 0.0
     """Weight of the depth of tracked points read at their tracks' pixels (``terms.track_depth_loss``, median
@@ -156,8 +151,7 @@ class Phase1Settings:
     warm_start_select: bool = True
     """With ``warm_start_velocity`` > 0: start from the extrapolated pose only when its loss (the one the
     frame's first three iterations see) is lower than the neighbour's own pose's, else from the neighbour.
-    Without this, one badly solved frame's step is carried into the next (measured on the Fox: the last
-    frames collapsed, see benchmarks/fit_results.md)."""
+    Without this, one badly solved frame's step is carried into the next."""
 
 
 @dataclass
@@ -278,8 +272,7 @@ class Phase2Settings:
     """Fraction of the iterations after which each point's weights are restricted to the ``top_k`` joints
     that carry most of its weight at that moment (the other logits are masked out), so the rest of Phase 2
     fits the weights the asset will store. 0: never (the paper's; the asset then keeps the top_k of weights
-    fitted dense: on the Fox such a fit scored 29.17 dB at the training view with its dense weights and
-    28.39 with the top 4 kept, benchmarks/fit_results.md)."""
+    fitted dense, which then render differently from the weights that were fitted)."""
 
 
 @dataclass
@@ -321,11 +314,8 @@ class FitSettings:
     """How the track terms sample tracks: "none" (uniformly, each track counts the same: the paper's mean) or
     "joint" (each track with probability inversely proportional to the number of tracks whose point has the
     same dominant joint in the rig's weights, so every joint's tracks weigh the same). With "none" a thin limb
-    carrying a few tracks is outvoted by the body: on the Fox (ground-truth tracks, 957 bound) the front leg
-    that swings forward from frame 5 holds 24 of them and stayed 18-23 px off its tracks at frames 6-9 while
-    the mean track error was 1.8 px; with "joint" it stays within 2-3 px (Phase 1, frames 0-8). Tracks say
-    nothing about depth, so a limb that now follows its tracks can do it at a wrong depth: on those frames
-    training PSNR rose 27.9 -> 29.7 dB but novel-view PSNR fell 22.2 -> 21.7 (benchmarks/fit_results.md)."""
+    carrying a few tracks is outvoted by the body. Tracks say nothing about depth: balance the depth term
+    too (``depth_balance``), or a limb that follows its tracks can do so at a wrong depth."""
 
     depth_balance: str = "none"
     """How the depth terms average their residuals: "none" (over all visible subsampled points: the paper's
@@ -366,7 +356,7 @@ class FitSettings:
     # ------------------------------------------------------------------ presets
     @classmethod
     def preset_named(cls, name: str) -> "FitSettings":
-        """``"paper"`` (the published budget) or ``"quick"`` (the Fox benchmark on 2 CPU cores, ~16-17 min)."""
+        """``"paper"`` (the published budget) or ``"quick"`` (16 frames at 128² on 2 CPU cores in under 20 min)."""
         if name not in PRESETS:
             raise InputError(f"fit preset: unknown preset {name!r}; known: {', '.join(PRESETS)}")
         return PRESETS[name]()
@@ -527,48 +517,28 @@ def paper() -> FitSettings:
 
 
 def quick() -> FitSettings:
-    """Sized for the Fox benchmark (16 frames, 128², the bundled ~6.5k-point cloud, renderer preset
-    "cpu") on 2 idle CPU cores: the whole `rigpapr demo` took 17.1 min on 2026-12-18 with the second Phase 1
-    pass at 100 iterations (18.0 at 200 on a faster VM; below), and before it 14.4 min on 2026-12-13 and 16.3 min on a
-    slower VM on 2026-12-17 (Phase 1 ~9 iterations/s, Phase 2 ~6.5), 12.0 min on a faster one the same
-    day (Phase 1 11-12 iterations/s). 100 iterations per frame and
-    600 in Phase 2 (6 patches) took 3 minutes but gave 23.5 dB at the training view; 400 / 2,400
-    (8 patches) gave 27.0 dB (benchmarks/fit_results.md).
+    """A CPU budget for short clips (sized on 16 frames at 128², a ~6.5k-point cloud and the renderer's
+    "cpu" preset, under 20 minutes on 2 cores): 400 Phase 1 iterations per frame plus a 100-iteration
+    second pass back towards the binding frame, 2,400 Phase 2 iterations.
 
-    The priors are balanced per joint (tracks sampled, depth residuals averaged per dominant joint), the
-    depth term is at weight 1 with residuals over another surface truncated, and tracked points' depth is
-    read at their tracks' pixels: on the Fox (16 frames, ground-truth depth and tracks) this raised the
-    novel-view PSNR 21.76 -> 22.99 dB and lowered the Chamfer distance 7.2e-4 -> 5.6e-4 at the same training
-    PSNR (27.4 / 27.3 dB), where the paper's plain means at w_depth 0.1 had made the depth term a loss.
+    What it changes against the paper's recipe, and why:
 
-    Each frame starts with the track weights 10x (``track_boost`` 9, falling to 1x at half the frame's
-    iterations): a front leg that swings forward further per frame than the image term reaches was otherwise
-    left under the chest in most runs. The track-depth term is boosted too only for tracks from a file
-    (``track_boost_depth`` "given"); the built-in tracker's tracks boost the 2D term only. On the Fox (GT depth
-    and tracks), before the boost: training / novel PSNR 27.53 / 23.13 and 27.02 / 22.78 dB (seeds 0 / 1);
-    2D term boosted: 30.73 / 23.53, 30.72 / 23.41; both boosted (now, for given tracks): 28.38 / 24.09,
-    28.10 / 23.89, 29.24 / 24.15 (seeds 0 / 1 / 2), Chamfer 5.5-5.7e-4 -> 2.6-3.3e-4. With the built-in
-    tracker (``rigpapr demo``) the 2D boost gave 27.07 / 22.05 -> 28.21 / 22.48 dB, while boosting its
-    track depth drifted the whole Fox 25 units away from the camera (novel 19.85 dB): its tracks slip at
-    thin limbs (benchmarks/fit_results.md).
+    - the priors are balanced per joint (``track_balance`` / ``depth_balance`` "joint"), the depth term
+      is at weight 1 with residuals over another surface truncated (``depth_truncation`` 0.02 of the camera
+      depth), and tracked points' depth is read at their tracks' pixels (``w_track_depth`` 1), so a thin
+      limb's few points are not outvoted by the body;
+    - each frame starts with the track weights 10x (``track_boost`` 9, back to 1x at half the frame's
+      iterations), so a limb that moved further than the image term reaches is placed by its tracks first;
+      the track-depth term is boosted only for tracks read from a file (``track_boost_depth`` "given"),
+      since the built-in tracker's tracks slip at thin limbs;
+    - Phase 2 refines the skinning weights only (no correction MLP: a rotation correction fitted to one view
+      costs the novel views), at a logit learning rate of 0.1 with lighter smoothness / sparsity (0.01 /
+      0.002), and fits its second half on each point's top 4 joints (``support_from`` 0.5), the weights the
+      asset stores;
+    - Phase 1's second pass (``sweep_back_iterations`` 100) lets a frame solved well later hand its pose back
+      to earlier frames that lost a limb.
 
-    Phase 2 refines the skinning weights only (no correction MLP), at a logit learning rate of 0.1 with
-    lighter smoothness / sparsity terms (0.01 / 0.002), and fits its second half on each point's top 4
-    joints (``support_from`` 0.5), the weights the asset stores. On the Fox (GT depth and tracks) this took
-    training / novel PSNR from 28.38 / 24.09, 28.10 / 23.89, 29.24 / 24.15 (seeds 0 / 1 / 2) to 29.12 / 24.58,
-    28.54 / 24.28, 30.03 / 24.82, and with corrupted depth from 28.45 / 23.76 to 29.01 / 24.17; the
-    correction MLP, shared by all frames, had cost 0.4 dB at the novel views at two seeds. With the
-    built-in tracker (``rigpapr demo``): 28.21 / 22.48 -> 28.68 / 22.55, where the MLP would now buy
-    +0.15 / -0.08 (benchmarks/fit_results.md, session 9).
-
-    Phase 1 ends with a second pass back towards the binding frame (``sweep_back_iterations`` 100): frames
-    that the first pass left with the swinging front leg behind (frames 6-8 of seed 1 at 21-23 dB) take the
-    re-fit from their later neighbour's pose where it scores lower. On the Fox (GT depth and tracks, seeds
-    0 / 1 / 2), training / novel PSNR without it 29.12 / 24.58, 28.54 / 24.28, 30.03 / 24.82; with 200
-    iterations 30.42 / 24.33, 29.95 / 24.17, 30.22 / 24.72 (the demo alone 12.7 -> 18.0 min); with 100
-    29.69 / 24.74, 29.11 / 24.50, 30.12 / 24.77, Chamfer 2.3 / 2.5 / 2.3e-4 (150 at seed 1: 29.46 / 24.58).
-    Fewer re-fits are kept at 100 (3-6 frames instead of 7-8), among them fewer of those that sat nearer
-    the true surface yet rendered worse from the side cameras (benchmarks/fit_results.md, sessions 10-11)."""
+    The measurements behind each choice are in benchmarks/fit_results.md."""
     return FitSettings(
         phase1=Phase1Settings(iterations=400, lr_start=1e-2, lr_end=1e-3, patches=8, patch_size=16,
                               depth_points=2048, w_track=0.5, track_points=512, w_depth=1.0, w_track_depth=1.0,
