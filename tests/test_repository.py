@@ -8,7 +8,7 @@ import pytest
 
 from testkit import FOX, PAPR_OFFICIAL, ROOT, SAM, SIMPLE_SKIN
 
-OUTSIDE = re.compile(rb"\.\./shared|shared/(assets|fixtures|docs)|/work/")
+OUTSIDE = re.compile(rb"\.\./shared|shared/(assets|fixtures|docs)|/(work)/")
 
 
 def _tracked() -> list[str]:
