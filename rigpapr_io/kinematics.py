@@ -124,8 +124,10 @@ def quat_to_axis_angle(q: torch.Tensor) -> torch.Tensor:
     s2 = (v * v).sum(-1, keepdim=True)
     small = s2 < 1e-12
     s = torch.sqrt(torch.where(small, torch.ones_like(s2), s2))
-    ang = 2 * torch.atan2(s, q[..., :1])
-    scale = torch.where(small, 2 / q[..., :1] * (1 - s2 / (3 * q[..., :1] ** 2)), ang / s)
+    w = q[..., :1]
+    ang = 2 * torch.atan2(s, w)
+    w_safe = torch.where(small, w, torch.ones_like(w))  # the series branch only; w = 0 at angle pi
+    scale = torch.where(small, 2 / w_safe * (1 - s2 / (3 * w_safe ** 2)), ang / s)
     return v * scale
 
 
@@ -136,9 +138,10 @@ def quat_slerp(a: torch.Tensor, b: torch.Tensor, t) -> torch.Tensor:
     d = (a * b).sum(-1, keepdim=True)
     b = torch.where(d < 0, -b, b)
     d = d.abs().clamp(max=1.0)
-    th = torch.acos(d)
+    with torch.no_grad():  # which branch: decided without a gradient (acos has none at d = 1)
+        lin = torch.sin(torch.acos(d)) < 1e-6
+    th = torch.acos(torch.where(lin, torch.zeros_like(d), d))  # the linear branch never sees acos(1)
     sin_th = torch.sin(th)
-    lin = sin_th < 1e-6
     sin_safe = torch.where(lin, torch.ones_like(sin_th), sin_th)
     wa = torch.where(lin, 1 - t, torch.sin((1 - t) * th) / sin_safe)
     wb = torch.where(lin, t, torch.sin(t * th) / sin_safe)

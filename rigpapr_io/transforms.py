@@ -1,39 +1,117 @@
-"""Rotations and transforms on the numpy side (float64 arrays; quaternions wxyz, docs/conventions.md)."""
+"""Rotations and transforms on the numpy side: float64 arrays, quaternions wxyz (docs/conventions.md),
+column vectors, local = T·R·S.
+
+The torch kernels in ``kinematics`` are the differentiable side and the reference the asset's FK
+uses; ``compose_trs`` and ``decompose_trs`` here go through them so a matrix built or split on
+either side is the same to the bit. Conversions to and from matrices and spherical interpolation
+are scipy's ``Rotation`` and a vectorised slerp.
+"""
 from __future__ import annotations
 
 import numpy as np
 
+SHEAR_TOL = 1e-4
+"""Largest |RᵀR − I| (per matrix, after dividing out the column scales) that ``decompose_trs``
+accepts as a rotation: float32 noise of stored matrices passes, a real shear does not."""
 
-def compose_trs_np(t, q, s) -> np.ndarray:
+
+def xyzw_to_wxyz(q) -> np.ndarray:
+    """[..., 4] (x, y, z, w) -> (w, x, y, z), float64."""
+    return np.asarray(q, np.float64)[..., [3, 0, 1, 2]]
+
+
+def wxyz_to_xyzw(q) -> np.ndarray:
+    """[..., 4] (w, x, y, z) -> (x, y, z, w), float64."""
+    return np.asarray(q, np.float64)[..., [1, 2, 3, 0]]
+
+
+def quat_to_matrix(q) -> np.ndarray:
+    """Quaternions [..., 4] wxyz (normalized here; need not be unit) -> rotation matrices [..., 3, 3]."""
+    from scipy.spatial.transform import Rotation
+
+    q = np.asarray(q, np.float64)
+    if q.shape[-1:] != (4,):
+        raise ValueError(f"quaternions: expected shape [..., 4], got {list(q.shape)}")
+    flat = wxyz_to_xyzw(q.reshape(-1, 4))
+    return Rotation.from_quat(flat).as_matrix().reshape(q.shape[:-1] + (3, 3))
+
+
+def matrix_to_quat(m) -> np.ndarray:
+    """Rotation matrices [..., 3, 3] -> unit quaternions [..., 4] wxyz with w >= 0 (the project's kernel,
+    ``kinematics.matrix_to_quat``, so both sides agree to the bit)."""
+    import torch
+
+    from .kinematics import matrix_to_quat as _m2q
+
+    return _m2q(torch.as_tensor(np.asarray(m, np.float64))).numpy()
+
+
+def slerp(a, b, u) -> np.ndarray:
+    """Spherical interpolation [..., 4] between quaternions ``a`` and ``b`` (wxyz, normalized here) at
+    ``u`` (scalar or [...] broadcasting against the leading axes), along the shorter arc; a unit
+    result. Nearly equal keys (angle below 1e-6 rad) interpolate linearly, then renormalize."""
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=-1, keepdims=True)
+    u = np.asarray(u, np.float64)
+    if u.ndim:
+        u = u[..., None]
+    d = np.sum(a * b, axis=-1, keepdims=True)
+    b = np.where(d < 0, -b, b)
+    d = np.minimum(np.abs(d), 1.0)
+    th = np.arccos(d)
+    s = np.sin(th)
+    lin = s < 1e-6
+    s_safe = np.where(lin, 1.0, s)
+    wa = np.where(lin, 1 - u, np.sin((1 - u) * th) / s_safe)
+    wb = np.where(lin, u, np.sin(u * th) / s_safe)
+    r = wa * a + wb * b
+    return r / np.linalg.norm(r, axis=-1, keepdims=True)
+
+
+def compose_trs(t, q, s) -> np.ndarray:
     """Local T·R·S [..., 4, 4] float64 (column vectors) from t [..., 3], q [..., 4] wxyz, s [..., 3]."""
     import torch
 
-    from .kinematics import compose_trs
+    from .kinematics import compose_trs as _compose
 
     f64 = torch.float64
-    return compose_trs(torch.as_tensor(np.asarray(t), dtype=f64), torch.as_tensor(np.asarray(q), dtype=f64),
-                       torch.as_tensor(np.asarray(s), dtype=f64)).numpy()
+    return _compose(torch.as_tensor(np.asarray(t, np.float64), dtype=f64),
+                    torch.as_tensor(np.asarray(q, np.float64), dtype=f64),
+                    torch.as_tensor(np.asarray(s, np.float64), dtype=f64)).numpy()
 
 
-def decompose_trs_np(m: np.ndarray, where: str = "matrix"):
-    """Column-vector [B, 4, 4] -> (t [B,3], q [B,4] wxyz, s [B,3]) float64 with local = T·R·S.
+def decompose_trs(m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Affine [..., 4, 4] (column vectors) -> (t [..., 3], q [..., 4] wxyz, s [..., 3]) float64 with
+    m = T·R·S; a negative determinant goes into the first scale.
 
-    Raises ValueError naming ``where`` for sheared or singular matrices (not a TRS)."""
-    import torch
+    Raises ValueError saying which matrix (index into the leading axes) is projective (last row not
+    0 0 0 1), has a zero scale, or is sheared beyond ``SHEAR_TOL``."""
+    m = np.asarray(m, np.float64)
+    if m.shape[-2:] != (4, 4):
+        raise ValueError(f"expected [..., 4, 4] matrices, got {list(m.shape)}")
+    lead = m.shape[:-2]
 
-    from .kinematics import matrix_to_quat
+    def at(mask) -> str:  # which matrix, for a batch
+        if not lead:
+            return ""
+        i = tuple(int(x) for x in np.argwhere(mask)[0])
+        return f" at index {i[0] if len(i) == 1 else i}"
 
-    m = np.asarray(m, dtype=np.float64)
-    t = m[:, :3, 3].copy()
-    rs = m[:, :3, :3]
-    s = np.linalg.norm(rs, axis=1)  # R·diag(s) scales the columns of R
-    if np.any(s < 1e-12):
-        raise ValueError(f"{where}: singular transform (zero scale) at joint {int(np.argwhere(s < 1e-12)[0][0])}")
-    neg = np.linalg.det(rs) < 0
-    s[neg, 0] *= -1
-    r = rs / s[:, None, :]
-    err = np.abs(np.swapaxes(r, 1, 2) @ r - np.eye(3)).max(axis=(1, 2)) if len(r) else np.zeros(0)
-    if np.any(err > 1e-4):
-        raise ValueError(f"{where}: joint {int(np.argmax(err))} is sheared (not a translate-rotate-scale)")
-    q = matrix_to_quat(torch.as_tensor(r)).numpy()
-    return t, q, s
+    proj = np.abs(m[..., 3, :] - [0, 0, 0, 1]).max(axis=-1) > 1e-9
+    if np.any(proj):
+        raise ValueError(f"transform is projective (last row is not 0 0 0 1){at(proj)}")
+    r = m[..., :3, :3]
+    s = np.linalg.norm(r, axis=-2)  # R·diag(s) scales the columns of R
+    zero = np.any(s < 1e-12, axis=-1)
+    if np.any(zero):
+        raise ValueError(f"transform has a zero scale{at(zero)}")
+    s[..., 0] = np.where(np.linalg.det(r) < 0, -s[..., 0], s[..., 0])
+    rn = r / s[..., None, :]
+    err = np.abs(np.swapaxes(rn, -1, -2) @ rn - np.eye(3)).max(axis=(-2, -1))
+    sheared = err > SHEAR_TOL
+    if np.any(sheared):
+        raise ValueError(f"transform has shear (|R^T R - I| = {float(err.max()):.2g} > {SHEAR_TOL:g}); "
+                         f"it is not a translate-rotate-scale{at(sheared)}")
+    return m[..., :3, 3].copy(), matrix_to_quat(rn), s

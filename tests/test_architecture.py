@@ -4,16 +4,12 @@ builds the graph; its cycle finder is itself checked on a package with a known c
 from __future__ import annotations
 
 import ast
-import importlib.util
 
-from testkit import ROOT
+from testkit import ROOT, load_file_module
 
 
 def _graph_tool():
-    spec = importlib.util.spec_from_file_location("import_graph", ROOT / "tools" / "import_graph.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_file_module(ROOT / "tools" / "import_graph.py", "import_graph")
 
 
 def test_the_cycle_finder_finds_a_known_circle_and_an_upward_import(tmp_path):

@@ -4,7 +4,12 @@ Every path is inside the repository, so a fresh clone has them. A test that need
 files fails when it is missing (it never skips)."""
 from __future__ import annotations
 
+import base64
+import importlib.util
+import json
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 ASSETS = ROOT / "assets"
@@ -13,3 +18,33 @@ SAM = ASSETS / "Sam.glb"
 SIMPLE_SKIN = ASSETS / "SimpleSkin.gltf"
 PAPR_OFFICIAL = ROOT / "tests" / "fixtures" / "papr-official"
 SAMPLES = ROOT / "samples"
+
+
+def load_file_module(path: Path, name: str):
+    """Import the Python file ``path`` (a script outside the packages, e.g. under tools/ or docs/) as
+    module ``name``, without touching sys.path."""
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def write_gltf(path: Path, arrays: list, doc: dict) -> Path:
+    """Write a .gltf whose accessor i is ``arrays[i] = (data, componentType, type)``, in one embedded
+    buffer, with the rest of the document from ``doc`` (nodes, meshes, skins, animations...)."""
+    blob, views, accs = b"", [], []
+    for data, ctype, typ in arrays:
+        raw = np.ascontiguousarray(data).tobytes()
+        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(raw)})
+        n = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}[typ]
+        acc = {"bufferView": len(views) - 1, "componentType": ctype, "count": int(data.size // n), "type": typ}
+        if typ == "SCALAR" and ctype == 5126:
+            acc["min"], acc["max"] = [float(data.min())], [float(data.max())]
+        accs.append(acc)
+        blob += raw + b"\0" * ((-len(raw)) % 4)
+    doc = dict(doc)
+    doc.update(asset={"version": "2.0"}, accessors=accs, bufferViews=views,
+               buffers=[{"byteLength": len(blob), "uri": "data:application/octet-stream;base64," +
+                         base64.b64encode(blob).decode()}])
+    path.write_text(json.dumps(doc))
+    return path

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from rigpapr_io.errors import FormatError
+from rigpapr_io.gltf.animation import sample_channel
+from rigpapr_io.transforms import compose_trs, decompose_trs, xyzw_to_wxyz
 
 _COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
@@ -23,7 +25,8 @@ _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "M
 class GltfClip:
     """One glTF animation: per animated node, sampled channels.
 
-    channels: list of (node, path, times [T], values [T, C], interpolation) with rotations wxyz."""
+    channels: list of (node, path, times [T], values [T, C] (CUBICSPLINE: [3T, C], in-tangent, value,
+    out-tangent per key), interpolation) with rotations wxyz."""
 
     name: str
     channels: list
@@ -68,55 +71,19 @@ class GltfSkin:
         if clip is not None:
             for node, path, times, values, interp in clip.channels:
                 idx = {"translation": 0, "rotation": 1, "scale": 2}[path]
-                trs[node][idx] = _sample(times, values, t, interp, path == "rotation")
+                trs[node][idx] = sample_channel(times, values, interp, np.array([t], np.float64), path == "rotation",
+                                                key_snap=0.0)[0]
         world = [None] * len(trs)
 
         def w(n):
             if world[n] is None:
-                local = _trs_matrix(*trs[n])
+                local = compose_trs(*trs[n])
                 p = self.node_parents[n]
                 world[n] = local if p < 0 else w(p) @ local
             return world[n]
 
         mats = np.stack([w(n) for n in self.joint_nodes])
         return mats @ np.linalg.inv(self.bind_matrices)
-
-
-def _quat_to_matrix(q) -> np.ndarray:
-    w, x, y, z = np.asarray(q, np.float64) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
-def _trs_matrix(t, q, s) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, :3] = _quat_to_matrix(q) * np.asarray(s, np.float64)[None, :]
-    m[:3, 3] = t
-    return m
-
-
-def _sample(times, values, t, interp, is_rot):
-    if t <= times[0]:
-        return values[0]
-    if t >= times[-1]:
-        return values[-1]
-    i = int(np.searchsorted(times, t, side="right") - 1)
-    if interp == "STEP":
-        return values[i]
-    a = (t - times[i]) / (times[i + 1] - times[i])
-    v0, v1 = values[i], values[i + 1]
-    if not is_rot:
-        return (1 - a) * v0 + a * v1
-    d = float(np.dot(v0, v1))
-    if d < 0:
-        v1, d = -v1, -d
-    if d > 0.9995:
-        q = (1 - a) * v0 + a * v1
-    else:
-        th = np.arccos(min(d, 1.0))
-        q = (np.sin((1 - a) * th) * v0 + np.sin(a * th) * v1) / np.sin(th)
-    return q / np.linalg.norm(q)
 
 
 def _accessor(g, blob: bytes, index: int, path) -> np.ndarray:
@@ -177,10 +144,18 @@ def read_gltf_skin(path, skin: int = 0) -> GltfSkin:
         if a.JOINTS_0 is None or a.WEIGHTS_0 is None:
             raise FormatError(path, "a skinned primitive lacks JOINTS_0/WEIGHTS_0", "meshes.primitives.attributes")
         v = _accessor(g, blob, a.POSITION, path).astype(np.float64)
-        ji = _accessor(g, blob, a.JOINTS_0, path).astype(np.int64)
-        jw = _accessor(g, blob, a.WEIGHTS_0, path).astype(np.float64)
         dense = np.zeros((len(v), len(joints)))
-        np.add.at(dense, (np.arange(len(v))[:, None], ji), jw)
+        n_set = 0  # every JOINTS_n / WEIGHTS_n set, as engines skin them
+        while getattr(a, f"JOINTS_{n_set}", None) is not None:
+            if getattr(a, f"WEIGHTS_{n_set}", None) is None:
+                raise FormatError(path, f"JOINTS_{n_set} without WEIGHTS_{n_set}", "meshes.primitives.attributes")
+            ji = _accessor(g, blob, getattr(a, f"JOINTS_{n_set}"), path).astype(np.int64)
+            jw = _accessor(g, blob, getattr(a, f"WEIGHTS_{n_set}"), path).astype(np.float64)
+            if ji.size and (ji.min() < 0 or ji.max() >= len(joints)):
+                raise FormatError(path, f"JOINTS_{n_set} index {int(ji.max())} outside the skin's {len(joints)} joints",
+                                  "meshes.primitives.attributes")
+            np.add.at(dense, (np.arange(len(v))[:, None], ji), jw)
+            n_set += 1
         if prim.indices is not None:
             f = _accessor(g, blob, prim.indices, path).reshape(-1, 3).astype(np.int64)
         else:
@@ -205,17 +180,14 @@ def read_gltf_skin(path, skin: int = 0) -> GltfSkin:
     node_trs = []
     for n in g.nodes:
         if n.matrix is not None:
-            m = np.asarray(n.matrix, np.float64).reshape(4, 4).T
-            t = m[:3, 3]
-            sc = np.linalg.norm(m[:3, :3], axis=0)
-            from scipy.spatial.transform import Rotation
-
-            xyzw = Rotation.from_matrix(m[:3, :3] / sc).as_quat()
-            node_trs.append([t, np.r_[xyzw[3], xyzw[:3]], sc])
+            try:
+                node_trs.append(list(decompose_trs(np.asarray(n.matrix, np.float64).reshape(4, 4).T)))
+            except ValueError as exc:
+                raise FormatError(path, f"node {n.name or ''!r}: {exc}", "nodes.matrix") from None
         else:
             t = np.asarray(n.translation or [0, 0, 0], np.float64)
-            q = np.asarray(n.rotation or [0, 0, 0, 1], np.float64)
-            node_trs.append([t, np.r_[q[3], q[:3]], np.asarray(n.scale or [1, 1, 1], np.float64)])
+            q = xyzw_to_wxyz(n.rotation or [0, 0, 0, 1])
+            node_trs.append([t, q, np.asarray(n.scale or [1, 1, 1], np.float64)])
     # joint order: parents before children (stable by original index)
     jset = {nd: i for i, nd in enumerate(joints)}
 
@@ -249,10 +221,8 @@ def read_gltf_skin(path, skin: int = 0) -> GltfSkin:
             smp = an.samplers[ch.sampler]
             times = _accessor(g, blob, smp.input, path)[:, 0].astype(np.float64)
             vals = _accessor(g, blob, smp.output, path).astype(np.float64)
-            if smp.interpolation == "CUBICSPLINE":
-                vals = vals.reshape(len(times), 3, -1)[:, 1]
             if ch.target.path == "rotation":
-                vals = vals[:, [3, 0, 1, 2]]
+                vals = xyzw_to_wxyz(vals)
             chans.append((ch.target.node, ch.target.path, times, vals, smp.interpolation or "LINEAR"))
         dur = max((c[2][-1] for c in chans), default=0.0)
         clips.append(GltfClip(an.name or f"clip{len(clips)}", chans, float(dur)))

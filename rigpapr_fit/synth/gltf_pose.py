@@ -2,8 +2,9 @@
 
 ``pose_gltf(path)`` reads one skinned triangle mesh (all its triangle primitives), the
 node hierarchy, the skin and every animation, and evaluates the skinned vertices and the
-joints' world transforms at any clip time. It is an independent glTF evaluation (it does
-not use the project's asset model or kinematics), so it can serve as the oracle for them.
+joints' world transforms at any clip time. It does not use the project's asset model or
+skinning, so it can serve as the oracle for them; rotations and samplers are the shared ones
+(``rigpapr_io.transforms``, ``rigpapr_io.gltf.animation``), each checked against scipy.
 
 glTF facts implemented (glTF 2.0 spec, sections 3.5 "nodes", 3.7 "skins", 3.11 "animations"):
 
@@ -29,13 +30,17 @@ from __future__ import annotations
 
 import base64
 import io
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from rigpapr_io.errors import FormatError
+from rigpapr_io.gltf.animation import sample_channel
+from rigpapr_io.transforms import compose_trs as trs_matrix
+from rigpapr_io.transforms import quat_to_matrix
+from rigpapr_io.transforms import slerp as quat_slerp
+from rigpapr_io.transforms import xyzw_to_wxyz as _xyzw_to_wxyz
 
 __all__ = ["Material", "Channel", "GltfPoser", "pose_gltf", "quat_slerp", "quat_to_matrix", "trs_matrix"]
 
@@ -46,56 +51,6 @@ _WRAP_REPEAT, _WRAP_CLAMP, _WRAP_MIRROR = 10497, 33071, 33648
 # extensions that change what the data means; without them the pose or the colours would be wrong
 _UNSUPPORTED_EXTENSIONS = {"KHR_draco_mesh_compression", "EXT_meshopt_compression", "KHR_texture_basisu",
                            "KHR_texture_transform", "EXT_mesh_gpu_instancing"}
-
-
-# ----------------------------------------------------------------------------- small maths
-def quat_to_matrix(q) -> np.ndarray:
-    """Rotation matrices [..., 3, 3] (column vectors) of quaternions q [..., 4] (w, x, y, z), normalised first."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
-def trs_matrix(t, q, s) -> np.ndarray:
-    """4x4 matrices [..., 4, 4] = T @ R @ S from t [..., 3], q [..., 4] (wxyz), s [..., 3]."""
-    t, s = np.asarray(t, dtype=np.float64), np.asarray(s, dtype=np.float64)
-    r = quat_to_matrix(q)
-    m = np.zeros(r.shape[:-2] + (4, 4))
-    m[..., :3, :3] = r * s[..., None, :]
-    m[..., :3, 3] = t
-    m[..., 3, 3] = 1.0
-    return m
-
-
-def quat_slerp(q0, q1, s) -> np.ndarray:
-    """Spherical linear interpolation of unit quaternions (w, x, y, z) [..., 4] at fraction s,
-    along the shorter arc (q1 is negated when dot(q0, q1) < 0), as the glTF spec's appendix does."""
-    q0 = np.asarray(q0, dtype=np.float64)
-    q1 = np.asarray(q1, dtype=np.float64)
-    q0 = q0 / np.linalg.norm(q0, axis=-1, keepdims=True)
-    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
-    s = np.asarray(s, dtype=np.float64)[..., None]
-    d = np.sum(q0 * q1, axis=-1, keepdims=True)
-    q1 = np.where(d < 0, -q1, q1)
-    d = np.abs(d)
-    theta = np.arccos(np.clip(d, -1.0, 1.0))
-    sin_t = np.sin(theta)
-    near = sin_t < 1e-9
-    safe = np.where(near, 1.0, sin_t)
-    a = np.where(near, 1.0 - s, np.sin((1.0 - s) * theta) / safe)
-    b = np.where(near, s, np.sin(s * theta) / safe)
-    out = a * q0 + b * q1
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
-
-
-def _xyzw_to_wxyz(q):
-    q = np.asarray(q, dtype=np.float64)
-    return q[..., [3, 0, 1, 2]]
 
 
 # ----------------------------------------------------------------------------- typed parts
@@ -151,37 +106,9 @@ class Channel:
     values: np.ndarray
 
     def sample(self, t: float) -> np.ndarray:
-        """Value [C] at time t (clamped at both ends)."""
-        times, vals, interp = self.times, self.values, self.interpolation
-        k_n = len(times)
-        if interp == "CUBICSPLINE":
-            vals = vals.reshape(k_n, 3, -1)
-            key_val = vals[:, 1]
-        else:
-            key_val = vals
-        if k_n == 1 or t <= times[0]:
-            out = key_val[0]
-        elif t >= times[-1]:
-            out = key_val[-1]
-        else:
-            k = int(np.searchsorted(times, t, side="right") - 1)
-            k = min(max(k, 0), k_n - 2)
-            td = times[k + 1] - times[k]
-            s = (t - times[k]) / td if td > 0 else 0.0
-            if interp == "STEP":
-                out = key_val[k]
-            elif interp == "LINEAR":
-                if self.path == "rotation":
-                    out = quat_slerp(key_val[k], key_val[k + 1], s)
-                else:
-                    out = (1.0 - s) * key_val[k] + s * key_val[k + 1]
-            else:  # CUBICSPLINE
-                v0, b0 = vals[k, 1], vals[k, 2]
-                v1, a1 = vals[k + 1, 1], vals[k + 1, 0]
-                s2, s3 = s * s, s * s * s
-                out = ((2 * s3 - 3 * s2 + 1) * v0 + td * (s3 - 2 * s2 + s) * b0
-                       + (-2 * s3 + 3 * s2) * v1 + td * (s3 - s2) * a1)
-        out = np.asarray(out, dtype=np.float64)
+        """Value [C] at time t (clamped at both ends; rotations unit)."""
+        out = sample_channel(self.times, self.values, self.interpolation, np.array([t], np.float64),
+                             self.path == "rotation", key_snap=0.0)[0]
         if self.path == "rotation":
             out = out / np.linalg.norm(out)
         return out

@@ -9,7 +9,8 @@ schema/settings <- write.
 """
 from .check import js_dir, khronos_available, run_khronos_validator, validate
 from .container import read_container
-from .read import load, sample_channel
+from .animation import sample_channel
+from .read import load
 from .schema import EXTRAS_KEY
 from .settings import PRESETS, GltfSettings, resolve_settings
 from .write import save

@@ -1,8 +1,8 @@
 """``validate`` for glTF: the Khronos validator plus an independent evaluation of the file's skinning.
 
 Written apart from the reader and the writer on purpose: it parses the file with pygltflib, reads
-accessors with its own code, samples animation channels with its own interpolation (glTF 2.0 spec:
-LINEAR = lerp / slerp, STEP, CUBICSPLINE Hermite), builds node world matrices from the scene roots
+accessors with its own code, samples animation channels with the shared glTF evaluator
+(``animation.sample_channel``, itself checked against scipy), builds node world matrices from the scene roots
 (non-joint ancestors included), joint matrices = world @ inverseBindMatrix as an engine does, and
 skins the skinned primitive's POSITION with every JOINTS_n/WEIGHTS_n set. The result is compared with
 the project's FK + LBS of the loaded asset (``asset.pose`` at key times, ``pose_at_time`` between
@@ -25,6 +25,8 @@ from ..asset import pose_at_time
 from ..errors import FormatError
 from ..kinematics import lbs
 from ..validation import Problem, ValidationReport
+from ..transforms import quat_to_matrix, xyzw_to_wxyz
+from .animation import sample_channel
 from .read import load
 from .schema import COMPONENT_DTYPES, EXTRAS_KEY, TYPE_SIZES, proxy_weights
 
@@ -66,51 +68,14 @@ class _File:
         return out
 
 
-def _qmat(q):  # q [4] xyzw -> 3x3
-    x, y, z, w = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def _slerp(a, b, u):
-    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)  # keys must be unit; 3-digit JSON ones are not quite
-    d = float(np.dot(a, b))
-    if d < 0:
-        b, d = -b, -d
-    if d > 1 - 1e-12:
-        r = a + u * (b - a)
-    else:
-        th = np.arccos(min(d, 1.0))
-        r = (np.sin((1 - u) * th) * a + np.sin(u * th) * b) / np.sin(th)
-    return r / np.linalg.norm(r)
-
-
 def _sample(f: _File, anim, sampler_index: int, t: float, path: str):
+    """One channel's value at time ``t`` (rotations wxyz)."""
     s = anim.samplers[sampler_index]
     keys = f.acc(s.input)[:, 0]
     out = f.acc(s.output)
-    interp = s.interpolation or "LINEAR"
-    if interp == "CUBICSPLINE":
-        out = out.reshape(len(keys), 3, -1)
-        val = out[:, 1]
-    else:
-        val = out
-    if t <= keys[0] or len(keys) == 1:
-        return val[0]
-    if t >= keys[-1]:
-        return val[-1]
-    i = int(np.searchsorted(keys, t, side="right") - 1)
-    t0, t1 = keys[i], keys[i + 1]
-    u = (t - t0) / (t1 - t0)
-    if interp == "STEP":
-        return val[i]
-    if interp == "LINEAR":
-        return _slerp(val[i], val[i + 1], u) if path == "rotation" else (1 - u) * val[i] + u * val[i + 1]
-    dt = t1 - t0
-    r = ((2 * u**3 - 3 * u**2 + 1) * val[i] + (u**3 - 2 * u**2 + u) * dt * out[i, 2]
-         + (-2 * u**3 + 3 * u**2) * val[i + 1] + (u**3 - u**2) * dt * out[i + 1, 0])
-    return r / np.linalg.norm(r) if path == "rotation" else r
+    if path == "rotation":
+        out = xyzw_to_wxyz(out)
+    return sample_channel(keys, out, s.interpolation or "LINEAR", np.array([t], np.float64), path == "rotation")[0]
 
 
 def _world(f: _File, anim, t: float | None) -> dict:
@@ -127,10 +92,10 @@ def _world(f: _File, anim, t: float | None) -> dict:
         if n.matrix is not None and (i, "rotation") not in over and (i, "translation") not in over:
             return np.asarray(n.matrix, np.float64).reshape(4, 4).T
         tr = over.get((i, "translation"), np.asarray(n.translation or [0, 0, 0], np.float64))
-        q = over.get((i, "rotation"), np.asarray(n.rotation or [0, 0, 0, 1], np.float64))
+        q = over.get((i, "rotation"), xyzw_to_wxyz(n.rotation or [0, 0, 0, 1]))
         sc = over.get((i, "scale"), np.asarray(n.scale or [1, 1, 1], np.float64))
         m = np.eye(4)
-        m[:3, :3] = _qmat(q) * sc[None, :]
+        m[:3, :3] = quat_to_matrix(q) * sc[None, :]
         m[:3, 3] = tr
         return m
 

@@ -14,18 +14,15 @@ import torch
 from ..asset import Animation, PointCloud, Provenance, RendererState, RiggedPointAsset, Skeleton, Skin
 from ..camera import Camera, validate_json
 from ..errors import AssetError, FormatError
+from ..transforms import compose_trs, decompose_trs, xyzw_to_wxyz
 from .container import GltfContainer, read_container
+from .animation import sample_channel
 from .schema import CLAMP_TO_EDGE, EXTRAS_KEY, INTERPOLATIONS, MIRRORED_REPEAT, REPEAT, SCHEMA_FILE
 
 __all__ = ["load", "sample_channel"]
 
 
 # ----------------------------------------------------------------------------- small math
-def _quat_xyzw_to_wxyz(q):
-    q = np.asarray(q, dtype=np.float64)
-    return q[..., [3, 0, 1, 2]]
-
-
 def _unit(q: np.ndarray) -> np.ndarray:
     """Renormalize quaternions [..., 4] whose norm is off by more than 1e-6 (the writer's rule), so
     unit quaternions read back bit-for-bit and sloppy ones (e.g. 3-digit JSON) become unit."""
@@ -33,34 +30,12 @@ def _unit(q: np.ndarray) -> np.ndarray:
     return np.where(np.abs(n - 1) > 1e-6, q / np.maximum(n, 1e-300), q)
 
 
-def _compose(t, q_wxyz, s) -> np.ndarray:
-    """[..., 4, 4] float64 T*R*S (project kinematics)."""
-    from ..kinematics import compose_trs
-
-    f = torch.float64
-    return compose_trs(torch.as_tensor(np.asarray(t, np.float64), dtype=f), torch.as_tensor(np.asarray(q_wxyz, np.float64), dtype=f),
-                       torch.as_tensor(np.asarray(s, np.float64), dtype=f)).numpy()
-
-
 def _decompose(m: np.ndarray, c: GltfContainer, where: str):
     """[..., 4, 4] -> (t [...,3], q wxyz [...,4], s [...,3]) float64; refuses shear / projection."""
-    from ..kinematics import matrix_to_quat
-
-    m = np.asarray(m, np.float64)
-    if np.abs(m[..., 3, :] - [0, 0, 0, 1]).max() > 1e-9:
-        c.fail("transform is projective (last row is not 0 0 0 1)", where)
-    r = m[..., :3, :3]
-    s = np.linalg.norm(r, axis=-2)
-    if np.any(s < 1e-12):
-        c.fail("transform has a zero scale", where)
-    det = np.linalg.det(r)
-    s[..., 0] = np.where(det < 0, -s[..., 0], s[..., 0])
-    rn = r / s[..., None, :]
-    err = np.abs(np.swapaxes(rn, -1, -2) @ rn - np.eye(3)).max()
-    if err > 1e-5:
-        c.fail(f"transform has shear (|R^T R - I| = {err:.2g}); it cannot be a joint's TRS", where)
-    q = matrix_to_quat(torch.as_tensor(rn)).numpy()
-    return m[..., :3, 3].copy(), q, s
+    try:
+        return decompose_trs(m)
+    except ValueError as exc:
+        c.fail(str(exc), where)
 
 
 def _node_rest(c: GltfContainer, i: int):
@@ -75,7 +50,7 @@ def _node_rest(c: GltfContainer, i: int):
             t, q, s = _decompose(m.reshape(4, 4).T, c, where + "/matrix")
         else:
             t = np.asarray(node.get("translation", [0, 0, 0]), np.float64)
-            q = _quat_xyzw_to_wxyz(node.get("rotation", [0, 0, 0, 1]))
+            q = xyzw_to_wxyz(node.get("rotation", [0, 0, 0, 1]))
             s = np.asarray(node.get("scale", [1, 1, 1]), np.float64)
     except (TypeError, ValueError):
         c.fail("translation/rotation/scale must be arrays of numbers", where)
@@ -231,49 +206,6 @@ def _channel_data(c: GltfContainer, anim: dict, ai: int, si, path: str):
     return times, vals, interp
 
 
-def sample_channel(times: np.ndarray, vals: np.ndarray, interp: str, query: np.ndarray, rotation: bool) -> np.ndarray:
-    """Values [Q, C] of a glTF sampler at ``query`` times (float64); exact key values at key times.
-
-    times [K]; vals [K, C] (or [3K, C] for CUBICSPLINE: in-tangent, value, out-tangent); rotations wxyz."""
-    from ..kinematics import quat_normalize, quat_slerp
-
-    k = len(times)
-    if interp == "CUBICSPLINE":
-        cs = vals.reshape(k, 3, -1)
-        a_in, v, b_out = cs[:, 0], cs[:, 1], cs[:, 2]
-    else:
-        v = vals
-    query = np.asarray(query, np.float64)
-    if k == 1:
-        return np.repeat(v[:1], len(query), axis=0)
-    dt_min = np.diff(times).min()
-    tol = np.maximum(1e-3 * dt_min, 4 * np.finfo(np.float32).eps * np.abs(query))
-    near = np.clip(np.searchsorted(times, query), 0, k - 1)
-    prev = np.clip(near - 1, 0, k - 1)
-    near = np.where(np.abs(times[prev] - query) < np.abs(times[near] - query), prev, near)
-    hit = np.abs(times[near] - query) <= tol
-    i0 = np.clip(np.searchsorted(times, query, side="right") - 1, 0, k - 2)
-    u = np.clip((query - times[i0]) / (times[i0 + 1] - times[i0]), 0.0, 1.0)
-    if interp == "STEP":
-        out = v[np.where(query >= times[-1], k - 1, i0)]
-    elif interp == "LINEAR":
-        if rotation:
-            out = quat_slerp(torch.as_tensor(v[i0]), torch.as_tensor(v[i0 + 1]),
-                             torch.as_tensor(u[:, None])).numpy()
-        else:
-            out = v[i0] * (1 - u[:, None]) + v[i0 + 1] * u[:, None]
-    else:
-        d = (times[i0 + 1] - times[i0])[:, None]
-        uu = u[:, None]
-        h00, h10, h01, h11 = 2 * uu**3 - 3 * uu**2 + 1, uu**3 - 2 * uu**2 + uu, -2 * uu**3 + 3 * uu**2, uu**3 - uu**2
-        out = h00 * v[i0] + h10 * d * b_out[i0] + h01 * v[i0 + 1] + h11 * d * a_in[i0 + 1]
-        if rotation:
-            out = quat_normalize(torch.as_tensor(out)).numpy()
-    out = np.where(query[:, None] <= times[0], v[:1], out)
-    out = np.where(query[:, None] >= times[-1], v[-1:], out)
-    return np.where(hit[:, None], v[near], out)
-
-
 def _detect_fps(times_list: list) -> tuple[float, int]:
     """Uniform frame rate of a set of key times and the frame count covering them."""
     allt = np.unique(np.concatenate(times_list)) if times_list else np.zeros(1)
@@ -332,8 +264,8 @@ def _clip_from_gltf(c: GltfContainer, rig: _Rig, rest, ai: int, name: str, fold:
             for path, arr in (("translation", t), ("rotation", q), ("scale", s)):
                 if (n, path) in data:
                     arr[:] = sample_channel(*data[(n, path)], query, path == "rotation")
-            acc = acc @ _compose(t, q, s)
-        tt, qq, ss = _decompose(acc @ _compose(tr[:, 0], rot[:, 0], sc[:, 0]), c, where)
+            acc = acc @ compose_trs(t, q, s)
+        tt, qq, ss = _decompose(acc @ compose_trs(tr[:, 0], rot[:, 0], sc[:, 0]), c, where)
         tr[:, 0], rot[:, 0], sc[:, 0] = tt, qq, ss
     return Animation(name, fps, rot.astype(np.float32), tr.astype(np.float32), sc.astype(np.float32), binding_frame)
 
@@ -526,13 +458,13 @@ def _load_generic(c: GltfContainer) -> RiggedPointAsset:
     if fold:
         acc = np.eye(4)
         for n in rig.fold:
-            acc = acc @ _compose(*_node_rest(c, n))
-        tt, qq, ss = _decompose(acc @ _compose(rest[0][0], rest[1][0], rest[2][0]), c, f"/nodes/{rig.nodes[0]}")
+            acc = acc @ compose_trs(*_node_rest(c, n))
+        tt, qq, ss = _decompose(acc @ compose_trs(rest[0][0], rest[1][0], rest[2][0]), c, f"/nodes/{rig.nodes[0]}")
         rest[0][0], rest[1][0], rest[2][0] = tt, qq, ss
     # bind: inv(IBM) for skin joints; the rest world transform for joints the skin does not list
     from ..kinematics import forward_kinematics
 
-    world_rest = forward_kinematics(rig.parents, torch.as_tensor(_compose(*rest))).numpy()
+    world_rest = forward_kinematics(rig.parents, torch.as_tensor(compose_trs(*rest))).numpy()
     bind = world_rest.copy()
     bind[rig.skin_map] = np.linalg.inv(rig.ibm)
     bind[:, 3] = (0, 0, 0, 1)

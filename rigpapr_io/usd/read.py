@@ -19,7 +19,7 @@ from ..asset import (WEIGHT_SUM_TOL, Animation, PointCloud, Provenance, Renderer
                      Skin)
 from ..camera import Camera
 from ..errors import AssetError, FormatError
-from ..transforms import compose_trs_np, decompose_trs_np
+from ..transforms import compose_trs, decompose_trs
 from .schema import (A_ASSET_NAME, A_BINDING_FRAME, A_CAM, A_CLIP_INDEX, A_CLIP_NAME, A_FEATURE_DIM, A_FORMAT_VERSION,
                      A_FPS, A_JOINT_NAMES, A_NUM_FRAMES, A_PROVENANCE, A_RADIUS, A_REST_R, A_REST_S, A_REST_T, A_ROLE,
                      A_R_DTYPES, A_R_NAMES, A_R_SETTINGS, A_R_WEIGHT, A_SCALES, FORMAT_VERSION, NS, PV_FEATURES,
@@ -214,7 +214,7 @@ class _Reader:
         rt, rr, rs = self.exact_rest(sp, rest_native, b)
         if rt is None:
             try:
-                t, q, s = decompose_trs_np(rest_native, f"{where}.restTransforms")
+                t, q, s = decompose_trs(rest_native)
             except ValueError as exc:
                 self.fail(str(exc), f"{where}.restTransforms")
             rt, rr, rs = t.astype(np.float32), q.astype(np.float32), s.astype(np.float32)
@@ -249,7 +249,7 @@ class _Reader:
         if t.shape != (b, 3) or q.shape != (b, 4) or s.shape != (b, 3):
             self.warn(f"{sp.GetPath()}: exact rest copies have the wrong shape; using restTransforms")
             return None, None, None
-        m = compose_trs_np(t, q, s)
+        m = compose_trs(t, q, s)
         tol = 1e-6 * max(1.0, float(np.abs(rest_native).max()))
         err = float(np.abs(m - rest_native).max())
         if err > tol:
@@ -260,9 +260,9 @@ class _Reader:
 
     def bake_root(self, skel_xf, t, q, s, where):
         """Premultiply the root joint's local transform by the Skeleton prim's world transform."""
-        m = skel_xf @ compose_trs_np(t[:1], q[:1], s[:1])
+        m = skel_xf @ compose_trs(t[:1], q[:1], s[:1])
         try:
-            t0, q0, s0 = decompose_trs_np(m, where)
+            t0, q0, s0 = decompose_trs(m)
         except ValueError as exc:
             self.fail(f"cannot bake the Skeleton prim's transform into the root joint: {exc}", where)
         t, q, s = t.copy(), q.copy(), s.copy()

@@ -12,7 +12,7 @@ from .._version import __version__
 from ..asset import WEIGHT_SUM_TOL, RiggedPointAsset, Skin
 from ..atomic import atomic_path
 from ..errors import AssetError, FormatError
-from ..transforms import compose_trs_np
+from ..transforms import compose_trs
 from .schema import (A_ASSET_NAME, A_BINDING_FRAME, A_CAM, A_CLIP_INDEX, A_CLIP_NAME, A_FEATURE_DIM, A_FORMAT_VERSION,
                      A_FPS, A_JOINT_NAMES, A_NUM_FRAMES, A_PROVENANCE, A_R_DTYPES, A_R_NAMES, A_R_SETTINGS, A_R_WEIGHT,
                      A_RADIUS, A_REST_R, A_REST_S, A_REST_T, A_ROLE, A_SCALES, A_WRITER, ANIMS, CAMERAS, CLOUD,
@@ -147,7 +147,7 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
     skel.CreateJointsAttr(tokens)
     skel.CreateJointNamesAttr(Vt.TokenArray(skel_.names))
     skel.CreateBindTransformsAttr(Vt.Matrix4dArray.FromNumpy(row_matrices(skel_.bind_matrices)))
-    rest_local = compose_trs_np(skel_.rest_translations, skel_.rest_rotations, skel_.rest_scales)
+    rest_local = compose_trs(skel_.rest_translations, skel_.rest_rotations, skel_.rest_scales)
     skel.CreateRestTransformsAttr(Vt.Matrix4dArray.FromNumpy(row_matrices(rest_local)))
     sp.CreateAttribute(A_JOINT_NAMES, Sdf.ValueTypeNames.StringArray, custom=True).Set(Vt.StringArray(skel_.names))
     if st.exact_copies:

@@ -1,19 +1,14 @@
 """docs/make_readme_figure.py: the README's picture is assembled from a demo folder's own images."""
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
-ROOT = Path(__file__).resolve().parents[2]
+from testkit import ROOT, load_file_module
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("make_readme_figure", ROOT / "docs" / "make_readme_figure.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_file_module(ROOT / "docs" / "make_readme_figure.py", "make_readme_figure")
 
 
 def test_figure_pastes_the_demo_preview_rows_and_the_novel_view_pair(tmp_path):

@@ -1,7 +1,6 @@
 """The glTF poser (rigpapr_fit.synth.gltf_pose) against independent evaluations."""
 from __future__ import annotations
 
-import base64
 import json
 import math
 from pathlib import Path
@@ -16,7 +15,7 @@ from rigpapr_io.errors import FormatError
 from rigpapr_fit.synth import pose_gltf, quat_slerp
 from rigpapr_fit.synth.gltf_pose import Material, sample_texture
 
-from testkit import FOX, SIMPLE_SKIN as SIMPLE
+from testkit import FOX, SIMPLE_SKIN as SIMPLE, write_gltf as _gltf
 
 
 @pytest.fixture(scope="module")
@@ -25,26 +24,6 @@ def fox():
 
 
 # ----------------------------------------------------------------------------- a tiny glTF builder
-def _gltf(path: Path, arrays: list[tuple[np.ndarray, int, str]], doc: dict) -> Path:
-    """Write a .gltf whose accessors i are arrays[i] = (data, componentType, type), one embedded buffer."""
-    blob, views, accs = b"", [], []
-    for data, ctype, typ in arrays:
-        raw = np.ascontiguousarray(data).tobytes()
-        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(raw)})
-        n = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}[typ]
-        acc = {"bufferView": len(views) - 1, "componentType": ctype, "count": int(data.size // n), "type": typ}
-        if typ == "SCALAR" and ctype == 5126:
-            acc["min"], acc["max"] = [float(data.min())], [float(data.max())]
-        accs.append(acc)
-        blob += raw + b"\0" * ((-len(raw)) % 4)
-    doc = dict(doc)
-    doc.update(asset={"version": "2.0"}, accessors=accs, bufferViews=views,
-               buffers=[{"byteLength": len(blob), "uri": "data:application/octet-stream;base64," +
-                         base64.b64encode(blob).decode()}])
-    path.write_text(json.dumps(doc))
-    return path
-
-
 def _one_joint_file(path: Path, samplers: list[dict], channels: list[dict], extra_arrays=(), joint_node=None):
     """A skinned triangle bound fully to one joint (node 1, child of node 0) plus given animation."""
     pos = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)

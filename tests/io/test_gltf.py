@@ -332,10 +332,19 @@ def test_between_keys_numpy_twin(tmp_path, asset4):
     assert np.abs(ind - asset4.pose(2, 1)).max() / size > 1e-3 and np.abs(ind - asset4.pose(3, 1)).max() / size > 1e-3
 
 
+def _same_rotation(a, b, atol):
+    """Quaternions [..., 4] equal up to sign (q and -q are one rotation)."""
+    d = np.minimum(np.abs(a - b).max(-1), np.abs(a + b).max(-1))
+    return bool(np.all(d < atol))
+
+
 def test_sampler_interpolations():
-    """The reader's sampler against closed forms: CUBICSPLINE with derivative tangents reproduces a cubic,
-    STEP holds the previous key, LINEAR slerp matches the independent twin, keys come back exactly."""
-    from rigpapr_io.gltf.check import _slerp
+    """The shared glTF evaluator against independent evaluations: CUBICSPLINE against scipy's
+    CubicHermiteSpline (tangents scaled by the key interval, as glTF defines them) and a cubic with
+    derivative tangents, STEP holds the previous key, LINEAR slerp against scipy's Slerp, keys come back
+    exactly."""
+    from scipy.interpolate import CubicHermiteSpline
+    from scipy.spatial.transform import Rotation, Slerp
 
     times = np.array([0.0, 1.0, 2.0])
     f, df = times**3, 3 * times**2
@@ -345,11 +354,24 @@ def test_sampler_interpolations():
     step = gltf.sample_channel(times, f[:, None], "STEP", np.array([0.5, 1.0, 1.7, 5.0]), False)[:, 0]
     assert np.array_equal(step, [0.0, 1.0, 1.0, 8.0])
     rng = np.random.default_rng(2)
+    # CUBICSPLINE, unequal key intervals, in- and out-tangents equal (scipy's Hermite has one per key)
+    kt = np.array([0.0, 0.4, 1.5, 1.9])
+    val, tan = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
+    ref = CubicHermiteSpline(kt, val, tan)
+    qt = np.array([0.1, 0.33, 0.9, 1.7, 1.85])
+    got = gltf.sample_channel(kt, np.stack([tan, val, tan], 1).reshape(-1, 3), "CUBICSPLINE", qt, False)
+    np.testing.assert_allclose(got, ref(qt), atol=1e-12)
+    # rotations: the same spline of the 4 components, renormalized
+    qv, qd = rng.normal(size=(4, 4)), 0.3 * rng.normal(size=(4, 4))
+    qv /= np.linalg.norm(qv, axis=1, keepdims=True)
+    got = gltf.sample_channel(kt, np.stack([qd, qv, qd], 1).reshape(-1, 4), "CUBICSPLINE", qt, True)
+    r = CubicHermiteSpline(kt, qv, qd)(qt)
+    np.testing.assert_allclose(got, r / np.linalg.norm(r, axis=1, keepdims=True), atol=1e-12)
     keys = rng.normal(size=(3, 4))
     keys /= np.linalg.norm(keys, axis=1, keepdims=True)
     got = gltf.sample_channel(times, keys, "LINEAR", np.array([0.3, 1.8]), True)
-    assert np.allclose(got[0], _slerp(keys[0], keys[1], 0.3), atol=1e-12)
-    assert np.allclose(got[1], _slerp(keys[1], keys[2], 0.8), atol=1e-12)
+    scipy_slerp = Slerp(times, Rotation.from_quat(keys[:, [1, 2, 3, 0]]))
+    assert _same_rotation(got, scipy_slerp([0.3, 1.8]).as_quat()[:, [3, 0, 1, 2]], 1e-12)
     assert np.array_equal(gltf.sample_channel(times, keys, "LINEAR", times, True), keys)
 
 

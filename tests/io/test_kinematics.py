@@ -147,3 +147,60 @@ def test_compiled_lbs_matches_torch_twin():
     got = lbs_numpy(pts.float().numpy(), idx.numpy(), w.float().numpy(), mats.numpy())
     ref = K.lbs(pts.float().double(), idx, w.float().double(), mats).numpy()
     assert got.dtype == np.float32 and np.abs(got - ref).max() < 1e-6 * np.abs(ref).max()
+
+
+# ----------------------------------------------------------------------------- the singular points
+def _finite_grad(fn, x):
+    x = x.clone().requires_grad_(True)
+    fn(x).sum().backward()
+    assert torch.isfinite(x.grad).all(), x.grad
+    return x.grad
+
+
+def _one_sided_difference(fn, x, h=1e-7):
+    """d sum(fn) / dx by forward differences in float64 (an independent evaluation of the gradient)."""
+    out = torch.zeros_like(x)
+    base = fn(x).sum()
+    for i in range(x.numel()):
+        d = torch.zeros_like(x).reshape(-1)
+        d[i] = h
+        out.reshape(-1)[i] = (fn(x + d.reshape(x.shape)).sum() - base) / h
+    return out
+
+
+def test_slerp_of_equal_quaternions_has_finite_exact_gradients():
+    """acos(1) has no derivative; slerp of equal (or opposite) keys still has one: the gradient of the
+    linear limit, which the finite differences of the true slerp agree with."""
+    rng = np.random.default_rng(5)
+    q = torch.tensor(rng.normal(size=(3, 4)), dtype=torch.float64)
+    q = q / q.norm(dim=-1, keepdim=True)
+    for b in (q, -q):
+        for t in (0.0, 0.3, 1.0):
+            ga = _finite_grad(lambda a: K.quat_slerp(a, b, t), q)
+            gb = _finite_grad(lambda x: K.quat_slerp(q, x, t), b)
+            assert torch.allclose(ga, _one_sided_difference(lambda a: K.quat_slerp(a, b, t), q), atol=1e-5)
+            assert torch.allclose(gb, _one_sided_difference(lambda x: K.quat_slerp(q, x, t), b), atol=1e-5)
+        assert torch.autograd.gradcheck(lambda a, x: K.quat_slerp(a, x, 0.3),
+                                        (q.clone().requires_grad_(), b.clone().requires_grad_()))
+    # the value there is the key itself, as scipy's Slerp gives
+    assert torch.allclose(K.quat_slerp(q, q, 0.3), q, atol=1e-15)
+
+
+def test_axis_angle_at_pi_and_at_zero_has_finite_exact_gradients():
+    # axis-angle -> matrix / quaternion at |w| = pi and at 0: gradcheck (central differences)
+    x = torch.tensor([[np.pi, 0, 0], [0, -np.pi, 0], [0.0, 0, 0], [np.pi / np.sqrt(3)] * 3], dtype=torch.float64)
+    for fn in (K.axis_angle_to_matrix, K.axis_angle_to_quat):
+        _finite_grad(fn, x)
+        assert torch.autograd.gradcheck(fn, (x.clone().requires_grad_(),))
+    # quaternion -> axis-angle at angle pi (w = 0): the map flips the sign of q for w < 0, so it is
+    # continuous only from the w > 0 side; the gradient is that side's, checked by forward differences
+    qpi = torch.tensor([[0.0, 1, 0, 0], [0.0, 0.6, 0, 0.8]], dtype=torch.float64)
+    g = _finite_grad(K.quat_to_axis_angle, qpi)
+    w_side = _one_sided_difference(K.quat_to_axis_angle, qpi)
+    assert torch.allclose(g, w_side, atol=1e-5)
+    ref = Rotation.from_quat(qpi.numpy()[:, [1, 2, 3, 0]]).as_rotvec()
+    assert np.allclose(np.abs(K.quat_to_axis_angle(qpi).numpy()), np.abs(ref), atol=1e-12)
+    # ... and at the zero rotation
+    q0 = torch.tensor([[1.0, 0, 0, 0]], dtype=torch.float64)
+    _finite_grad(K.quat_to_axis_angle, q0)
+    assert torch.autograd.gradcheck(K.quat_to_axis_angle, (q0.clone().requires_grad_(),))
