@@ -87,4 +87,7 @@ at render time is not free either; the column that matters is the first.
 
 
 if __name__ == "__main__":
+    from rigpapr_io.process import tune_process
+
+    tune_process()  # the process-wide tuning the command line applies
     main()

@@ -240,4 +240,7 @@ def write_md(path: Path, rows, a) -> None:
 
 
 if __name__ == "__main__":
+    from rigpapr_io.process import tune_process
+
+    tune_process()  # the process-wide tuning the command line applies
     raise SystemExit(main())

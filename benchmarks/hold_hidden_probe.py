@@ -77,4 +77,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    from rigpapr_io.process import tune_process
+
+    tune_process()  # the process-wide tuning the command line applies
     raise SystemExit(main())

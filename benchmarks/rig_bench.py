@@ -111,4 +111,7 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
+    from rigpapr_io.process import tune_process
+
+    tune_process()  # the process-wide tuning the command line applies
     main()

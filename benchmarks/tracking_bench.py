@@ -164,4 +164,7 @@ def write_md(path: Path, args, track_rows, pnp_rows) -> None:
 
 
 if __name__ == "__main__":
+    from rigpapr_io.process import tune_process
+
+    tune_process()  # the process-wide tuning the command line applies
     sys.exit(main())

@@ -50,6 +50,9 @@ def main(argv: list[str] | None = None, verbs: dict[str, Verb] | None = None, pr
     if name not in verbs:
         print(f"{prog}: unknown verb '{name}' (known: {', '.join(verbs)})", file=sys.stderr)
         return 2
+    from .process import tune_process
+
+    tune_process()  # process-wide allocator / numba threading choices: here, never as a library side effect
     module = importlib.import_module(verbs[name].module)
     parser = argparse.ArgumentParser(prog=f"{prog} {name}", description=verbs[name].help)
     module.add_arguments(parser)

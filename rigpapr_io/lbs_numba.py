@@ -45,9 +45,6 @@ def lbs_numpy(points: np.ndarray, joint_indices: np.ndarray, joint_weights: np.n
 
         return lbs(torch.from_numpy(points).double(), torch.from_numpy(idx).long(), torch.from_numpy(w).double(),
                    torch.from_numpy(mats)).float().numpy()
-    from .numba_threads import prefer_workqueue
-
-    prefer_workqueue()
     out = np.empty((len(points), 3), np.float32)
     _lbs_kernel(points, idx, w, mats, out)
     return out

@@ -1,12 +1,11 @@
-"""glibc's allocator, told to keep freed memory for reuse, once per process.
+"""glibc's allocator, told to keep freed memory for reuse, once per process (through
+``rigpapr_io.process.tune_process``, never on import or when a renderer is built).
 
-A render step allocates and frees tens of tensors of 1-10 MB ([pairs, 64..120] float32). glibc serves
-blocks above its mmap threshold with fresh ``mmap`` pages and returns the heap's top to the OS past
-its trim threshold, so every step paid for ~25,000 page faults of zeroed memory: a fit step's
-forward + backward (2,048 rays, ~21,000 ray-point pairs, 2 CPU threads) measured 170 ms with glibc's
-defaults and 108 ms with the settings below (1.16 M -> 0.13 M minor faults over 45 steps, peak RSS
-697 -> 715 MB). The cost: memory freed by the process stays mapped in it (RSS does not fall back after
-a peak), which a long-running fit or render wants anyway.
+A render step allocates and frees tens of tensors of 1-10 MB. glibc serves blocks above its mmap
+threshold with fresh ``mmap`` pages and returns the heap's top to the OS past its trim threshold, so
+every step pays page faults of zeroed memory. Raising both thresholds keeps those blocks in the heap;
+the cost is that memory freed by the process stays mapped in it (RSS does not fall back after a
+peak), which a long-running fit or render wants anyway.
 
 A user who sets ``MALLOC_MMAP_THRESHOLD_``, ``MALLOC_TRIM_THRESHOLD_`` or ``MALLOC_TOP_PAD_`` (glibc's
 own variables) or ``RIGPAPR_MALLOC=default`` keeps glibc's behaviour. Not glibc (macOS, Windows,

@@ -7,6 +7,10 @@ import os
 
 import pytest
 
+from rigpapr_io.process import tune_process
+
+tune_process()  # as the command line does, so the suite's renders and fits run as a user's do
+
 INTEROP_MODULES = ("test_view.py", "test_interop_babylon.py", "test_interop_blender.py")
 # skips that are part of a test's design, not a missing tool
 DESIGNED_SKIPS = ("one K is enough",)

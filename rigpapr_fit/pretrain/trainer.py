@@ -110,11 +110,9 @@ class PretrainTrainer:
 
     def __init__(self, settings: PretrainSettings, train: MultiViewData, test: MultiViewData | None = None,
                  device=None, *, _state: dict | None = None):
-        from rigpapr_io.numba_threads import prefer_workqueue
         from rigpapr_io.render import PAPRRenderer, RendererSettings
 
         settings.validate()
-        prefer_workqueue()
         self.settings = settings
         self.train_data = train
         self.test_data = test

@@ -23,7 +23,6 @@ import torch
 from torch import nn
 
 from ..errors import AssetError, InputError
-from ..malloc_tuning import keep_freed_memory
 from .nets import PAPRNetworks, activation, positional_encoding
 from .select import select_topk
 from .settings import RendererSettings
@@ -156,13 +155,12 @@ class PAPRRenderer(nn.Module):
     ``selection``: ``"auto"`` (compiled exact selection on CPU, torch brute force on other
     devices), ``"numba"`` or ``"bruteforce"`` -- a runtime choice, not a setting.
 
-    Creating one tells glibc's allocator to keep freed memory (``rigpapr_io.malloc_tuning``): a render
-    step's many short-lived multi-MB tensors otherwise cost a third of its time in page faults.
+    Building one changes nothing process-wide; for long renders call ``rigpapr_io.process.tune_process()``
+    once first (the ``rigpapr`` command line does).
     """
 
     def __init__(self, settings: RendererSettings | None = None, selection: str = "auto"):
         super().__init__()
-        keep_freed_memory()
         self.settings = settings if settings is not None else RendererSettings()
         self.settings.validate()
         self.nets = PAPRNetworks(self.settings)

@@ -180,9 +180,6 @@ def select_topk_numba(points: torch.Tensor,  # [N, 3]
     its cell. Without a cut-off, the search runs with growing radii; a ray is settled as soon as
     K points lie within the radius, and the remaining ones go to the compiled brute force.
     """
-    from ..numba_threads import prefer_workqueue
-
-    prefer_workqueue()
     global _last_stats
     _check_inputs(points, origins, dirs, k, max_distance)
     from . import _select_numba as kern

@@ -100,3 +100,22 @@ def test_a_foreign_file_loads_with_the_same_provenance_every_time():
     b = rigpapr_io.load(FOX)
     assert a.provenance.to_dict() == b.provenance.to_dict()
     assert a.provenance.created.startswith("20") and a.provenance.created.endswith("+00:00")
+
+
+def test_the_command_line_applies_the_process_tuning(tmp_path):
+    """``rigpapr VERB`` tunes the process (allocator, numba threading layer) before running the verb; the
+    library on its own does not (tests/io/test_render.py::test_process_tuning_happens_only_when_asked)."""
+    import os
+    import platform
+
+    code = ("import os, sys\n"
+            "from rigpapr_fit.cli import main\n"
+            "from rigpapr_io import malloc_tuning\n"
+            "assert main(['info', sys.argv[1]]) == 0\n"
+            "print(malloc_tuning._state.get('applied'), os.environ.get('NUMBA_THREADING_LAYER'))\n")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MALLOC_", "NUMBA_THREADING", "RIGPAPR_MALLOC"))}
+    r = subprocess.run([sys.executable, "-c", code, str(FOX)], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    applied, layer = r.stdout.split()[-2:]
+    glibc = platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
+    assert applied == ("True" if glibc else "False") and layer == "workqueue", r.stdout

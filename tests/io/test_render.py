@@ -416,17 +416,46 @@ def test_mlp_first_layer_padded_backward_is_the_plain_gradient():
         torch.testing.assert_close(a, c, rtol=1e-5, atol=1e-5)
 
 
-def test_renderer_keeps_freed_memory_so_render_steps_do_not_page_fault():
-    """Creating a renderer raises glibc's mmap / trim thresholds (rigpapr_io.malloc_tuning): a 200 MB tensor,
-    written and freed over and over, comes back from the heap without page faults; with
-    ``RIGPAPR_MALLOC=default`` glibc serves it by mmap each time (200 MB is above its largest dynamic mmap
-    threshold, 32 MB), so each one faults in all its ~49,000 pages again. Fresh interpreters, since the
-    setting is global. The faults are counted over three cycles after three warm-up ones: the second
-    allocation alone is not a fair probe, because torch asks for 64-byte-aligned blocks and, depending on
-    where the first block happened to land (address randomisation), the freed block can be a few bytes
-    short of the aligned request, so the heap grows once more before it settles (seen as a 1-in-4 failure
-    of an earlier version of this test). (Smaller sizes are not compared: below 32 MB glibc's dynamic
-    threshold makes the untuned count depend on the allocation history.)"""
+_PROCESS_PROBE = """
+import os, resource, sys
+if sys.argv[1] == "tune":  # first, as the command line does before it imports a verb
+    from rigpapr_io.process import tune_process
+    tune_process()
+import torch
+import numpy as np
+import rigpapr_io, rigpapr_io.gltf, rigpapr_io.usd, rigpapr_fit
+import rigpapr_fit.fit, rigpapr_fit.pretrain, rigpapr_fit.rig, rigpapr_fit.synth
+from rigpapr_io import malloc_tuning
+from rigpapr_io.lbs_numba import lbs_numpy
+from rigpapr_io.render import PAPRRenderer, RendererSettings, select_topk_numba
+PAPRRenderer(RendererSettings.preset("cpu"))
+g = torch.Generator().manual_seed(0)
+select_topk_numba(torch.rand(500, 3, generator=g), torch.zeros(8, 3), torch.rand(8, 3, generator=g), 4)
+lbs_numpy(np.random.rand(10, 3).astype(np.float32), np.zeros((10, 1), np.int32), np.ones((10, 1), np.float32),
+          np.eye(4)[None])
+import numba
+def cycle():
+    x = torch.empty(50_000_000); x.fill_(1.0); del x
+for _ in range(3): cycle()
+f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(3): cycle()
+print(malloc_tuning._state.get("applied"), numba.config.THREADING_LAYER, numba.threading_layer(),
+      os.environ.get("NUMBA_THREADING_LAYER"), resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
+"""
+
+
+def test_process_tuning_happens_only_when_asked():
+    """Importing the packages, building a renderer and running the compiled kernels (selection, LBS) leave
+    the process alone: glibc's allocator keeps its defaults and numba its threading layer.
+    ``rigpapr_io.process.tune_process()`` (what the CLI calls) raises glibc's mmap / trim thresholds and
+    picks numba's workqueue layer; ``RIGPAPR_MALLOC=default`` keeps glibc's behaviour.
+
+    The allocator is observed, not just its bookkeeping: a 200 MB tensor, written and freed over and
+    over, comes back from the heap without page faults when tuned, while glibc serves it by mmap each time
+    otherwise (200 MB is above its largest dynamic mmap threshold, 32 MB), so each one faults in all its
+    ~49,000 pages again. Faults are counted over three cycles after three warm-up ones (the second
+    allocation alone is not a fair probe: torch's 64-byte-aligned requests can make the heap grow once
+    more before it settles). Fresh interpreters, since the settings are process-wide."""
     import os
     import platform
     import subprocess
@@ -434,24 +463,18 @@ def test_renderer_keeps_freed_memory_so_render_steps_do_not_page_fault():
 
     if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
         pytest.skip("glibc only")
-    code = ("import resource, torch\n"
-            "from rigpapr_io.render import PAPRRenderer, RendererSettings\n"
-            "PAPRRenderer(RendererSettings.preset('cpu'))\n"
-            "from rigpapr_io.malloc_tuning import keep_freed_memory\n"
-            "def cycle():\n"
-            "    x = torch.empty(50_000_000); x.fill_(1.0); del x\n"
-            "for _ in range(3): cycle()\n"
-            "f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
-            "for _ in range(3): cycle()\n"
-            "print(keep_freed_memory(), resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)\n")
     out = {}
-    for mode in ("tuned", "default"):
-        env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
-        if mode == "default":
-            env["RIGPAPR_MALLOC"] = "default"
-        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-        applied, faults = r.stdout.split()
-        out[mode] = (applied == "True", int(faults))
-    assert out["tuned"][0] and not out["default"][0], out
+    for mode, arg, extra in (("untouched", "no", {}), ("tuned", "tune", {}),
+                             ("user_default", "tune", {"RIGPAPR_MALLOC": "default"})):
+        env = {k: v for k, v in os.environ.items() if not k.startswith(("MALLOC_", "NUMBA_THREADING", "RIGPAPR_MALLOC"))}
+        env.update(extra)
+        r = subprocess.run([sys.executable, "-c", _PROCESS_PROBE, arg], capture_output=True, text=True, env=env)
+        assert r.returncode == 0, r.stderr[-2000:]
+        applied, config_layer, layer, env_layer, faults = r.stdout.split()
+        out[mode] = (applied, config_layer, layer, env_layer, int(faults))
     pages = 200_000_000 // 4096
-    assert out["tuned"][1] < pages // 10 and out["default"][1] > 2 * pages, out
+    untouched, tuned, user_default = out["untouched"], out["tuned"], out["user_default"]
+    assert untouched[0] == "None" and untouched[1] == "default" and untouched[3] == "None", out
+    assert untouched[4] > 2 * pages, out
+    assert tuned[0] == "True" and tuned[2] == "workqueue" and tuned[4] < pages // 10, out
+    assert user_default[0] == "False" and user_default[4] > 2 * pages, out
