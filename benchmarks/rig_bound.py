@@ -32,39 +32,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-
-def fit_pose(rig, p0, w, target, omega, root, iterations=1500, lr=1e-2):
-    """The pose (omega [B, 3], root [3]) minimising the mean squared distance of rig.deform(p0, w) to target."""
-    omega = omega.clone().requires_grad_(True)
-    root = root.clone().requires_grad_(True)
-    opt = torch.optim.Adam([omega, root], lr=lr)
-    for it in range(iterations):
-        if it in (iterations * 7 // 15, iterations * 4 // 5):
-            for g in opt.param_groups:
-                g["lr"] *= 0.2
-        opt.zero_grad(set_to_none=True)
-        loss = (rig.deform(p0, w, omega, root) - target).square().sum(-1).mean()
-        loss.backward()
-        opt.step()
-    return omega.detach(), root.detach()
-
-
-def fit_pose_and_weights(rig, p0, w0, targets, omegas, roots, iterations=1500):
-    """All frames' poses and one set of per-point weights (softmax of logits, Phase 2's parametrisation)."""
-    om = torch.stack(omegas).clone().requires_grad_(True)
-    rt = torch.stack(roots).clone().requires_grad_(True)
-    logits = torch.log(w0 + 1e-4).clone().requires_grad_(True)
-    opt = torch.optim.Adam([{"params": [om, rt], "lr": 2e-3}, {"params": [logits], "lr": 2e-2}])
-    for it in range(iterations):
-        if it in (iterations * 8 // 15, iterations * 4 // 5):
-            for g in opt.param_groups:
-                g["lr"] *= 0.3
-        opt.zero_grad(set_to_none=True)
-        w = torch.softmax(logits, 1)
-        loss = sum((rig.deform(p0, w, om[i], rt[i]) - x).square().sum(-1).mean() for i, x in enumerate(targets))
-        loss.backward()
-        opt.step()
-    return om.detach(), rt.detach(), torch.softmax(logits.detach(), 1)
+from rigpapr_fit.evaluate.rig_bound import fit_pose, fit_pose_and_weights  # noqa: E402
 
 
 def main(argv=None) -> int:

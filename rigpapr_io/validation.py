@@ -20,6 +20,9 @@ class ValidationReport:
     path: str
     problems: list = field(default_factory=list)
     checks: dict = field(default_factory=dict)  # name -> measured figure (e.g. max skinning error)
+    official: dict = field(default_factory=dict)
+    """Each official validator of the format ("gltf-validator", "UsdValidation") -> None when it ran,
+    else why it did not run."""
 
     @property
     def ok(self) -> bool:
@@ -31,6 +34,15 @@ class ValidationReport:
     def warning(self, where: str, message: str, source: str = "rigpapr") -> None:
         self.problems.append(Problem("warning", where, message, source))
 
+    def official_not_run(self) -> dict:
+        """The official validators that did not run -> why."""
+        return {k: v for k, v in self.official.items() if v is not None}
+
+    def not_run(self, validator: str, why: str, required: bool) -> None:
+        """Record that official ``validator`` did not run: an error when ``required``, else a warning."""
+        self.official[validator] = why
+        (self.error if required else self.warning)("", f"{validator} did not run: {why}", validator)
+
     def to_dict(self) -> dict:
-        return {"path": self.path, "ok": self.ok, "checks": self.checks,
+        return {"path": self.path, "ok": self.ok, "checks": self.checks, "official": self.official,
                 "problems": [vars(p) for p in self.problems]}

@@ -18,6 +18,7 @@ SAM = ASSETS / "Sam.glb"
 SIMPLE_SKIN = ASSETS / "SimpleSkin.gltf"
 PAPR_OFFICIAL = ROOT / "tests" / "fixtures" / "papr-official"
 SAMPLES = ROOT / "samples"
+NODE_DIR = ROOT / "tools" / "node"  # the Node scripts and packages (npm ci --prefix tools/node)
 
 
 def load_file_module(path: Path, name: str):

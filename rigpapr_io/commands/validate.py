@@ -13,6 +13,9 @@ def add_arguments(p):
     p.add_argument("--roundtrip", action="store_true",
                    help="for every asset in the folder: read, write to the other format, read back, compare")
     p.add_argument("--json", metavar="FILE", help="also write the report as JSON to FILE ('-' for stdout)")
+    p.add_argument("--require-official", action="store_true",
+                   help="INVALID (exit 1) when the format's official validator (the Khronos glTF validator, "
+                        "UsdValidation) did not run; without it that is a WARNING")
 
 
 def run(args) -> int:
@@ -33,11 +36,13 @@ def run(args) -> int:
 
     from rigpapr_io.formats import validate
 
-    rep = validate(args.path)
+    rep = validate(args.path, require_official=args.require_official)
     for p in rep.problems:
         print(str(p))
     for k, v in rep.checks.items():
         print(f"check {k}: {v}")
+    for name, why in rep.official.items():
+        print(f"official {name}: {'ran' if why is None else 'NOT RUN (' + why + ')'}")
     print(f"{'VALID' if rep.ok else 'INVALID'}: {args.path}")
     _dump(args.json, rep.to_dict())
     return 0 if rep.ok else 1

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 THREE_VERSION = "0.187.0"
-"""The three.js npm version the page is written and tested against (tests/interop/package.json)."""
+"""The three.js npm version the page is written and tested against (tools/node/package.json)."""
 
 VIEWER_DIR = Path(__file__).resolve().parent.parent / "viewer"
 CACHE_DIR = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "rigpapr" / "viewer"
@@ -78,7 +78,7 @@ def resolve_three_dir(explicit=None, *, install: bool = True, cache_dir: Path | 
                       search_source: bool = True) -> Path:
     """The folder of the three.js npm package the page imports (its ``build/three.module.js``).
 
-    Order: ``explicit`` (``--three``), ``$RIGPAPR_THREE_DIR``, ``tests/interop/node_modules/three`` of a
+    Order: ``explicit`` (``--three``), ``$RIGPAPR_THREE_DIR``, ``tools/node/node_modules/three`` of a
     source checkout, ``<cache_dir>/node_modules/three``; when none exists and ``install``, run
     ``npm install --prefix <cache_dir> three@THREE_VERSION`` once. Raises InputError naming what was
     tried (and that npm is missing, when it is). ``search_source=False`` skips the source checkout."""
@@ -92,7 +92,9 @@ def resolve_three_dir(explicit=None, *, install: bool = True, cache_dir: Path | 
             if not _is_three_dir(d):
                 raise InputError(f"{label} {value}: not a three.js package folder (expected {', '.join(_THREE_FILES)} in it)")
             return d.resolve()
-    source = Path(__file__).resolve().parents[2] / "tests" / "interop" / "node_modules" / "three"
+    from rigpapr_io.node_tools import SOURCE_NODE_DIR
+
+    source = SOURCE_NODE_DIR / "node_modules" / "three"
     if search_source and _is_three_dir(source):
         return source
     cache_dir = Path(cache_dir) if cache_dir is not None else CACHE_DIR

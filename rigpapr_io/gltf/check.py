@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import base64
 import json
-import os
-import shutil
 import subprocess
 import urllib.parse
 from pathlib import Path
@@ -24,13 +22,14 @@ import torch
 from ..asset import pose_at_time
 from ..errors import FormatError
 from ..kinematics import lbs
+from ..node_tools import GLTF_VALIDATOR, GLTF_VALIDATOR_VERSION, find_package, missing
 from ..validation import Problem, ValidationReport
 from ..transforms import quat_to_matrix, xyzw_to_wxyz
 from .animation import sample_channel
 from .read import load
 from .schema import COMPONENT_DTYPES, EXTRAS_KEY, TYPE_SIZES, proxy_weights
 
-__all__ = ["validate", "independent_check", "run_khronos_validator", "khronos_available", "js_dir"]
+__all__ = ["validate", "independent_check", "run_khronos_validator", "khronos_available"]
 
 
 class _File:
@@ -221,19 +220,12 @@ def _proxy_err(f, g, ext, world, skin, asset, ci, fr, size) -> float:
 
 
 # ----------------------------------------------------------------------------- Khronos validator
-def js_dir() -> Path:
-    """Folder holding the Node checks and their node_modules: $RIGPAPR_JS_DIR or <repo>/tests/js."""
-    env = os.environ.get("RIGPAPR_JS_DIR")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "tests" / "js"
+KHRONOS_SCRIPT = Path(__file__).resolve().with_name("khronos_validate.mjs")
 
 
 def khronos_available() -> str | None:
-    """None when the validator can run, else why not (with the fix)."""
-    if shutil.which("node") is None:
-        return "Node.js ('node') is not on PATH"
-    if not (js_dir() / "node_modules" / "gltf-validator").is_dir():
-        return f"npm package gltf-validator is missing in {js_dir()}: run `npm ci --prefix tests/js`"
-    return None
+    """None when the Khronos validator can run, else why not (with the fix); see ``rigpapr_io.node_tools``."""
+    return missing(GLTF_VALIDATOR, GLTF_VALIDATOR_VERSION)
 
 
 def run_khronos_validator(path, max_issues: int = 200, timeout: float = 600.0) -> dict:
@@ -241,7 +233,8 @@ def run_khronos_validator(path, max_issues: int = 200, timeout: float = 600.0) -
     why = khronos_available()
     if why:
         raise FormatError(path, f"cannot run the Khronos glTF validator: {why}")
-    proc = subprocess.run(["node", str(js_dir() / "validate.mjs"), str(Path(path).resolve()), str(max_issues)],
+    modules = find_package(GLTF_VALIDATOR).parent
+    proc = subprocess.run(["node", str(KHRONOS_SCRIPT), str(modules), str(Path(path).resolve()), str(max_issues)],
                           capture_output=True, text=True, timeout=timeout)
     if proc.returncode != 0:
         raise FormatError(path, f"the Khronos validator failed (exit {proc.returncode}): {proc.stderr.strip()[-500:]}")
@@ -249,20 +242,26 @@ def run_khronos_validator(path, max_issues: int = 200, timeout: float = 600.0) -
 
 
 # ----------------------------------------------------------------------------- validate
-def validate(path, *, khronos: bool | None = None, times_per_clip: int = 3, tolerance: float = 1e-5) -> ValidationReport:
+def validate(path, *, khronos: bool | None = None, require_official: bool = False, times_per_clip: int = 3,
+             tolerance: float = 1e-5) -> ValidationReport:
     """Khronos validator + an independent evaluation of nodes, skin and animation (``independent_check``).
 
     khronos: True = required (an error when it cannot run), None = run when available (a warning
-    otherwise), False = skip. The independent skinning of the file must match the project's LBS of
-    the loaded asset to ``tolerance`` relative to the cloud's size, at key times and between keys."""
+    otherwise), False = skip. require_official: the Khronos validator must run (as khronos=True; with
+    khronos=False an error). Whether it ran is in ``report.official["gltf-validator"]``. The
+    independent skinning of the file must match the project's LBS of the loaded asset to ``tolerance``
+    relative to the cloud's size, at key times and between keys."""
     path = Path(path)
     report = ValidationReport(str(path))
-    if khronos is not False:
+    if khronos is False:
+        report.not_run("gltf-validator", "skipped (khronos=False)", require_official)
+    else:
         why = khronos_available()
         if why:
-            (report.error if khronos else report.warning)("", f"Khronos validator not run: {why}", "gltf-validator")
+            report.not_run("gltf-validator", why, bool(khronos) or require_official)
         else:
             res = run_khronos_validator(path)
+            report.official["gltf-validator"] = None
             sev = {0: "error", 1: "warning", 2: "info", 3: "info"}
             issues = res.get("issues", {})
             for m in issues.get("messages", []):

@@ -37,6 +37,9 @@ class UsdValidateSettings:
     """Check every clip (extra clips are bound temporarily in the session layer); False: only the primary."""
     check_proxy: bool = True
     """Also skin the mesh proxy (when present) and compare each octahedron's centroid with its point."""
+    require_official: bool = False
+    """An error (the file is not valid) when ``pxr.UsdValidation`` did not run; else a warning. Whether
+    it ran is in ``report.official["UsdValidation"]``."""
 
 
 def _where(site) -> str:
@@ -51,10 +54,16 @@ def _where(site) -> str:
         return "<unknown site>"
 
 
-def run_usd_validators(stage, report: ValidationReport) -> int:
-    """Run all UsdValidation validators on ``stage``; add their findings to ``report``. Returns the count."""
-    from pxr import UsdValidation
-
+def run_usd_validators(stage, report: ValidationReport, required: bool = False) -> int:
+    """Run all UsdValidation validators on ``stage``; add their findings to ``report``. Returns the count.
+    When usd-core has no UsdValidation, that is recorded (an error when ``required``)."""
+    try:
+        from pxr import UsdValidation
+    except ImportError as exc:
+        report.not_run("UsdValidation", f"this usd-core has no pxr.UsdValidation ({exc}); pip install -U usd-core",
+                       required)
+        return 0
+    report.official["UsdValidation"] = None
     reg = UsdValidation.ValidationRegistry()
     validators = reg.GetOrLoadAllValidators()
     report.checks["usd_validators"] = len(validators)
@@ -293,7 +302,9 @@ def _validate(path: Path, st: UsdValidateSettings, report: ValidationReport) -> 
     report.checks["written_by_rigpapr"] = ours
     try:
         if st.usd_validators:
-            run_usd_validators(stage, report)
+            run_usd_validators(stage, report, st.require_official)
+        else:
+            report.not_run("UsdValidation", "skipped (usd_validators=False)", st.require_official)
         structural_checks(stage, report, ours)
     except Tf.ErrorException as exc:
         report.error(str(path), f"USD raised while validating: {' '.join(str(exc).split())[:400]}")

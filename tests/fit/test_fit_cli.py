@@ -10,8 +10,7 @@ from rigpapr_io.camera import save_camera
 from rigpapr_io.errors import InputError
 from rigpapr_fit.fit.inputs import load_video_inputs
 
-from test_fit_e2e import _small_settings, _video3
-from test_fit_fixtures import tiny_assets, tiny_camera
+from fitkit import small_settings as _small_settings, tiny_assets, tiny_camera, video3 as _video3
 
 
 def _write_inputs(tmp_path, video):

@@ -16,7 +16,7 @@ from rigpapr_fit.fit.correction import CorrectionMLP
 from rigpapr_fit.fit.model import TorchRig, rotation_alphas
 from rigpapr_fit.fit.problem import stream
 
-from test_fit_fixtures import JOINTS, PARENTS, chain_points, chain_weights
+from fitkit import JOINTS, PARENTS, chain_points, chain_weights
 
 
 def _rodrigues(w):

@@ -17,20 +17,14 @@ from rigpapr_fit.fit import VideoInputs, fit
 from rigpapr_fit.fit.model import TorchRig
 from rigpapr_fit.priors.tracking import Tracks
 
-from test_fit_fixtures import render_video, tiny_assets, tiny_camera, tiny_settings
+from fitkit import render_video, tiny_assets, tiny_camera, tiny_settings
+from fitkit import small_settings as _small_settings, truth_points as _truth_points, video3 as _video3
 
 
 @pytest.fixture(scope="module")
 def subject():
     cloud, rig = tiny_assets()
     return cloud, rig, tiny_camera()
-
-
-def _truth_points(cloud, rig, omega, root):
-    tr = TorchRig.from_skeleton(rig.skeleton, dtype=torch.float64)
-    return tr.deform(torch.as_tensor(cloud.points.positions, dtype=torch.float64),
-                     torch.as_tensor(rig.skin.dense(3), dtype=torch.float64),
-                     torch.as_tensor(omega, dtype=torch.float64), torch.as_tensor(root, dtype=torch.float64)).numpy()
 
 
 def _sigint_at(point):
@@ -85,29 +79,6 @@ def test_binding_depth_scale_is_the_videos_scale_and_recovers_the_pose(subject):
     used = res.metrics["phase1"]["last_iteration"][1]["depth_scale"]
     assert abs(used * 2.5 - 1.0) < 0.03, used
     assert np.abs(res.omega[1] - om[1]).max() < 0.03, res.omega[1]
-
-
-def _video3(subject, with_tracks=True, point_ids=True):
-    cloud, rig, cam = subject
-    om = np.zeros((3, 3, 3), np.float32)
-    om[1, 1] = [0, 0, 0.12]
-    om[2, 1] = [0, 0, 0.2]
-    om[2, 2] = [0, 0.1, 0.1]
-    roots = np.array([[0, 0, 0], [0.02, 0, 0], [0.04, 0.01, 0]], np.float32)
-    video = render_video(cloud, rig, cam, om, roots, depth_scale=0.5)
-    if with_tracks:
-        front = np.flatnonzero(cloud.points.positions[:, 2] > 0.08)[::4]
-        tr = np.stack([cam.project(_truth_points(cloud, rig, om[f], roots[f])[front])[0] for f in range(3)])
-        q = np.c_[np.zeros(len(front)), tr[0]]
-        video.tracks = Tracks(tr.astype(np.float32), np.ones(tr.shape[:2], np.float32), q.astype(np.float32),
-                              front.astype(np.int64) if point_ids else None)
-    return video
-
-
-def _small_settings():
-    s = tiny_settings(12, 16)
-    s.checkpoint_every = 5
-    return s
 
 
 def test_resume_after_interruption_matches_uninterrupted(subject, tmp_path):

@@ -1,20 +1,15 @@
-"""benchmarks/rig_bound.py's two solvers: the ceilings it reports are only right if they reach a pose (and
-weights) that exist."""
+"""rigpapr_fit.evaluate.rig_bound's two solvers (what benchmarks/rig_bound.py reports): the ceilings are
+only right if they reach a pose (and weights) that exist."""
 from __future__ import annotations
-
-import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
 from rigpapr_io.asset import Skeleton
+from rigpapr_fit.evaluate.rig_bound import fit_pose, fit_pose_and_weights
 from rigpapr_fit.fit.model import TorchRig
 
-from test_fit_fixtures import JOINTS, PARENTS, chain_points, chain_weights
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from rig_bound import fit_pose, fit_pose_and_weights  # noqa: E402
+from fitkit import JOINTS, PARENTS, chain_points, chain_weights
 
 
 def _rig():

@@ -119,3 +119,53 @@ def test_the_command_line_applies_the_process_tuning(tmp_path):
     applied, layer = r.stdout.split()[-2:]
     glibc = platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
     assert applied == ("True" if glibc else "False") and layer == "workqueue", r.stdout
+
+
+def test_validate_says_when_the_official_validator_did_not_run_and_require_official_fails(tmp_path, capsys,
+                                                                                            monkeypatch):
+    glb = rigpapr_io.save(random_asset(n=40), tmp_path / "a.glb")
+    # found in this source checkout's tools/node: it runs
+    assert main(["validate", "--require-official", str(glb)]) == 0
+    out = capsys.readouterr().out
+    assert "official gltf-validator: ran" in out and "check khronos.numErrors: 0" in out
+    # not found: a WARNING line and still VALID; with --require-official INVALID, exit 1
+    monkeypatch.setenv("RIGPAPR_NODE_DIR", str(tmp_path / "no-node-here"))
+    assert main(["validate", str(glb)]) == 0
+    out = capsys.readouterr().out
+    assert "WARNING [gltf-validator]" in out and "did not run" in out and "no-node-here" in out
+    assert "official gltf-validator: NOT RUN" in out and "VALID" in out
+    assert main(["validate", "--require-official", "--json", str(tmp_path / "r.json"), str(glb)]) == 1
+    out = capsys.readouterr().out
+    assert "ERROR   [gltf-validator]" in out and "INVALID" in out
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert not report["ok"] and "no-node-here" in report["official"]["gltf-validator"]
+    # USD: UsdValidation ran; when it does not (here: switched off), require_official makes the file invalid
+    usd = rigpapr_io.save(random_asset(n=40), tmp_path / "a.usdc")
+    assert main(["validate", "--require-official", str(usd)]) == 0
+    assert "official UsdValidation: ran" in capsys.readouterr().out
+    r = rigpapr_io.validate(usd, usd_validators=False)
+    assert r.ok and r.official_not_run().keys() == {"UsdValidation"}
+    assert not rigpapr_io.validate(usd, usd_validators=False, require_official=True).ok
+
+
+def test_the_khronos_validator_is_found_in_rigpapr_node_dir_and_in_the_cache(tmp_path, monkeypatch):
+    """The three places of rigpapr_io.node_tools, each with the real validator (the checkout's tools/node
+    packages, reached through $RIGPAPR_NODE_DIR or a link in the cache folder)."""
+    from rigpapr_io import node_tools
+    from rigpapr_io.gltf import khronos_available, run_khronos_validator
+
+    from testkit import NODE_DIR
+
+    glb = rigpapr_io.save(random_asset(n=40), tmp_path / "a.glb")
+    monkeypatch.setenv("RIGPAPR_NODE_DIR", str(NODE_DIR))
+    assert khronos_available() is None and run_khronos_validator(glb)["issues"]["numErrors"] == 0
+    # no env, no source checkout: the cache folder
+    monkeypatch.delenv("RIGPAPR_NODE_DIR")
+    monkeypatch.setattr(node_tools, "SOURCE_NODE_DIR", tmp_path / "not-a-checkout")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    assert "npm install --prefix" in khronos_available() and str(tmp_path / "cache") in khronos_available()
+    cache = tmp_path / "cache" / "rigpapr" / "node"
+    cache.mkdir(parents=True)
+    (cache / "node_modules").symlink_to(NODE_DIR / "node_modules")
+    assert node_tools.node_dirs() == [tmp_path / "not-a-checkout", cache]
+    assert khronos_available() is None and run_khronos_validator(glb)["issues"]["numErrors"] == 0

@@ -1,6 +1,6 @@
 """glTF 2.0 writer / reader / validator (rigpapr_io.gltf).
 
-The Node checks (Khronos validator, three.js) need ``npm ci --prefix tests/js``; they fail, not skip,
+The Node checks (Khronos validator, three.js) need ``npm ci --prefix tools/node``; they fail, not skip,
 when the packages are missing."""
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ from rigpapr_io.gltf.check import _File, _skin_prims, _world, _prim_data, indepe
 from rigpapr_io.kinematics import axis_angle_to_quat, compose_trs, forward_kinematics
 from rigpapr_io.validation import ValidationReport
 
-from testkit import FOX, SIMPLE_SKIN as SIMPLE
-JS = Path(__file__).resolve().parents[1] / "js"
+from testkit import FOX, NODE_DIR, SIMPLE_SKIN as SIMPLE
+JS = NODE_DIR
 
 
 # ----------------------------------------------------------------------------- fixtures
@@ -83,7 +83,7 @@ def require_node_packages():
     assert shutil.which("node"), "Node.js ('node') is required for the glTF checks"
     for pkg in ("gltf-validator", "three"):
         assert (JS / "node_modules" / pkg).is_dir(), (
-            f"npm package '{pkg}' missing in {JS}/node_modules: run `npm ci --prefix tests/js`")
+            f"npm package '{pkg}' missing in {JS}/node_modules: run `npm ci --prefix tools/node`")
 
 
 def khronos(path) -> dict:
@@ -289,14 +289,17 @@ def test_validate_reports_khronos_errors(tmp_path, asset4):
 
 
 def test_validate_without_node(tmp_path, asset4, monkeypatch):
-    """No validator available: an error when it is required, a warning when optional; the numeric
-    check runs either way."""
+    """No validator available: an error when it is required, a warning when optional, said in the report's
+    ``official`` field; the numeric check runs either way."""
     p = gltf.save(asset4, tmp_path / "a.glb")
-    monkeypatch.setenv("RIGPAPR_JS_DIR", str(tmp_path / "nowhere"))
+    monkeypatch.setenv("RIGPAPR_NODE_DIR", str(tmp_path / "nowhere"))
     r = gltf.validate(p, khronos=True)
-    assert not r.ok and any("npm ci --prefix tests/js" in x.message for x in r.problems)
+    assert not r.ok and any("npm ci --prefix tools/node" in x.message for x in r.problems)
+    assert "nowhere" in r.official["gltf-validator"]
+    r = gltf.validate(p, require_official=True)
+    assert not r.ok and r.official_not_run().keys() == {"gltf-validator"}
     r = gltf.validate(p)
-    assert r.ok and [x.severity for x in r.problems] == ["warning"]
+    assert r.ok and [x.severity for x in r.problems] == ["warning"] and r.official["gltf-validator"]
     assert r.checks["independent.max_rel_err"] < 1e-5 and r.checks["independent.rest_rel_err"] < 1e-5
     with pytest.raises(FormatError, match="npm ci"):
         gltf.run_khronos_validator(p)

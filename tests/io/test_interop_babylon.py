@@ -1,7 +1,7 @@
 """Babylon.js (NullEngine + @babylonjs/loaders glTF 2.0, under Node) skins a written .glb as the
 project does.
 
-tests/interop/babylon_skin.mjs loads the file the way an application would, plays an animation
+tools/node/babylon_skin.mjs loads the file the way an application would, plays an animation
 group to a time, and reads back Babylon's own CPU skinning (``getPositionData(applySkeleton)``,
 the bone matrices and influences the shader uses) in glTF coordinates. Compared here with
 ``asset.pose`` (frames) / ``pose_at_time`` (between keys), with the bones' world matrices against
@@ -9,14 +9,11 @@ the bone matrices and influences the shader uses) in glTF coordinates. Compared 
 """
 from __future__ import annotations
 
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "interop"))
-import interop_ref as R  # noqa: E402
+import interop_ref as R
 
 from rigpapr_io import save  # noqa: E402
 from rigpapr_io.asset import pose_at_time  # noqa: E402

@@ -20,13 +20,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "interop"))
-import interop_ref as R  # noqa: E402
+import interop_ref as R
 
 from rigpapr_io import save  # noqa: E402
 from rigpapr_io.synthetic import random_asset  # noqa: E402
 
-SCRIPT = R.HERE / "blender_skin.py"
+SCRIPT = R.BLENDER_SCRIPT
 REL_TOL = 1e-5
 VENV_PYTHON = Path.home() / ".cache" / "rigpapr" / "blender-venv" / "bin" / "python"
 

@@ -1,8 +1,8 @@
 """`rigpapr view`: the three.js page, its server, and its pixels against an independent render.
 
-The browser tests open the page in headless Chromium (playwright-core from tests/interop, the
+The browser tests open the page in headless Chromium (playwright-core from tools/node, the
 system's Chromium) and compare screenshots of the skinned proxy with a brute-force numpy
-rasterization of the proxy read from the file and skinned in float64 (tests/interop/interop_ref.py).
+rasterization of the proxy read from the file and skinned in float64 (tests/interop_ref.py).
 A deliberately broken export (proxy JOINTS_0 rotated by one joint) must fail the same comparison.
 Set RIGPAPR_TEST_DUMP=DIR to keep the side-by-side images (page | reference) for a person.
 """
@@ -12,7 +12,6 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -20,8 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "interop"))
-import interop_ref as R  # noqa: E402
+import interop_ref as R
 
 from rigpapr_io import save  # noqa: E402
 from rigpapr_io.camera import Camera, save_camera  # noqa: E402

@@ -1,5 +1,5 @@
 """A tiny subject for the fit's tests: a 3-joint capsule chain, a small random PAPR renderer and a
-target video rendered with the *same* renderer under a known motion (no test functions here)."""
+target video rendered with the *same* renderer under a known motion; shared by the tests under tests/fit."""
 from __future__ import annotations
 
 import numpy as np
@@ -11,6 +11,7 @@ from rigpapr_io.render import PAPRRenderer, RendererSettings
 
 from rigpapr_fit.fit import FitSettings, Phase1Settings, Phase2Settings, VideoInputs
 from rigpapr_fit.fit.model import TorchRig
+from rigpapr_fit.priors.tracking import Tracks
 
 JOINTS = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
 PARENTS = [-1, 0, 1]
@@ -137,4 +138,38 @@ def tiny_settings(p1_iters: int = 120, p2_iters: int = 0, **kw) -> FitSettings:
         preset="test", device="cpu", checkpoint_every=10, write_preview=False, num_threads=1)
     for k, v in kw.items():
         setattr(s, k, v)
+    return s
+
+
+def truth_points(cloud, rig, omega, root) -> np.ndarray:
+    """The exact points [N, 3] of ``cloud`` under ``rig`` posed by (omega [B, 3], root [3]), in float64."""
+    tr = TorchRig.from_skeleton(rig.skeleton, dtype=torch.float64)
+    return tr.deform(torch.as_tensor(cloud.points.positions, dtype=torch.float64),
+                     torch.as_tensor(rig.skin.dense(3), dtype=torch.float64),
+                     torch.as_tensor(omega, dtype=torch.float64), torch.as_tensor(root, dtype=torch.float64)).numpy()
+
+
+def video3(subject, with_tracks=True, point_ids=True) -> VideoInputs:
+    """A 3-frame video of ``subject`` (cloud, rig, camera) bending two joints, with 2D tracks of the front
+    points (attached to their point ids, or not)."""
+    cloud, rig, cam = subject
+    om = np.zeros((3, 3, 3), np.float32)
+    om[1, 1] = [0, 0, 0.12]
+    om[2, 1] = [0, 0, 0.2]
+    om[2, 2] = [0, 0.1, 0.1]
+    roots = np.array([[0, 0, 0], [0.02, 0, 0], [0.04, 0.01, 0]], np.float32)
+    video = render_video(cloud, rig, cam, om, roots, depth_scale=0.5)
+    if with_tracks:
+        front = np.flatnonzero(cloud.points.positions[:, 2] > 0.08)[::4]
+        tr = np.stack([cam.project(truth_points(cloud, rig, om[f], roots[f])[front])[0] for f in range(3)])
+        q = np.c_[np.zeros(len(front)), tr[0]]
+        video.tracks = Tracks(tr.astype(np.float32), np.ones(tr.shape[:2], np.float32), q.astype(np.float32),
+                              front.astype(np.int64) if point_ids else None)
+    return video
+
+
+def small_settings() -> FitSettings:
+    """12 + 16 iterations, a checkpoint every 5."""
+    s = tiny_settings(12, 16)
+    s.checkpoint_every = 5
     return s

@@ -1,16 +1,19 @@
 // Run the Khronos glTF validator on one .glb/.gltf file and print its report as JSON on stdout.
-// Usage: node validate.mjs FILE [MAX_ISSUES]
+// Usage: node khronos_validate.mjs NODE_MODULES FILE [MAX_ISSUES]
+// NODE_MODULES: the node_modules folder holding gltf-validator (rigpapr_io.node_tools finds it).
 // External resources (a sidecar .bin, images) are read relative to FILE.
 // Exit status: 0 when the validator ran (whatever it found), 2 on usage or I/O errors.
 import fs from "node:fs";
 import path from "node:path";
-import validator from "gltf-validator";
+import { createRequire } from "node:module";
 
-const [file, maxIssuesArg] = process.argv.slice(2);
-if (!file) {
-  console.error("usage: node validate.mjs FILE [MAX_ISSUES]");
+const [modules, file, maxIssuesArg] = process.argv.slice(2);
+if (!modules || !file) {
+  console.error("usage: node khronos_validate.mjs NODE_MODULES FILE [MAX_ISSUES]");
   process.exit(2);
 }
+// resolve gltf-validator from the folder that holds NODE_MODULES, not from this script's location
+const validator = createRequire(path.join(path.resolve(modules), "..", "resolve-from-here.js"))("gltf-validator");
 const full = path.resolve(file);
 let bytes;
 try {

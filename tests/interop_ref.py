@@ -1,4 +1,5 @@
-"""Independent references for the interop tests (tests/io/test_view.py, tests/io/test_interop_*.py).
+"""Independent references for the interop tests (tests/io/test_view.py, tests/io/test_interop_*.py) and
+tools/interop_measure.py.
 
 Nothing here goes through the engine under test: the proxy is read from the written .glb with a
 minimal GLB parser of its own (not rigpapr_io's reader), skinned in float64 with the asset's joint
@@ -17,8 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-NODE_MODULES = HERE / "node_modules"
+ROOT = Path(__file__).resolve().parents[1]
+NODE_DIR = ROOT / "tools" / "node"
+"""The Node scripts and their packages (``npm ci --prefix tools/node``)."""
+NODE_MODULES = NODE_DIR / "node_modules"
+BLENDER_SCRIPT = ROOT / "tests" / "interop" / "blender_skin.py"
 _DTYPES = {5121: np.uint8, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 EXTRAS_KEY = "RIGPAPR_point_cloud"
@@ -234,12 +238,12 @@ def save_side_by_side(path, shot_rgb, ref_rgb) -> None:
 
 # ----------------------------------------------------------------------------- tools
 def node_available(*packages: str) -> str | None:
-    """None when node and the npm packages are installed in tests/interop, else why not."""
+    """None when node and the npm packages are installed in tools/node, else why not."""
     if shutil.which("node") is None:
         return "Node.js ('node') is not on PATH"
     missing = [p for p in packages if not (NODE_MODULES / p).is_dir()]
     if missing:
-        return f"npm packages {missing} missing in {HERE}: run `npm ci --prefix tests/interop`"
+        return f"npm packages {missing} missing in {NODE_DIR}: run `npm ci --prefix tools/node`"
     return None
 
 
@@ -251,8 +255,8 @@ def chromium_path() -> str | None:
 
 
 def run_node(script: str, *args, timeout: float = 300.0) -> dict:
-    proc = subprocess.run(["node", str(HERE / script), *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, cwd=HERE)
+    proc = subprocess.run(["node", str(NODE_DIR / script), *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, cwd=NODE_DIR)
     if proc.returncode != 0:
         raise RuntimeError(f"node {script} failed (exit {proc.returncode}): {proc.stderr.strip()[-2000:]}")
     return json.loads(proc.stdout)

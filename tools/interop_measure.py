@@ -1,10 +1,10 @@
 """Measure what each importer does with a written asset: the numbers of docs/interop.md.
 
-    python tests/interop/measure.py [--points 200] [--joints 12] [--out DIR]
+    python tools/interop_measure.py [--points 200] [--joints 12] [--out DIR]
 
 For K = 4 and K = 8 influences: max |importer - asset.pose| (world units, and relative to the
 asset's bounding-box diagonal) at frames 1 and 3 for three.js (GLTFLoader under Node, the
-tests/js script), Babylon.js (NullEngine CPU skinning), Blender glTF and Blender USD (mesh proxy),
+tools/node script), Babylon.js (NullEngine CPU skinning), Blender glTF and Blender USD (mesh proxy),
 the viewer page's IoU / colour error against the independent raster, and the Khronos validator's
 counts. Prints a Markdown table; tools that are missing are reported as such.
 """
@@ -21,10 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(HERE.parents[1] / "tests" / "io"))
-import interop_ref as R  # noqa: E402
+import importlib.util
+
+_spec = importlib.util.spec_from_file_location("interop_ref", Path(__file__).resolve().parents[1] / "tests" / "interop_ref.py")
+R = importlib.util.module_from_spec(_spec)  # the tests' independent references, loaded from their file
+sys.modules["interop_ref"] = R
+_spec.loader.exec_module(R)
 
 FRAMES = (1, 3)
 
@@ -39,7 +41,7 @@ def main() -> int:
     from rigpapr_io import save
     from rigpapr_io.camera import Camera
     from rigpapr_io.commands import view
-    from rigpapr_io.gltf import js_dir, run_khronos_validator
+    from rigpapr_io.gltf import run_khronos_validator
     from rigpapr_io.synthetic import random_asset
 
     out = Path(args.out or tempfile.mkdtemp(prefix="rigpapr-interop-"))
@@ -75,9 +77,9 @@ def main() -> int:
                                      f"{rep['numInfos']} infos, {rep['numHints']} hints"))
         except Exception as exc:  # noqa: BLE001 - report, do not stop
             rows.append(("Khronos glTF-Validator", k, "whole file", None, None, f"not run: {exc}"))
-        # three.js numeric (tests/js/three_skin.mjs, GLTFLoader + AnimationMixer + SkinnedMesh)
+        # three.js numeric (tools/node/three_skin.mjs, GLTFLoader + AnimationMixer + SkinnedMesh)
         try:
-            p = subprocess.run(["node", str(js_dir() / "three_skin.mjs"), str(glb), "0",
+            p = subprocess.run(["node", str(R.NODE_DIR / "three_skin.mjs"), str(glb), "0",
                                 *[repr(f / a.clip(0).fps) for f in FRAMES]], capture_output=True, text=True, check=True)
             d = json.loads(p.stdout)
             c = np.asarray(d["centroids"]).reshape(len(FRAMES), -1, 3)
