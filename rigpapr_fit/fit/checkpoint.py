@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import io
 import signal
 import threading
 from pathlib import Path
@@ -14,10 +13,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rigpapr_io.atomic import atomic_write_bytes
 from rigpapr_io.errors import InputError
 
-CHECKPOINT_VERSION = 1
+from ..state_io import load_state, save_state
+
+# 2: tensors and plain values only, read with torch.load(weights_only=True) (rigpapr_fit.state_io)
+CHECKPOINT_VERSION = 2
 
 
 def fingerprint(*arrays, extra: str = "") -> str:
@@ -42,15 +43,17 @@ class Checkpointer:
 
     def load(self) -> bool:
         """Load an existing checkpoint (True) or start empty (False). A checkpoint of another fit
-        (other inputs or settings) raises InputError rather than mixing the two."""
-        if not self.path.exists():
+        (other inputs or settings) raises InputError rather than mixing the two; so does a file holding
+        anything but tensors and plain values (it is never unpickled, see ``rigpapr_fit.state_io``)."""
+        if not self.path.exists() and not self.path.is_symlink():
             return False
         try:
-            st = torch.load(self.path, map_location="cpu", weights_only=False)
-        except Exception as exc:  # a corrupt file cannot come from an atomic write, but say so clearly
-            raise InputError(f"--resume: cannot read checkpoint {self.path} ({exc})") from None
-        if not isinstance(st, dict) or st.get("version") != CHECKPOINT_VERSION:
-            raise InputError(f"--resume: {self.path} is not a fit checkpoint of version {CHECKPOINT_VERSION}")
+            st = load_state(self.path, "fit checkpoint")
+        except InputError as exc:
+            raise InputError(f"--resume: {exc}") from None
+        if st.get("version") != CHECKPOINT_VERSION:
+            raise InputError(f"--resume: {self.path} is a fit checkpoint of version {st.get('version')!r}, this "
+                             f"version of rigpapr reads version {CHECKPOINT_VERSION}: delete it (or use a new --out)")
         if st.get("fingerprint") != self.fingerprint:
             raise InputError(f"--resume: checkpoint {self.path} belongs to a fit with other inputs or settings; "
                              "use the same cloud, rig, video, priors and settings (or a new --out)")
@@ -58,9 +61,7 @@ class Checkpointer:
         return True
 
     def save(self) -> None:
-        buf = io.BytesIO()
-        torch.save(self.state, buf)
-        atomic_write_bytes(self.path, buf.getvalue())
+        save_state(self.path, self.state)
         self.saves += 1
 
 

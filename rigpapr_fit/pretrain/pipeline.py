@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import importlib.util
-import io
 import json
 import time
 from dataclasses import dataclass, field
@@ -23,10 +22,11 @@ import numpy as np
 import torch
 
 from rigpapr_io.asset import PointCloud, Provenance, RendererState, static_asset
-from rigpapr_io.atomic import atomic_path, atomic_write_text
+from rigpapr_io.atomic import atomic_write_text
 from rigpapr_io.errors import InputError
 
 from .. import losses
+from ..state_io import load_state, save_state
 from ..data.nerf import load_views, split_path
 from .settings import PretrainSettings
 from .trainer import PretrainTrainer
@@ -89,23 +89,13 @@ def save_cloud(asset, out) -> Path:
 
 
 def save_checkpoint(trainer: PretrainTrainer, path) -> Path:
-    """torch.save of ``trainer.state_dict()``, written atomically."""
-    path = Path(path)
-    buf = io.BytesIO()
-    torch.save(trainer.state_dict(), buf)
-    with atomic_path(path) as tmp:
-        Path(tmp).write_bytes(buf.getvalue())
-    return path
+    """``trainer.state_dict()`` as tensors and plain values, written atomically (``rigpapr_fit.state_io``)."""
+    return save_state(path, trainer.state_dict())
 
 
 def load_checkpoint(path) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: checkpoint does not exist")
-    try:
-        return torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # noqa: BLE001
-        raise InputError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+    """Read a pretrain checkpoint without unpickling arbitrary objects (InputError naming the file)."""
+    return load_state(path, "pretrain checkpoint")
 
 
 def _load_data(data_dir, settings: PretrainSettings, background, progress: bool):

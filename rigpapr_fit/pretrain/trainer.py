@@ -31,7 +31,7 @@ from .settings import PretrainSettings
 __all__ = ["PretrainTrainer", "StepStats", "EvalResult", "renderer_settings_for", "lr_factor",
            "grow_candidates", "CHECKPOINT_FORMAT"]
 
-CHECKPOINT_FORMAT = "rigpapr.pretrain-checkpoint/1"
+CHECKPOINT_FORMAT = "rigpapr.pretrain-checkpoint/2"  # 2: tensors and plain values only (state_io)
 GROUPS = ("points", "features", "tau", "networks")
 
 
