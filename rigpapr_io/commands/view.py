@@ -43,6 +43,8 @@ _THREE_FILES = ("build/three.module.js", "examples/jsm/loaders/GLTFLoader.js", "
 _CONTENT_TYPES = {".js": "text/javascript; charset=utf-8", ".mjs": "text/javascript; charset=utf-8",
                   ".json": "application/json", ".map": "application/json", ".html": "text/html; charset=utf-8",
                   ".glb": "model/gltf-binary", ".wasm": "application/wasm"}
+MAX_POST_BYTES = 256 << 20
+"""Largest request body the server reads (a captured PNG), in bytes; larger ones get 413."""
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 
 
@@ -173,6 +175,18 @@ def page_query(camera=None, frame: int | None = None, clip: int | None = None, e
 
 
 # ----------------------------------------------------------------------------- the server
+class _Server(http.server.ThreadingHTTPServer):
+    """A request that fails (a client that hangs up mid-answer) is logged as one line, not a traceback."""
+
+    quiet = True
+
+    def handle_error(self, request, client_address):
+        exc = sys.exc_info()[1]
+        if not self.quiet:
+            print(f"rigpapr view: request from {client_address[0]} failed: {type(exc).__name__}: {exc}",
+                  file=sys.stderr)
+
+
 class ViewerServer:
     """The page's HTTP server on 127.0.0.1 (``port`` 0 = any free port). A context manager; serves in
     a daemon thread. ``camera``: a Camera for /camera.json (or None: the page frames the asset)."""
@@ -203,10 +217,20 @@ class ViewerServer:
                 if self.command != "HEAD":
                     self.wfile.write(body)
 
+            def _host_ok(self) -> bool:
+                """Only requests addressed to this server by name: a page on another site that a DNS
+                rebinding points at 127.0.0.1 sends its own host name and gets 403."""
+                if self.headers.get("Host", "").strip().lower() in srv.allowed_hosts:
+                    return True
+                self._send(403, b"forbidden host")
+                return False
+
             def do_HEAD(self):  # noqa: N802
                 self.do_GET()
 
             def do_GET(self):  # noqa: N802
+                if not self._host_ok():
+                    return
                 route = urllib.parse.urlsplit(self.path).path
                 if route in ("/", "/index.html"):
                     return self._file(srv.viewer_dir / "index.html")
@@ -226,9 +250,18 @@ class ViewerServer:
                 return self._send(404, b"not found")
 
             def do_POST(self):  # noqa: N802
+                if not self._host_ok():
+                    return
                 route = urllib.parse.urlsplit(self.path).path
-                n = int(self.headers.get("Content-Length") or 0)
-                body = self.rfile.read(n) if 0 < n <= (256 << 20) else b""
+                length = (self.headers.get("Content-Length") or "0").strip()
+                if not length.isdigit():  # a sign, a fraction or garbage: refused, nothing is read
+                    self.close_connection = True
+                    return self._send(400, b"bad Content-Length")
+                n = int(length)
+                if n > MAX_POST_BYTES:
+                    self.close_connection = True
+                    return self._send(413, b"request body too large")
+                body = self.rfile.read(n) if n else b""
                 if route == "/capture":
                     srv.capture_png = body
                 elif route == "/capture-error":
@@ -245,9 +278,11 @@ class ViewerServer:
                     return self._send(404, b"not found")
                 self._send(200, data, _CONTENT_TYPES.get(p.suffix, "application/octet-stream"))
 
-        self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", int(port)), Handler)
+        self.httpd = _Server(("127.0.0.1", int(port)), Handler)
+        self.httpd.quiet = quiet
         self.httpd.daemon_threads = True
         self.port = self.httpd.server_address[1]
+        self.allowed_hosts = frozenset(f"{h}:{self.port}" for h in ("127.0.0.1", "localhost"))
         self._thread: threading.Thread | None = None
 
     @property
@@ -395,10 +430,37 @@ def _check_frame(summary: dict, frame: int | None, clip: int, path) -> None:
 
 
 # ----------------------------------------------------------------------------- CLI
+def port_number(text: str) -> int:
+    """argparse type of ``--port``: an integer 0-65535 (0: any free port); a usage error otherwise."""
+    import argparse
+
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer port 1-65535 (or 0: any free port), got {text!r}") from None
+    if not 0 <= n <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port 1-65535 (or 0: any free port), got {n}")
+    return n
+
+
+def _stop_on_sigterm():
+    """SIGTERM ends the server like Ctrl-C does, so the temporary folder is removed on the way out."""
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, handler)
+
+
 def add_arguments(p):
     p.add_argument("asset", help="the asset; a .glb is served as it is, other formats (.usdc, .gltf, ...) are "
                                  "converted to a temporary .glb with its skinned proxy first")
-    p.add_argument("--port", type=int, default=0, help="port on 127.0.0.1 (default: any free port)")
+    p.add_argument("--port", type=port_number, default=0,
+                   help="port on 127.0.0.1, 1-65535 (default 0: any free port)")
     p.add_argument("--no-browser", action="store_true", help="print the URL instead of opening a browser")
     p.add_argument("--frame-png", metavar="OUT", default=None,
                    help="render one frame headless (Chromium) to OUT and exit instead of serving")
@@ -417,7 +479,21 @@ def run(args) -> int:
     from rigpapr_io.camera import Camera, load_camera
     from rigpapr_io.errors import InputError
 
+    import signal
+
     src = Path(args.asset)
+    old_term = _stop_on_sigterm()
+    try:
+        return _run(args, src, Camera, load_camera, InputError)
+    except KeyboardInterrupt:
+        print("rigpapr view: stopped", file=sys.stderr)
+        return 0
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+def _run(args, src, Camera, load_camera, InputError) -> int:
     with tempfile.TemporaryDirectory(prefix="rigpapr-view-") as tmp:
         glb = src
         if src.suffix.lower() != ".glb":
@@ -452,8 +528,6 @@ def run(args) -> int:
             webbrowser.open(url)
         try:
             srv.httpd.serve_forever()
-        except KeyboardInterrupt:
-            print("rigpapr view: stopped")
         finally:
             srv.httpd.server_close()
     return 0
