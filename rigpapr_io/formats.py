@@ -1,5 +1,8 @@
 """One registry of file formats keyed by suffix: ``save``, ``load`` and ``validate`` dispatch here.
 
+Reading: the path must be a regular file of a bounded size (``rigpapr_io.untrusted``), checked here
+once for every format before the format's reader opens it.
+
 A format module provides ``save(asset, path, **options)`` (atomic), ``load(path) -> RiggedPointAsset``
 and ``validate(path) -> ValidationReport``; it is imported only when its suffix is used.
 """
@@ -9,6 +12,7 @@ import importlib
 from pathlib import Path
 
 from .errors import FormatError
+from .untrusted import check_regular_file
 
 FORMATS: dict[str, str] = {
     ".usdc": "rigpapr_io.usd",
@@ -37,8 +41,7 @@ def load(path):
     """Read a RiggedPointAsset from ``path`` (format by suffix)."""
     path = Path(path)
     mod = format_module(path)
-    if not path.exists():
-        raise FormatError(path, "file does not exist")
+    check_regular_file(path, "asset")
     return mod.load(path)
 
 
@@ -46,6 +49,5 @@ def validate(path, **options):
     """Validate ``path`` with the official validator of its format plus the project's numeric checks."""
     path = Path(path)
     mod = format_module(path)
-    if not path.exists():
-        raise FormatError(path, "file does not exist")
+    check_regular_file(path, "asset")
     return mod.validate(path, **options)

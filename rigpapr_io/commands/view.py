@@ -122,13 +122,12 @@ def resolve_three_dir(explicit=None, *, install: bool = True, cache_dir: Path | 
 def check_glb(path) -> dict:
     """Parse ``path`` as glTF (FormatError when it is not one) and summarise what the page can show:
     {"skinned_proxy": bool, "clips": [names], "camera": Camera JSON or None}."""
-    from rigpapr_io.errors import FormatError
     from rigpapr_io.gltf_container import read_container
     from rigpapr_io.gltf_write import EXTRAS_KEY
+    from rigpapr_io.untrusted import check_regular_file
 
     path = Path(path)
-    if not path.is_file():
-        raise FormatError(path, "file does not exist")
+    check_regular_file(path, "asset")
     c = read_container(path)
     ext = (c.doc.get("extras") or {}).get(EXTRAS_KEY) if isinstance(c.doc.get("extras"), dict) else None
     skinned_tri = False
