@@ -29,14 +29,13 @@ import contextlib
 import json
 import math
 import re
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from .asset import RiggedPointAsset
-from .atomic import atomic_path
+from .atomic import atomic_path, partial_dir
 from .errors import AssetError, FormatError
 
 NS = "rigpapr"
@@ -317,7 +316,7 @@ def save(asset: RiggedPointAsset, path, *, preset: str | UsdWriteSettings | None
     try:
         with tf_errors_as_format_errors(path, "write the file"):
             if suffix == ".usdz":
-                with atomic_path(path) as tmp, tempfile.TemporaryDirectory(prefix=".rigpapr_usdz_", dir=path.parent) as d:
+                with atomic_path(path) as tmp, partial_dir(path) as d:
                     inner = Path(d) / (sanitize_identifier(path.stem) + ".usdc")
                     _write_stage(asset, inner, settings, prov_json, settings_json)
                     _package_usdz(inner, tmp)

@@ -50,4 +50,6 @@ def _dump(dest, obj):
     if dest == "-":
         sys.stdout.write(text + "\n")
     else:
-        Path(dest).write_text(text)
+        from rigpapr_io.atomic import atomic_write_text
+
+        atomic_write_text(Path(dest), text + "\n")

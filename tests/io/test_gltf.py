@@ -650,7 +650,7 @@ def test_atomic_overwrite_glb(tmp_path, asset4, monkeypatch):
 
     monkeypatch.setattr(gw, "write_glb", _failing_after_partial_write(gw.write_glb))
     other = make_asset(n=80, b=5, clips=1, seed=9)
-    with pytest.raises(OSError):
+    with pytest.raises(FormatError, match="a.glb: cannot write the file: No space left on device"):
         gltf.save(other, p)
     monkeypatch.undo()
     assert p.read_bytes() == before and sorted(x.name for x in tmp_path.iterdir()) == ["a.glb"]
