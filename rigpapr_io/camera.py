@@ -17,6 +17,17 @@ import torch
 
 from .errors import AssetError, FormatError
 
+MIN_AXIS_RATIO = 1e-6
+"""A camera's ``cam_to_world[:3, :3]`` is refused when its smallest singular value is below this
+fraction of its largest (singular or degenerate: no inverse, or one that amplifies noise 1e6-fold)."""
+
+
+def _number(v, field: str) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise AssetError(field, f"expected a number, got {v!r}") from None
+
 
 @dataclass
 class Camera:
@@ -45,13 +56,32 @@ class Camera:
             raise AssetError(f"camera[{self.name}].cam_to_world", "contains non-finite values")
         if not np.allclose(m[3], [0, 0, 0, 1]):
             raise AssetError(f"camera[{self.name}].cam_to_world", "last row must be (0, 0, 0, 1)")
+        s = np.linalg.svd(m[:3, :3], compute_uv=False)
+        if not s[-1] > MIN_AXIS_RATIO * max(s[0], 1e-300):
+            raise AssetError(f"camera[{self.name}].cam_to_world", "the 3x3 rotation part is singular (or nearly: "
+                             f"singular values {', '.join(f'{v:.3g}' for v in s)}); expected a rotation")
         self.cam_to_world = m
         for k in ("fx", "fy"):
-            v = float(getattr(self, k))
+            v = _number(getattr(self, k), f"camera[{self.name}].{k}")
             if not (math.isfinite(v) and v > 0):
                 raise AssetError(f"camera[{self.name}].{k}", f"focal length must be finite and > 0, got {v}")
             setattr(self, k, v)
-        self.cx, self.cy = float(self.cx), float(self.cy)
+        for k in ("cx", "cy"):
+            v = _number(getattr(self, k), f"camera[{self.name}].{k}")
+            if not math.isfinite(v):
+                raise AssetError(f"camera[{self.name}].{k}", f"principal point must be finite, got {v}")
+            setattr(self, k, v)
+        self.near = _number(self.near, f"camera[{self.name}].near")
+        self.far = _number(self.far, f"camera[{self.name}].far")
+        if not (math.isfinite(self.near) and self.near > 0):
+            raise AssetError(f"camera[{self.name}].near", f"expected a finite distance > 0, got {self.near}")
+        if not self.far > self.near:  # far may be +inf; NaN fails here too
+            raise AssetError(f"camera[{self.name}].far", f"expected a distance > near ({self.near}), got {self.far}")
+        for k in ("width", "height"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) and not (
+                    isinstance(v, (float, np.floating)) and float(v).is_integer()):
+                raise AssetError(f"camera[{self.name}].{k}", f"expected a whole number of pixels, got {v!r}")
         if int(self.width) <= 0 or int(self.height) <= 0:
             raise AssetError(f"camera[{self.name}].width/height", f"must be positive, got {self.width}x{self.height}")
         self.width, self.height = int(self.width), int(self.height)
@@ -158,8 +188,11 @@ class Camera:
     @classmethod
     def from_json(cls, d: dict, path="<camera>") -> "Camera":
         validate_json(d, "camera.schema.json", path)
-        return cls(np.asarray(d["cam_to_world"], dtype=np.float64), d["fx"], d["fy"], d["cx"], d["cy"],
-                   d["width"], d["height"], d.get("name", "camera"), d.get("near", 1e-3), d.get("far", 1e6))
+        try:
+            return cls(np.asarray(d["cam_to_world"], dtype=np.float64), d["fx"], d["fy"], d["cx"], d["cy"],
+                       d["width"], d["height"], d.get("name", "camera"), d.get("near", 1e-3), d.get("far", 1e6))
+        except AssetError as exc:
+            raise FormatError(path, str(exc).split(": ", 1)[-1], field=exc.field.split(".", 1)[-1]) from None
 
 
 def schema_path(name: str) -> Path:
@@ -173,11 +206,18 @@ def schema_path(name: str) -> Path:
 def read_json(path, missing: str = "file does not exist"):
     """Parse a JSON file; FormatError naming the file when it is missing (``missing`` says what)
     or not valid JSON."""
+    from .untrusted import check_regular_file
+
     path = Path(path)
+    if not path.exists():
+        raise FormatError(path, missing)
+    check_regular_file(path, "JSON file")
     try:
         return json.loads(path.read_text())
     except FileNotFoundError:
         raise FormatError(path, missing) from None
+    except RecursionError:
+        raise FormatError(path, "JSON nested too deeply") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise FormatError(path, f"not valid JSON ({exc})") from None
 
@@ -245,7 +285,10 @@ def load_nerf_transforms(path, image_size: tuple[int, int] | None = None):
         else:
             fx = fy = 0.5 * w / math.tan(0.5 * d["camera_angle_x"])
             cx, cy = w / 2.0, h / 2.0
-        out.append((Camera(m, fx, fy, cx, cy, int(w), int(h), name=img.stem), img))
+        try:
+            out.append((Camera(m, fx, fy, cx, cy, int(w), int(h), name=img.stem), img))
+        except AssetError as exc:
+            raise FormatError(path, str(exc).split(": ", 1)[-1], field=f"frames/{i}") from None
     return out
 
 

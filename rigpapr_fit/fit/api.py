@@ -133,6 +133,9 @@ def _fit(cloud_asset, rig_asset, video, settings, out_dir, resume, progress, cal
                              "(use the output of `rigpapr pretrain`)")
     if not isinstance(video, VideoInputs):
         raise InputError(f"video: expected VideoInputs, got {type(video).__name__}")
+    if settings.max_frames is not None and settings.max_frames > video.num_frames:
+        raise InputError(f"max_frames (--frames): {settings.max_frames} frames asked for, the video has "
+                         f"{video.num_frames}")
     if settings.max_frames is not None and settings.max_frames < video.num_frames:
         video = video.truncated(settings.max_frames)
     device = resolve_device(settings.device)

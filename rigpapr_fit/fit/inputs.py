@@ -15,7 +15,17 @@ import numpy as np
 
 from rigpapr_io.camera import Camera, load_camera
 from rigpapr_io.errors import FormatError, InputError
+from rigpapr_io.untrusted import check_regular_file
 from rigpapr_fit.priors.tracking import Tracks, load_tracks
+
+MAX_IMAGE_PIXELS = 100_000_000
+"""Largest frame, mask or depth image read, in pixels (width x height, default 100 Mpx); an image
+declaring more is refused before it is decoded (a decompression bomb is a few KB on disk)."""
+MAX_ARRAY_BYTES = 8 << 30
+"""Largest .npy/.npz array read, in bytes of its declared shape x dtype (default 8 GiB)."""
+
+_IMAGE_MAGIC = {b"\x89PNG\r\n\x1a\n": "PNG", b"\xff\xd8\xff": "JPEG", b"BM": "BMP", b"II*\x00": "TIFF",
+                b"MM\x00*": "TIFF", b"v/1\x01": "OpenEXR"}
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".exr")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".gif")
@@ -91,17 +101,88 @@ def _read_image(path: Path) -> np.ndarray:
         return read_exr(path)
     from PIL import Image
 
+    import warnings
+
+    check_regular_file(path, "image")
     try:
-        with Image.open(path) as im:
+        with warnings.catch_warnings():  # the size is checked here, against MAX_IMAGE_PIXELS
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            im = Image.open(path)
+        with im:
+            if im.size[0] * im.size[1] > MAX_IMAGE_PIXELS:
+                raise FormatError(path, f"the image declares {im.size[0]}x{im.size[1]} pixels, more than the limit of "
+                                        f"{MAX_IMAGE_PIXELS} (rigpapr_fit.fit.inputs.MAX_IMAGE_PIXELS)", field="size")
             if im.mode in ("I;16", "I;16B", "I"):
                 a = np.asarray(im, dtype=np.float32) / 65535.0
             else:
                 if im.mode not in ("L", "RGB", "RGBA"):
                     im = im.convert("RGBA" if "A" in im.mode else "RGB")
                 a = np.asarray(im, dtype=np.float32) / 255.0
-    except OSError as exc:
+    except (OSError, ValueError, Image.DecompressionBombError) as exc:
         raise FormatError(path, f"cannot read image ({exc})") from None
     return a[..., None] if a.ndim == 2 else a
+
+
+def load_npy(path, what: str) -> np.ndarray:
+    """A ``.npy`` array read without pickle; its declared shape is checked against the file size and
+    ``MAX_ARRAY_BYTES`` before anything is allocated. FormatError naming the file otherwise."""
+    path = Path(path)
+    size = check_regular_file(path, f"{what} file")
+    try:
+        with open(path, "rb") as fh:
+            version = np.lib.format.read_magic(fh)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+            else:
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+            header = fh.tell()
+    except Exception as exc:  # noqa: BLE001 -- numpy raises ValueError/EOFError/SyntaxError on garbage headers
+        raise FormatError(path, f"not a .npy array file ({type(exc).__name__}: {exc})", field=what) from None
+    if dtype.hasobject:
+        raise FormatError(path, f"holds Python objects (dtype {dtype}); expected a numeric array (never unpickled)",
+                          field=what)
+    if any(int(n) < 0 for n in shape):
+        raise FormatError(path, f"declares a negative shape {list(shape)}", field=what)
+    nbytes = int(np.prod([int(n) for n in shape], dtype=object)) * dtype.itemsize
+    if nbytes > MAX_ARRAY_BYTES or header + nbytes > size:
+        raise FormatError(path, f"declares a {list(shape)} {dtype} array ({nbytes} bytes) but the file holds "
+                                f"{size - header} bytes of data (limit {MAX_ARRAY_BYTES})", field=what)
+    try:
+        return np.load(path, allow_pickle=False)
+    except Exception as exc:  # noqa: BLE001
+        raise FormatError(path, f"not a readable .npy array ({type(exc).__name__}: {exc})", field=what) from None
+
+
+def load_npz_array(path, what: str, keys) -> np.ndarray:
+    """The first of ``keys`` present in a ``.npz`` (no pickle, member size bounded by ``MAX_ARRAY_BYTES``)."""
+    import zipfile
+
+    path = Path(path)
+    check_regular_file(path, f"{what} file")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            infos = {i.filename[:-4] if i.filename.endswith(".npy") else i.filename: i for i in zf.infolist()}
+        key = next((k for k in keys if k in infos), None)
+        if key is None:
+            raise FormatError(path, f"no array named {what!r} (arrays: {sorted(infos)})", field=what)
+        if infos[key].file_size > MAX_ARRAY_BYTES:
+            raise FormatError(path, f"array {key!r} is {infos[key].file_size} bytes uncompressed, more than the "
+                                    f"limit of {MAX_ARRAY_BYTES}", field=what)
+        with np.load(path, allow_pickle=False) as z:
+            return np.asarray(z[key])
+    except FormatError:
+        raise
+    except Exception as exc:  # noqa: BLE001 -- zip and npy errors of any kind
+        raise FormatError(path, f"not a readable .npz ({type(exc).__name__}: {exc})", field=what) from None
+
+
+def _image_magic(path: Path) -> str | None:
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+    except OSError:
+        return None
+    return next((name for magic, name in _IMAGE_MAGIC.items() if head.startswith(magic)), None)
 
 
 def read_exr(path) -> np.ndarray:
@@ -145,11 +226,24 @@ def read_frames(video, max_frames: int | None = None) -> tuple[np.ndarray, float
             raise InputError(f"video: frame {files[bad].name} is {imgs[bad].shape[1]}x{imgs[bad].shape[0]}, "
                              f"frame {files[0].name} is {first[1]}x{first[0]}; all frames must have one size")
         return np.stack(imgs), None
+    check_regular_file(video, "video")
+    kind = _image_magic(video)
+    if kind is not None:
+        raise FormatError(video, f"is a {kind} image, not a video; give a video file or a folder of frames")
     import cv2
 
     cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
         raise FormatError(video, "OpenCV cannot open this video")
+    if cap.getBackendName() == "CV_IMAGES":
+        cap.release()
+        raise FormatError(video, "OpenCV reads this file as an image sequence, not a video; give a video file "
+                                 "or a folder of frames")
+    w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    if w * h > MAX_IMAGE_PIXELS:
+        cap.release()
+        raise FormatError(video, f"frames of {w}x{h} pixels are more than the limit of {MAX_IMAGE_PIXELS} "
+                                 "(rigpapr_fit.fit.inputs.MAX_IMAGE_PIXELS)", field="size")
     fps = cap.get(cv2.CAP_PROP_FPS) or None
     frames = []
     while max_frames is None or len(frames) < max_frames:
@@ -176,7 +270,7 @@ def _read_stack(path, what: str, max_frames: int | None) -> np.ndarray:
             raise InputError(f"{what}: folder {path} holds no images, .exr or .npy files")
         out = []
         for p in files:
-            a = np.load(p) if p.suffix == ".npy" else _read_image(p)
+            a = load_npy(p, what) if p.suffix == ".npy" else _read_image(p)
             a = np.asarray(a, dtype=np.float32)
             if a.ndim == 3:
                 a = a[..., 3] if (what == "masks" and a.shape[-1] == 4) else a[..., 0]
@@ -188,15 +282,13 @@ def _read_stack(path, what: str, max_frames: int | None) -> np.ndarray:
             raise InputError(f"{what}: files in {path} have different sizes: {sorted(shapes)}")
         return np.stack(out)
     if path.suffix == ".npy":
-        a = np.load(path)
+        a = load_npy(path, what)
     elif path.suffix == ".npz":
-        z = np.load(path)
-        key = next((k for k in (what, "depth", "masks", "arr_0") if k in z.files), None)
-        if key is None:
-            raise FormatError(path, f"no array named {what!r} (arrays: {z.files})", field=what)
-        a = z[key]
+        a = load_npz_array(path, what, (what, "depth", "masks", "arr_0"))
     else:
         raise InputError(f"{what}: expected a folder of per-frame files or a .npy/.npz stack, got {path}")
+    if a.dtype.kind not in "biuf":
+        raise FormatError(path, f"expected a numeric array, got dtype {a.dtype}", field=what)
     a = np.asarray(a, dtype=np.float32)
     if a.ndim == 4 and a.shape[-1] == 1:
         a = a[..., 0]
@@ -226,6 +318,9 @@ def load_video_inputs(video, camera, masks=None, depth=None, tracks=None, fps: f
     masks / depth: folder of per-frame files or a .npy stack; tracks: CoTracker-style .npz."""
     sources = []
     frames, vfps = read_frames(video, max_frames)
+    if max_frames is not None and len(frames) < max_frames:
+        raise InputError(f"video: {video} has {len(frames)} frame(s), fewer than the {max_frames} asked for "
+                         "(--frames / max_frames)")
     sources.append(("video", str(video)))
     alpha = None
     if frames.shape[-1] == 4:
