@@ -73,7 +73,7 @@ class Skeleton:
                                  "parents must come before their children (no cycles)")
         self.rest_translations = _arr(self.rest_translations, np.float32, (b, 3), "skeleton.rest_translations")
         self.rest_rotations = _arr(self.rest_rotations, np.float32, (b, 4), "skeleton.rest_rotations")
-        _check_unit_quats(self.rest_rotations, "skeleton.rest_rotations")
+        self.rest_rotations = _unit_quats(self.rest_rotations, "skeleton.rest_rotations")
         self.rest_scales = _arr(self.rest_scales, np.float32, (b, 3), "skeleton.rest_scales")
         self.bind_matrices = _arr(self.bind_matrices, np.float64, (b, 4, 4), "skeleton.bind_matrices")
         if not np.allclose(self.bind_matrices[:, 3], [0, 0, 0, 1], atol=1e-9):
@@ -124,11 +124,28 @@ class Skeleton:
         return cls(list(names), parents, rest_t, quats, np.ones((b, 3), np.float32), bind)
 
 
-def _check_unit_quats(q: np.ndarray, name: str) -> None:
-    n = np.linalg.norm(q.reshape(-1, 4).astype(np.float64), axis=-1)
-    bad = np.flatnonzero(np.abs(n - 1) > 1e-3)
+QUAT_NORM_TOL = 1e-3
+"""Quaternions whose norm is further than this from 1 are refused (AssetError)."""
+QUAT_RENORM_TOL = 1e-6
+"""Quaternions accepted but further than this from unit norm are normalized when the model is built, so
+every writer stores (and every reader poses with) the same unit rotation: USD's UsdSkel would
+otherwise apply a non-unit quaternion as a rotation times a scale while glTF normalizes."""
+
+
+def _unit_quats(q: np.ndarray, name: str) -> np.ndarray:
+    """``q`` [..., 4] checked to be unit within QUAT_NORM_TOL, and normalized (in float64, cast back)
+    where it is off by more than QUAT_RENORM_TOL; entries already unit are returned bit for bit."""
+    q64 = q.reshape(-1, 4).astype(np.float64)
+    n = np.linalg.norm(q64, axis=-1)
+    bad = np.flatnonzero(~(np.abs(n - 1) <= QUAT_NORM_TOL))
     if len(bad):
         raise AssetError(name, f"quaternions must be unit length (wxyz); entry {bad[0]} has norm {n[bad[0]]:.4g}")
+    off = np.abs(n - 1) > QUAT_RENORM_TOL
+    if not off.any():
+        return q
+    out = q.reshape(-1, 4).copy()
+    out[off] = (q64[off] / n[off, None]).astype(q.dtype)
+    return out.reshape(q.shape)
 
 
 @dataclass
@@ -275,7 +292,7 @@ class Animation:
         t, b = self.rotations.shape[:2]
         if t == 0:
             raise AssetError(f"animation[{self.name}].rotations", "a clip needs at least one frame")
-        _check_unit_quats(self.rotations, f"animation[{self.name}].rotations")
+        self.rotations = _unit_quats(self.rotations, f"animation[{self.name}].rotations")
         self.translations = _arr(self.translations, np.float32, (t, b, 3), f"animation[{self.name}].translations")
         self.scales = _arr(self.scales, np.float32, (t, b, 3), f"animation[{self.name}].scales")
         self.fps = float(self.fps)
