@@ -16,6 +16,8 @@ WEIGHT_TOL = 2e-7
 
 
 def roundtrip_file(path, workdir) -> dict:
+    """{"path", "ok", "converted", "differences"} or {"path", "ok": False, "error"}: never raises for a
+    bad file (except KeyboardInterrupt), so a folder's report always covers every file."""
     path = Path(path)
     item = {"path": str(path), "ok": False}
     try:
@@ -29,6 +31,11 @@ def roundtrip_file(path, workdir) -> dict:
         item["ok"] = not diffs
     except RigPaprError as exc:
         item["error"] = str(exc)
+    except MemoryError:
+        item["error"] = f"{path}: out of memory"
+    except Exception as exc:  # noqa: BLE001 -- one bad file never stops the others (a bug, reported as such)
+        item["error"] = f"{path}: internal error {type(exc).__name__}: {exc}"
+        item["internal"] = True
     return item
 
 
