@@ -122,8 +122,8 @@ def resolve_three_dir(explicit=None, *, install: bool = True, cache_dir: Path | 
 def check_glb(path) -> dict:
     """Parse ``path`` as glTF (FormatError when it is not one) and summarise what the page can show:
     {"skinned_proxy": bool, "clips": [names], "camera": Camera JSON or None}."""
-    from rigpapr_io.gltf_container import read_container
-    from rigpapr_io.gltf_write import EXTRAS_KEY
+    from rigpapr_io.gltf.container import read_container
+    from rigpapr_io.gltf.schema import EXTRAS_KEY
     from rigpapr_io.untrusted import check_regular_file
 
     path = Path(path)
@@ -496,7 +496,7 @@ def _run(args, src, Camera, load_camera, InputError) -> int:
     with tempfile.TemporaryDirectory(prefix="rigpapr-view-") as tmp:
         glb = src
         if src.suffix.lower() != ".glb":
-            from rigpapr_io import load, save
+            from rigpapr_io.formats import load, save
 
             glb = Path(tmp) / (src.stem + ".glb")
             save(load(src), glb)
