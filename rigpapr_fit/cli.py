@@ -10,6 +10,7 @@ FIT_VERBS: dict[str, Verb] = {
     "rig": Verb("rigpapr_fit.rig.cli", "auto-rig a cloud: skeleton and skinning weights"),
     "fit": Verb("rigpapr_fit.fit.cli", "fit the rig's motion to a fixed-viewpoint video (Phase 1 + Phase 2)"),
     "eval": Verb("rigpapr_fit.evaluate.cli", "score a fitted asset against synthetic ground truth"),
+    "batch": Verb("rigpapr_fit.batch.cli", "run many subjects through their stages, locally or on a Ray cluster"),
     "demo": Verb("rigpapr_fit.demo", "run the whole pipeline on the bundled samples/fox"),
 }
 
