@@ -208,6 +208,8 @@ def _pretrain(task: StageTask, sp: SubjectPaths) -> list:
     s = stage_settings(task.subject, "pretrain")
     s.torch_threads = task.threads
     resume = _resumable_dir(sp.folder / "pretrain", task.key)
+    if resume:
+        print("resuming the pretraining from its checkpoint (if it wrote one)", flush=True)
     pretrain(sp.static, sp.cloud, s, resume=resume, device=task.device, progress=False)
     return ["pretrain/cloud.usdc"]
 
@@ -243,6 +245,8 @@ def _fit(task: StageTask, sp: SubjectPaths) -> list:
                               max_frames=s.max_frames, background=_renderer_background(cloud))
     out = sp.folder / "fit"
     resume = _resumable_dir(out, task.key)
+    if resume and (out / "checkpoint.pt").exists():
+        print(f"resuming the fit from {out / 'checkpoint.pt'}", flush=True)
     srcs = [("cloud", str(sp.cloud))] + ([("rig", str(sp.rig))] if sp.rig is not None else [])
     fit(cloud, rig, video, s, out, resume=resume, progress=False, sources=srcs)
     return ["fit/asset.usdc", "fit/asset.glb", "fit/metrics.json"]
