@@ -198,7 +198,8 @@ def run_batch(manifest, out=None, *, engine: str = "local", workers: int | None 
                     name = task.subject.name
                     if isinstance(res, StageOutcome) and res.ok:
                         log("stage_done", subject=name, stage=task.stage, seconds=round(res.seconds, 3),
-                            peak_rss=res.peak_rss, pid=res.pid, attempt=task.attempt)
+                            peak_rss=res.peak_rss, pid=res.pid, attempt=task.attempt,
+                            **({"resources": res.resources} if res.resources else {}))
                         ran[name].append(task.stage)
                         pending[name].pop(0)
                         if pending[name]:

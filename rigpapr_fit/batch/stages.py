@@ -55,7 +55,9 @@ class StageTask:
 @dataclass(frozen=True)
 class StageOutcome:
     """How a task ended: ``ok``, or ``error`` (one line; the traceback is in the subject's logs); wall
-    ``seconds``; ``peak_rss`` (bytes, the task's peak resident memory); the worker's ``pid``."""
+    ``seconds``; ``peak_rss`` (bytes: the worker's peak resident memory while the task ran; a reused worker starts
+    from what it already holds); the worker's ``pid``; ``resources``: what Ray assigned to the task (None
+    elsewhere)."""
 
     subject: str
     stage: str
@@ -65,6 +67,7 @@ class StageOutcome:
     pid: int
     attempt: int
     error: str | None = None
+    resources: dict | None = None
 
 
 @dataclass(frozen=True)
@@ -315,6 +318,18 @@ RUNNERS = {"synth": _synth, "pretrain": _pretrain, "rig": _rig, "fit": _fit, "ex
 assert tuple(RUNNERS) == STAGES
 
 
+def _ray_resources() -> dict | None:
+    import sys
+
+    ray = sys.modules.get("ray")
+    if ray is None or not ray.is_initialized():
+        return None
+    try:
+        return {k: float(v) for k, v in ray.get_runtime_context().get_assigned_resources().items()}
+    except Exception:  # noqa: BLE001 - a driver-side ray.init, not a task
+        return None
+
+
 def _one_line(exc: BaseException) -> str:
     from rigpapr_io.errors import RigPaprError
 
@@ -352,7 +367,8 @@ def run_stage(task: StageTask) -> StageOutcome:
         peak = _peak_rss()
         write_record(folder, task.stage, StageRecord(task.key, seconds, peak, tuple(outputs), task.attempt, pid))
         (logs / f"{task.stage}.error.txt").unlink(missing_ok=True)
-        return StageOutcome(task.subject.name, task.stage, True, seconds, peak, pid, task.attempt)
+        return StageOutcome(task.subject.name, task.stage, True, seconds, peak, pid, task.attempt,
+                            resources=_ray_resources())
     except Exception as exc:  # noqa: BLE001 - any failure of a subject's stage is that subject's alone
         atomic_write_text(logs / f"{task.stage}.error.txt", traceback.format_exc())
         return StageOutcome(task.subject.name, task.stage, False, time.perf_counter() - t0, _peak_rss(), pid,

@@ -161,52 +161,66 @@ def test_rerun_does_nothing_and_a_changed_option_reruns_only_its_stage(local_bat
 
 
 def test_ray_engine_on_a_local_cluster_gives_the_same_assets(tmp_path, by_hand):
-    ray = pytest.importorskip("ray", reason="the Ray engine needs the [ray] extra (part of [test])")
+    import ray  # the [test] extra installs it: the Ray engine is tested for real, never skipped
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    m = _manifest(tmp_path / "batch.toml", [SUBJECTS["a"], SUBJECTS["b"]])
+    text = open(m).read().replace("retries = 2\n", "retries = 2\n[batch.resources.rig]\nnum_cpus = 2\n")
+    open(m, "w").write(text)
     try:
-        res = run_batch(_manifest(tmp_path / "batch.toml", [SUBJECTS["a"], SUBJECTS["b"]]), engine="ray",
-                        progress=False)
+        res = run_batch(m, engine="ray", progress=False)
     finally:
         ray.shutdown()
     assert res.ok, [(r.subject, r.error) for r in res.rows]
     assert res.tasks_run == 2 * len(STAGES)
-    pids = {e["pid"] for e in _events(res.out) if e["event"] == "stage_done"}
-    assert os.getpid() not in pids  # the stages ran in Ray's workers
+    done = [e for e in _events(res.out) if e["event"] == "stage_done"]
+    assert os.getpid() not in {e["pid"] for e in done}  # the stages ran in Ray's workers
+    # each stage asked for its resources: the rig 2 CPUs (the manifest's), the others Ray's default 1
+    assert {e["resources"]["CPU"] for e in done if e["stage"] == "rig"} == {2.0}
+    assert {e["resources"]["CPU"] for e in done if e["stage"] != "rig"} == {1.0}
     for name in ("a", "b"):
         _same_asset(res.out / name / "fit" / "asset.usdc", by_hand[name])
         assert (res.out / name / "eval" / "metrics.json").is_file()
 
 
-def test_a_worker_killed_mid_fit_is_retried_and_resumes(tmp_path, by_hand):
+def test_a_worker_killed_mid_fit_is_retried_and_resumes_then_ctrl_c_and_a_rerun_continue(tmp_path, by_hand):
     """SIGKILL the worker running subject a's fit once its checkpoint has been written twice: the batch retries
-    the task in a new worker, the fit resumes from its checkpoint and ends where the uninterrupted fit did."""
+    the task in a new worker, which resumes from the checkpoint. Then SIGINT (Ctrl-C) the batch itself while the
+    retried fit runs: it stops with status 130, and running it again finishes the fit from its checkpoint, where
+    the uninterrupted fit ended."""
     m = _manifest(tmp_path / "batch.toml", [SUBJECTS["a"]])
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.Popen([sys.executable, "-m", "rigpapr_fit.cli", "batch", m, "--workers", "1", "--quiet"],
                             cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    ckpt, killed, first = out / "a" / "fit" / "checkpoint.pt", None, None
-    while proc.poll() is None and killed is None:
-        if ckpt.exists():
-            mt = ckpt.stat().st_mtime_ns
-            first = first or mt
-            if mt != first:  # saved again after the first save: well inside the fit
-                killed = json.loads((out / "a" / "running.json").read_text())
-                assert killed["stage"] == "fit"
+    ckpt, killed, saves, interrupted = out / "a" / "fit" / "checkpoint.pt", None, [], False
+    while proc.poll() is None and not interrupted:
+        if ckpt.exists() and ckpt.stat().st_mtime_ns not in saves:
+            saves.append(ckpt.stat().st_mtime_ns)
+            running = json.loads((out / "a" / "running.json").read_text())
+            assert running["stage"] == "fit"
+            if killed is None and len(saves) == 2:  # saved again after the first save: well inside the fit
+                killed = running
                 os.kill(killed["pid"], signal.SIGKILL)
-        time.sleep(0.05)
+            elif killed is not None and running["attempt"] == 2 and len(saves) >= 4:  # the retry saved twice
+                proc.send_signal(signal.SIGINT)
+                interrupted = True
+        time.sleep(0.02)
     stdout, _ = proc.communicate()
-    assert killed is not None, "the fit ended before it could be killed:\n" + stdout
-    assert proc.returncode == 0, stdout
-    died = [e for e in _events(out) if e["event"] == "worker_died"]
+    assert killed is not None and interrupted, "the fit ended before it could be killed and interrupted:\n" + stdout
+    assert proc.returncode == 130, stdout
+    ev = _events(out)
+    died = [e for e in ev if e["event"] == "worker_died"]
     assert len(died) == 1 and died[0]["stage"] == "fit" and died[0]["retry"] is True
-    done = [e for e in _events(out) if e["event"] == "stage_done" and e["stage"] == "fit"]
-    assert done[0]["attempt"] == 2 and done[0]["pid"] != killed["pid"]
+    assert [e["event"] for e in ev][-2:] == ["interrupted", "batch_end"]
+    assert json.loads((out / "summary.json").read_text())["subjects"][0]["status"] == "interrupted"
     log = (out / "a" / "logs" / "fit.log").read_text()
     assert "attempt 2" in log and "resuming the fit from" in log
+    assert not (out / "a" / "fit" / "asset.usdc").exists()
+
+    res = run_batch(m, progress=False)
+    assert res.ok and res.row("a").ran.split() == STAGES[1:] and res.row("a").skipped == "rig"
+    assert (out / "a" / "logs" / "fit.log").read_text().count("resuming the fit from") == 2
     _same_asset(out / "a" / "fit" / "asset.usdc", by_hand["a"])
-    row = json.loads((out / "summary.json").read_text())["subjects"][0]
-    assert row["status"] == "done" and row["attempts"] == 1
 
 
 BAD = [
