@@ -262,3 +262,33 @@ def test_the_schema_is_checked_and_defaults_plan_the_stages(tmp_path):
     assert s.stages == ("rig", "fit", "export", "turntable")  # no gt: no eval; a ready cloud: no synth/pretrain
     assert s.option("fit", "set") == FIT_SET and m.retries == 2 and m.threads == 1
     assert m.out == str((tmp_path / "out").resolve())
+
+
+SYNTH_SET = ["frames=2", "size=32", "ring=8", "ring_test=1", "novel=1", "num_tracks=16", "num_surface_samples=200",
+             "write_mp4=false", "write_preview=false", "write_raster=false", "supersample=1"]
+
+
+def test_a_glb_subject_is_synthesized_and_pretrained_as_by_hand(tmp_path):
+    """A subject that starts from a skinned glTF: the synth and pretrain stages give the data set and the cloud
+    that `synthesize` and `pretrain` give when called by hand with the same settings."""
+    from rigpapr_fit.pretrain import PretrainSettings, pretrain
+    from rigpapr_fit.synth import SynthSettings, synthesize
+
+    from testkit import FOX as FOX_GLB
+
+    m = tmp_path / "batch.toml"
+    m.write_text(f'[batch]\nout = "out"\n[[subject]]\nname = "fox"\nsource = "{FOX_GLB}"\n'
+                 f'stages = ["synth", "pretrain"]\n[subject.options.synth]\nset = {json.dumps(SYNTH_SET)}\n'
+                 '[subject.options.pretrain]\npreset = "tiny"\nset = ["iters=30"]\n')
+    res = run_batch(m, progress=False)
+    assert res.ok and res.row("fox").ran.split() == ["synth", "pretrain"]
+    over = {k: json.loads(v) for k, v in (kv.split("=", 1) for kv in SYNTH_SET)}
+    synthesize(SynthSettings.from_preset("quick", source=FOX_GLB, progress=False, **over), tmp_path / "synth")
+    got_manifest = json.loads((res.out / "fox" / "synth" / "manifest.json").read_text())
+    ref_manifest = json.loads((tmp_path / "synth" / "manifest.json").read_text())
+    assert got_manifest["files"] == ref_manifest["files"]  # every file with its sha256
+    pretrain(tmp_path / "synth" / "static", tmp_path / "cloud.usdc", PretrainSettings.preset("tiny", iters=30),
+             progress=False, log=lambda *a: None)
+    got, ref = rigpapr_io.load(res.out / "fox" / "pretrain" / "cloud.usdc"), rigpapr_io.load(tmp_path / "cloud.usdc")
+    np.testing.assert_allclose(got.points.positions, ref.points.positions, atol=1e-5)
+    np.testing.assert_allclose(got.points.features, ref.points.features, atol=1e-5)
