@@ -107,6 +107,30 @@ def _hms(s: float) -> str:
 
 
 @contextlib.contextmanager
+def _exclusive(out: Path):
+    """Hold ``OUT/.batch.lock`` (an advisory lock) for the run: a second batch on the same folder is refused."""
+    import fcntl
+    import os
+
+    f = open(out / ".batch.lock", "a+", encoding="utf-8")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.seek(0)
+        holder = f.read().strip() or "another process"
+        f.close()
+        raise InputError(f"{out}: another rigpapr batch is running on this output folder ({holder})") from None
+    f.truncate(0)
+    f.write(f"pid {os.getpid()}")
+    f.flush()
+    try:
+        yield
+    finally:
+        fcntl.flock(f, fcntl.LOCK_UN)
+        f.close()
+
+
+@contextlib.contextmanager
 def _sigterm_as_interrupt():
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -145,7 +169,12 @@ def run_batch(manifest, out=None, *, engine: str = "local", workers: int | None 
     if retries < 0:
         raise InputError(f"--retries: expected >= 0, got {retries}")
     out.mkdir(parents=True, exist_ok=True)
-    stream = sys.stderr if stream is None else stream
+    with _exclusive(out):
+        return _run(m, out, engine, workers, threads, retries, ray_address, device, progress,
+                    sys.stderr if stream is None else stream, t0)
+
+
+def _run(m, out, engine, workers, threads, retries, ray_address, device, progress, stream, t0) -> BatchResult:
     log = _Log(out / LOG_FILE)
     subjects = {s.name: s for s in m.subjects}
     keys, pending, skipped = {}, {}, {}

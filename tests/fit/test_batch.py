@@ -142,7 +142,8 @@ def test_rerun_does_nothing_and_a_changed_option_reruns_only_its_stage(local_bat
     tmp, _ = local_batch
     out = tmp / "out"
     good = _manifest(tmp / "good.toml", [SUBJECTS["a"], SUBJECTS["b"]])
-    files = [p for p in out.rglob("*") if p.is_file() and p.name != "batch.jsonl" and not p.name.startswith("summary")]
+    files = [p for p in out.rglob("*") if p.is_file() and p.name not in ("batch.jsonl", ".batch.lock")
+             and not p.name.startswith("summary")]
     before = {p: p.stat().st_mtime_ns for p in files}
     n_events = len(_events(out))
     res = run_batch(good, progress=False)
@@ -160,20 +161,50 @@ def test_rerun_does_nothing_and_a_changed_option_reruns_only_its_stage(local_bat
     assert (out / "a" / "fit" / "asset.usdc").stat().st_mtime_ns == before[out / "a" / "fit" / "asset.usdc"]
 
 
-def test_ray_engine_on_a_local_cluster_gives_the_same_assets(tmp_path, by_hand):
+def _kill_mid_fit(out, name: str, stop):
+    """Wait until subject ``name``'s fit checkpoint has been written twice, then SIGKILL the worker running it;
+    returns the killed pid (None when ``stop`` was set first)."""
+    ckpt, saves = out / name / "fit" / "checkpoint.pt", set()
+    while not stop.is_set():
+        if ckpt.exists():
+            saves.add(ckpt.stat().st_mtime_ns)
+            if len(saves) == 2:
+                running = json.loads((out / name / "running.json").read_text())
+                assert running["stage"] == "fit"
+                os.kill(running["pid"], signal.SIGKILL)
+                return running["pid"]
+        time.sleep(0.02)
+    return None
+
+
+def test_ray_engine_on_a_local_cluster_gives_the_same_assets_and_retries_a_killed_worker(tmp_path, by_hand):
+    """Two subjects on a local Ray instance (2 CPUs) with per-stage resource requests; subject a's Ray worker is
+    SIGKILLed mid-fit: Ray re-runs the task, which resumes from the checkpoint; both assets are the by-hand ones."""
+    import threading
+
     import ray  # the [test] extra installs it: the Ray engine is tested for real, never skipped
+
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     m = _manifest(tmp_path / "batch.toml", [SUBJECTS["a"], SUBJECTS["b"]])
     text = open(m).read().replace("retries = 2\n", "retries = 2\n[batch.resources.rig]\nnum_cpus = 2\n")
     open(m, "w").write(text)
+    stop, killed = threading.Event(), []
+    killer = threading.Thread(target=lambda: killed.append(_kill_mid_fit(tmp_path / "out", "a", stop)))
+    killer.start()
     try:
         res = run_batch(m, engine="ray", progress=False)
     finally:
+        stop.set()
+        killer.join()
         ray.shutdown()
     assert res.ok, [(r.subject, r.error) for r in res.rows]
-    assert res.tasks_run == 2 * len(STAGES)
+    assert killed[0] is not None, "the fit ended before it could be killed"
+    assert res.tasks_run == 2 * len(STAGES)  # Ray re-ran the killed task itself
     done = [e for e in _events(res.out) if e["event"] == "stage_done"]
     assert os.getpid() not in {e["pid"] for e in done}  # the stages ran in Ray's workers
+    fit_a = next(e for e in done if e["stage"] == "fit" and e["subject"] == "a")
+    assert fit_a["pid"] != killed[0]
+    assert "resuming the fit from" in (res.out / "a" / "logs" / "fit.log").read_text()
     # each stage asked for its resources: the rig 2 CPUs (the manifest's), the others Ray's default 1
     assert {e["resources"]["CPU"] for e in done if e["stage"] == "rig"} == {2.0}
     assert {e["resources"]["CPU"] for e in done if e["stage"] != "rig"} == {1.0}
@@ -251,6 +282,20 @@ def test_bad_manifests_are_refused_before_any_work(tmp_path, case, edit, message
     assert rigpapr(["batch", str(m), "--out", str(tmp_path / "out")]) == 1
     assert message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()  # refused before any work
+
+
+def test_a_second_batch_on_the_same_output_folder_is_refused(tmp_path):
+    import fcntl
+
+    from rigpapr_io.errors import InputError
+
+    m = _manifest(tmp_path / "batch.toml", [SUBJECTS["a"]])
+    (tmp_path / "out").mkdir()
+    with open(tmp_path / "out" / ".batch.lock", "a+") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        with pytest.raises(InputError, match="another rigpapr batch is running"):
+            run_batch(m, progress=False)
+    assert not (tmp_path / "out" / "a").exists()
 
 
 def test_the_schema_is_checked_and_defaults_plan_the_stages(tmp_path):
