@@ -1,8 +1,8 @@
-"""An independent evaluation of a glTF file's skinning, for ``rigpapr_io.gltf.validate``.
+"""``validate`` for glTF: the Khronos validator plus an independent evaluation of the file's skinning.
 
 Written apart from the reader and the writer on purpose: it parses the file with pygltflib, reads
-accessors with its own code, samples animation channels with its own interpolation (glTF 2.0 spec:
-LINEAR = lerp / slerp, STEP, CUBICSPLINE Hermite), builds node world matrices from the scene roots
+accessors with its own code, samples animation channels with the shared glTF evaluator
+(``animation.sample_channel``, itself checked against scipy), builds node world matrices from the scene roots
 (non-joint ancestors included), joint matrices = world @ inverseBindMatrix as an engine does, and
 skins the skinned primitive's POSITION with every JOINTS_n/WEIGHTS_n set. The result is compared with
 the project's FK + LBS of the loaded asset (``asset.pose`` at key times, ``pose_at_time`` between
@@ -11,17 +11,26 @@ keys), relative to the size of the cloud.
 from __future__ import annotations
 
 import base64
+import json
+import os
+import shutil
+import subprocess
 import urllib.parse
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from .validation import ValidationReport
+from ..asset import pose_at_time
+from ..errors import FormatError
+from ..kinematics import lbs
+from ..validation import Problem, ValidationReport
+from ..transforms import quat_to_matrix, xyzw_to_wxyz
+from .animation import sample_channel
+from .read import load
+from .schema import COMPONENT_DTYPES, EXTRAS_KEY, TYPE_SIZES, proxy_weights
 
-_DT = {5120: "i1", 5121: "u1", 5122: "i2", 5123: "u2", 5125: "u4", 5126: "f4"}
-_N = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
-KEY = "RIGPAPR_point_cloud"
+__all__ = ["validate", "independent_check", "run_khronos_validator", "khronos_available", "js_dir"]
 
 
 class _File:
@@ -44,8 +53,8 @@ class _File:
         a = self.g.accessors[i]
         if a.sparse is not None:
             raise NotImplementedError("sparse accessors")
-        dt = np.dtype("<" + _DT[a.componentType])
-        n = _N[a.type]
+        dt = np.dtype(COMPONENT_DTYPES[a.componentType]).newbyteorder("<")
+        n = TYPE_SIZES[a.type]
         v = self.g.bufferViews[a.bufferView]
         stride = v.byteStride or dt.itemsize * n
         base = (v.byteOffset or 0) + (a.byteOffset or 0)
@@ -59,51 +68,14 @@ class _File:
         return out
 
 
-def _qmat(q):  # q [4] xyzw -> 3x3
-    x, y, z, w = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def _slerp(a, b, u):
-    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)  # keys must be unit; 3-digit JSON ones are not quite
-    d = float(np.dot(a, b))
-    if d < 0:
-        b, d = -b, -d
-    if d > 1 - 1e-12:
-        r = a + u * (b - a)
-    else:
-        th = np.arccos(min(d, 1.0))
-        r = (np.sin((1 - u) * th) * a + np.sin(u * th) * b) / np.sin(th)
-    return r / np.linalg.norm(r)
-
-
 def _sample(f: _File, anim, sampler_index: int, t: float, path: str):
+    """One channel's value at time ``t`` (rotations wxyz)."""
     s = anim.samplers[sampler_index]
     keys = f.acc(s.input)[:, 0]
     out = f.acc(s.output)
-    interp = s.interpolation or "LINEAR"
-    if interp == "CUBICSPLINE":
-        out = out.reshape(len(keys), 3, -1)
-        val = out[:, 1]
-    else:
-        val = out
-    if t <= keys[0] or len(keys) == 1:
-        return val[0]
-    if t >= keys[-1]:
-        return val[-1]
-    i = int(np.searchsorted(keys, t, side="right") - 1)
-    t0, t1 = keys[i], keys[i + 1]
-    u = (t - t0) / (t1 - t0)
-    if interp == "STEP":
-        return val[i]
-    if interp == "LINEAR":
-        return _slerp(val[i], val[i + 1], u) if path == "rotation" else (1 - u) * val[i] + u * val[i + 1]
-    dt = t1 - t0
-    r = ((2 * u**3 - 3 * u**2 + 1) * val[i] + (u**3 - 2 * u**2 + u) * dt * out[i, 2]
-         + (-2 * u**3 + 3 * u**2) * val[i + 1] + (u**3 - u**2) * dt * out[i + 1, 0])
-    return r / np.linalg.norm(r) if path == "rotation" else r
+    if path == "rotation":
+        out = xyzw_to_wxyz(out)
+    return sample_channel(keys, out, s.interpolation or "LINEAR", np.array([t], np.float64), path == "rotation")[0]
 
 
 def _world(f: _File, anim, t: float | None) -> dict:
@@ -120,10 +92,10 @@ def _world(f: _File, anim, t: float | None) -> dict:
         if n.matrix is not None and (i, "rotation") not in over and (i, "translation") not in over:
             return np.asarray(n.matrix, np.float64).reshape(4, 4).T
         tr = over.get((i, "translation"), np.asarray(n.translation or [0, 0, 0], np.float64))
-        q = over.get((i, "rotation"), np.asarray(n.rotation or [0, 0, 0, 1], np.float64))
+        q = over.get((i, "rotation"), xyzw_to_wxyz(n.rotation or [0, 0, 0, 1]))
         sc = over.get((i, "scale"), np.asarray(n.scale or [1, 1, 1], np.float64))
         m = np.eye(4)
-        m[:3, :3] = _qmat(q) * sc[None, :]
+        m[:3, :3] = quat_to_matrix(q) * sc[None, :]
         m[:3, 3] = tr
         return m
 
@@ -163,8 +135,6 @@ def _prim_data(f: _File, prim):
 
 def independent_check(path, asset, report: ValidationReport, *, times_per_clip: int = 3, tolerance: float = 1e-5) -> None:
     """Append the independent evaluation's figures (and an error when above ``tolerance``) to ``report``."""
-    from .gltf import pose_at_time
-
     path = Path(path)
     try:
         f = _File(path)
@@ -172,7 +142,7 @@ def independent_check(path, asset, report: ValidationReport, *, times_per_clip: 
         report.error("", f"pygltflib cannot parse the file for the independent check: {exc}")
         return
     g = f.g
-    ext = (g.extras or {}).get(KEY) if isinstance(g.extras, dict) else None
+    ext = (g.extras or {}).get(EXTRAS_KEY) if isinstance(g.extras, dict) else None
     skin = g.skins[0]
     if ext is not None:
         prim_list = [g.meshes[ext["points"]["mesh"]].primitives[0]]
@@ -238,9 +208,6 @@ def independent_check(path, asset, report: ValidationReport, *, times_per_clip: 
 def _proxy_err(f, g, ext, world, skin, asset, ci, fr, size) -> float:
     """Skin the proxy independently; its octahedron centroids vs the project's LBS with the proxy's
     top-4 renormalized weights of the linked points."""
-    from .gltf import proxy_weights
-    from .kinematics import lbs
-
     prim = g.meshes[ext["proxy"]["mesh"]].primitives[0]
     pos, sets = _prim_data(f, prim)
     verts = _skin_prims(f, [(pos, sets)], world, skin)
@@ -251,3 +218,66 @@ def _proxy_err(f, g, ext, world, skin, asset, ci, fr, size) -> float:
     ref = lbs(torch.as_tensor(asset.points.positions[idx]), torch.as_tensor(j4), torch.as_tensor(w4),
               torch.as_tensor(asset.skinning_matrices(fr, ci), dtype=torch.float32)).numpy()
     return float(np.abs(cent - ref).max()) / size
+
+
+# ----------------------------------------------------------------------------- Khronos validator
+def js_dir() -> Path:
+    """Folder holding the Node checks and their node_modules: $RIGPAPR_JS_DIR or <repo>/tests/js."""
+    env = os.environ.get("RIGPAPR_JS_DIR")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "tests" / "js"
+
+
+def khronos_available() -> str | None:
+    """None when the validator can run, else why not (with the fix)."""
+    if shutil.which("node") is None:
+        return "Node.js ('node') is not on PATH"
+    if not (js_dir() / "node_modules" / "gltf-validator").is_dir():
+        return f"npm package gltf-validator is missing in {js_dir()}: run `npm ci --prefix tests/js`"
+    return None
+
+
+def run_khronos_validator(path, max_issues: int = 200, timeout: float = 600.0) -> dict:
+    """The Khronos glTF-Validator's report (its JSON) for ``path``; raises FormatError if it cannot run."""
+    why = khronos_available()
+    if why:
+        raise FormatError(path, f"cannot run the Khronos glTF validator: {why}")
+    proc = subprocess.run(["node", str(js_dir() / "validate.mjs"), str(Path(path).resolve()), str(max_issues)],
+                          capture_output=True, text=True, timeout=timeout)
+    if proc.returncode != 0:
+        raise FormatError(path, f"the Khronos validator failed (exit {proc.returncode}): {proc.stderr.strip()[-500:]}")
+    return json.loads(proc.stdout)
+
+
+# ----------------------------------------------------------------------------- validate
+def validate(path, *, khronos: bool | None = None, times_per_clip: int = 3, tolerance: float = 1e-5) -> ValidationReport:
+    """Khronos validator + an independent evaluation of nodes, skin and animation (``independent_check``).
+
+    khronos: True = required (an error when it cannot run), None = run when available (a warning
+    otherwise), False = skip. The independent skinning of the file must match the project's LBS of
+    the loaded asset to ``tolerance`` relative to the cloud's size, at key times and between keys."""
+    path = Path(path)
+    report = ValidationReport(str(path))
+    if khronos is not False:
+        why = khronos_available()
+        if why:
+            (report.error if khronos else report.warning)("", f"Khronos validator not run: {why}", "gltf-validator")
+        else:
+            res = run_khronos_validator(path)
+            sev = {0: "error", 1: "warning", 2: "info", 3: "info"}
+            issues = res.get("issues", {})
+            for m in issues.get("messages", []):
+                report.problems.append(_problem(sev.get(m.get("severity"), "error"), m.get("pointer", ""),
+                                                f"{m.get('code')}: {m.get('message')}"))
+            for k in ("numErrors", "numWarnings", "numInfos", "numHints"):
+                report.checks[f"khronos.{k}"] = issues.get(k, 0)
+    try:
+        asset = load(path)
+    except FormatError as exc:
+        report.error(exc.field or "", f"the rigpapr reader refused the file: {exc}")
+        return report
+    independent_check(path, asset, report, times_per_clip=times_per_clip, tolerance=tolerance)
+    return report
+
+
+def _problem(severity, where, message):
+    return Problem(severity, where, message, "gltf-validator")
