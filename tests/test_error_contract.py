@@ -33,6 +33,7 @@ def _bad_args(verb: str, d, tmp):
         "rig": [g, "--out", str(tmp / "rig.usdc")],
         "fit": ["--cloud", g, "--video", str(d / "empty_dir"), "--camera", str(d / "none.json"), "--out", str(tmp / "f")],
         "eval": [g, "--gt", str(d / "empty_dir")],
+        "batch": [g, "--out", str(tmp / "batch")],
         "demo": ["--sample", str(d / "empty_dir"), "--out", str(tmp / "demo")],
     }[verb]
 
@@ -40,7 +41,7 @@ def _bad_args(verb: str, d, tmp):
 def test_every_verb_is_covered():
     assert set(VERBS) == set(IO_VERBS) | set(FIT_VERBS)
     assert set(VERBS) == {"info", "validate", "convert", "render", "view", "synth", "pretrain", "rig", "fit", "eval",
-                          "demo"}
+                          "batch", "demo"}
 
 
 @pytest.mark.parametrize("verb", sorted(VERBS))

@@ -97,7 +97,7 @@ def load_manifest(path) -> Manifest:
     """Read and check a TOML manifest (see the module docstring); raises ManifestError."""
     path = Path(path)
     if not path.is_file():
-        raise ManifestError(path, "manifest", "path", "file does not exist")
+        raise ManifestError(path, "manifest", "path", "not a file" if path.exists() else "file does not exist")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
