@@ -439,6 +439,7 @@ def extract_skeleton(proxy: Proxy, settings: RigSettings) -> SkeletonTree:
         root = g.add_node(mid)
         g.add_branch(root, u, np.concatenate([[mid], poly[:k][::-1]]))
         g.add_branch(root, v, np.concatenate([[mid], poly[k:]]))
+        deg = g.degree()  # the new root (two branches) is a node too
 
     # joints along each branch, as arc-length stations on the smoothed polyline
     radii = proxy.medial_radius(np.concatenate([g.polyline(b) for b in g.branches]))
