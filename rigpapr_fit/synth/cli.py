@@ -23,7 +23,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder (must not exist or be empty, unless --overwrite)")
     p.add_argument("--preset", default="default", help="settings preset: default, quick, paper (default: default)")
     p.add_argument("--clip", default=None, help="animation to render (default: the file's first clip)")
-    p.add_argument("--mesh-node", default=None, help="name of the skinned mesh node (default: the first)")
+    p.add_argument("--mesh-node", action="append", default=None,
+                   help="skinned mesh node to render, by name (repeatable, or a comma list; default: every skinned "
+                        "mesh of the scene)")
     p.add_argument("--frames", type=int, default=None, help="number of video frames T (default 16)")
     p.add_argument("--spacing", choices=["loop", "endpoints"], default=None,
                    help="frame f at f*duration/T ('loop', default) or f*duration/(T-1) ('endpoints')")
@@ -69,6 +71,8 @@ def run(args) -> int:
 
     res = synthesize(settings_from_args(args), args.out)
     m = res.manifest
+    print(f"meshes: {', '.join(m['subject']['mesh_nodes'])} ({m['subject']['vertices']} vertices, "
+          f"{m['subject']['faces']} triangles, {m['subject']['joints']} joints)")
     print(f"wrote {res.out_dir}: {res.n_images} images ({m['image']['width']}x{m['image']['height']}), "
           f"clip {m['clip']['name']} {m['frames']['count']} frames at {m['frames']['fps']:.3f} fps, "
           f"{m['gt']['num_tracks']} tracks, in {res.wall_s:.1f} s")

@@ -332,21 +332,29 @@ def _triangles(mode: int, idx: np.ndarray, field_name: str, path) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- the poser
 class GltfPoser:
-    """A posed view of one skinned triangle mesh of a glTF 2.0 file (float64 numpy).
+    """A posed view of the skinned triangle meshes of a glTF 2.0 file (float64 numpy): every
+    primitive of every selected skinned mesh node, each with its own skin and material, as one
+    mesh (vertices and triangles concatenated in node then primitive order).
 
-    Attributes (V vertices, F triangles, J joints of the skin, N nodes of the file):
+    Attributes (V vertices, F triangles, J joints of the skins, N nodes of the file):
 
-    - ``path``: the file; ``mesh_node``: index of the skinned mesh node, ``mesh_node_name``.
+    - ``path``: the file; ``mesh_nodes``: indices of the selected skinned mesh nodes,
+      ``mesh_node_names``; ``mesh_node`` / ``mesh_node_name``: the first index / the names joined
+      by ", ".
     - ``bind_vertices`` [V, 3]: POSITION as stored (the bind pose, in the mesh's space).
-    - ``faces`` [F, 3] int64: triangle vertex indices (all triangle primitives concatenated).
+    - ``faces`` [F, 3] int64: triangle vertex indices (all triangle primitives concatenated);
+      ``face_mesh_node`` [F]: index into ``mesh_nodes`` of each triangle's node.
     - ``uv`` [V, 2]: TEXCOORD_0 (zeros if absent), glTF convention (origin top-left of the image).
     - ``uv_sets`` list of [V, 2]: every TEXCOORD_n set found (index n).
     - ``vertex_color`` [V, 4]: COLOR_0 (ones if absent).
     - ``face_material`` [F] int: index into ``materials`` (list of ``Material``).
     - ``texture``: [H, W, 4] float32 base colour texture of the first material (None if none).
     - ``skin_joints`` [V, 4*S] int64, ``skin_weights`` [V, 4*S] float64: JOINTS_n/WEIGHTS_n
-      (S sets), indices into the skin's joints; weights renormalised to sum to 1 per vertex.
-    - ``joint_nodes`` [J] node indices, ``joint_names`` list[str] (unique; unnamed joints get
+      (S sets, the widest primitive's; narrower ones padded with zero weights), indices into the
+      joints below; weights renormalised to sum to 1 per vertex.
+    - ``joint_nodes`` [J] node indices (the union of the selected nodes' skins, the first
+      skin's joints first, in its order; a joint two skins share must have the same inverse bind
+      matrix in both: one skeleton), ``joint_names`` list[str] (unique; unnamed joints get
       ``joint_<j>``), ``parents`` [J] int64: the index of the nearest ancestor that is a
       joint, -1 for a root of the skeleton (skin order kept; ``parents_sorted`` says whether
       every parent precedes its child, as docs/conventions.md requires of assets).
@@ -354,7 +362,7 @@ class GltfPoser:
     - ``clip_names`` list[str] (unnamed animations are called ``animation_<i>``).
     """
 
-    def __init__(self, path, mesh_node: str | int | None = None):
+    def __init__(self, path, mesh_node: str | int | list | None = None):
         self.path = Path(path)
         r = _Reader(self.path)
         g = r.g
@@ -397,38 +405,52 @@ class GltfPoser:
                 self._rest_q[i] = _xyzw_to_wxyz(nd.rotation)
             if nd.scale is not None:
                 self._rest_s[i] = nd.scale
-        # --- the skinned mesh node
+        # --- the skinned mesh nodes (all of them, or those ``mesh_node`` names)
         cands = [i for i, nd in enumerate(g.nodes) if nd.mesh is not None and nd.skin is not None]
         if not cands:
             raise FormatError(self.path, "not a skinned glTF: no node has both a 'mesh' and a 'skin'", field="nodes")
-        if mesh_node is None:
-            mi = cands[0]
-        elif isinstance(mesh_node, int):
-            if mesh_node not in cands:
-                raise FormatError(self.path, f"node {mesh_node} is not a skinned mesh node (candidates: {cands})",
-                                  field="nodes")
-            mi = mesh_node
-        else:
-            named = [i for i in cands if g.nodes[i].name == mesh_node]
-            if not named:
-                raise FormatError(self.path, f"no skinned mesh node named '{mesh_node}' (available: "
-                                  f"{[g.nodes[i].name for i in cands]})", field="nodes")
-            mi = named[0]
-        self.mesh_node, self.mesh_node_name = mi, self.node_names[mi]
-        skin = g.skins[g.nodes[mi].skin]
-        if not skin.joints:
-            raise FormatError(self.path, "skin has no joints", field=f"skins/{g.nodes[mi].skin}/joints")
-        self.joint_nodes = np.asarray(skin.joints, dtype=np.int64)
+        mis = self._select_mesh_nodes(cands, mesh_node)
+        self.mesh_nodes = mis
+        self.mesh_node_names = [self.node_names[i] for i in mis]
+        self.mesh_node, self.mesh_node_name = mis[0], ", ".join(self.mesh_node_names)
+        # --- the joints: the union of the selected nodes' skins (first skin's order first)
+        joint_nodes: list[int] = []
+        ibms: list[np.ndarray] = []
+        jset: dict[int, int] = {}
+        node_joint_maps = []  # per selected node: [skin joint] -> index into joint_nodes
+        for mi in mis:
+            si = g.nodes[mi].skin
+            skin = g.skins[si]
+            if not skin.joints:
+                raise FormatError(self.path, "skin has no joints", field=f"skins/{si}/joints")
+            nj = len(skin.joints)
+            if skin.inverseBindMatrices is None:
+                ibm = np.tile(np.eye(4), (nj, 1, 1))
+            else:
+                ibm = r.accessor(skin.inverseBindMatrices, f"skins/{si}/inverseBindMatrices")
+                if ibm.shape != (nj, 16):
+                    raise FormatError(self.path, f"expected {nj} MAT4 inverse bind matrices, got {ibm.shape}",
+                                      field=f"skins/{si}/inverseBindMatrices")
+                ibm = ibm.reshape(nj, 4, 4).transpose(0, 2, 1).astype(np.float64)
+            jmap = np.empty(nj, dtype=np.int64)
+            for k, n in enumerate(skin.joints):
+                n = int(n)
+                if n in jset:
+                    j = jset[n]
+                    # one skeleton: a joint shared by two skins must be bound the same way in both
+                    if not np.allclose(ibms[j], ibm[k], rtol=1e-5, atol=1e-5 * max(1.0, float(np.abs(ibm[k]).max()))):
+                        raise FormatError(self.path, f"joint node {n} is bound differently by two skins of the "
+                                          f"selected meshes ({self.mesh_node_names}); render them separately "
+                                          "(--mesh-node NAME)", field=f"skins/{si}/inverseBindMatrices")
+                else:
+                    j = jset[n] = len(joint_nodes)
+                    joint_nodes.append(n)
+                    ibms.append(ibm[k])
+                jmap[k] = j
+            node_joint_maps.append(jmap)
+        self.joint_nodes = np.asarray(joint_nodes, dtype=np.int64)
+        self.inverse_bind_matrices = np.stack(ibms).copy()
         n_j = len(self.joint_nodes)
-        if skin.inverseBindMatrices is None:
-            self.inverse_bind_matrices = np.tile(np.eye(4), (n_j, 1, 1))
-        else:
-            ibm = r.accessor(skin.inverseBindMatrices, f"skins/{g.nodes[mi].skin}/inverseBindMatrices")
-            if ibm.shape != (n_j, 16):
-                raise FormatError(self.path, f"expected {n_j} MAT4 inverse bind matrices, got {ibm.shape}",
-                                  field=f"skins/{g.nodes[mi].skin}/inverseBindMatrices")
-            self.inverse_bind_matrices = ibm.reshape(n_j, 4, 4).transpose(0, 2, 1).copy()
-        jset = {int(n): j for j, n in enumerate(self.joint_nodes)}
         names, used = [], set()
         for j, n in enumerate(self.joint_nodes):
             nm = g.nodes[n].name or f"joint_{j}"
@@ -445,101 +467,117 @@ class GltfPoser:
             par[j] = jset[int(p)] if p != -1 else -1
         self.parents = par
         self.parents_sorted = bool(all(par[j] < j for j in range(n_j)))
-        # --- mesh primitives
-        mesh = g.meshes[g.nodes[mi].mesh]
-        pos_l, f_l, uvs_l, col_l, jl, wl, fm_l = [], [], [], [], [], [], []
+        # --- mesh primitives of every selected node, each with its own skin and material
+        pos_l, f_l, uvs_l, col_l, jl, wl, fm_l, fn_l = [], [], [], [], [], [], [], []
         materials: list[Material] = []
         mat_map: dict = {}
         n_sets = None
         base = 0
-        animated_weights = any(ch.target.path == "weights" and ch.target.node == mi
-                               for an in g.animations for ch in an.channels)
-        for pi, prim in enumerate(mesh.primitives):
-            fld = f"meshes/{g.nodes[mi].mesh}/primitives/{pi}"
-            mode = 4 if prim.mode is None else prim.mode
-            if mode in (0, 1, 2, 3):
-                raise FormatError(self.path, f"primitive mode {mode} is not triangles; only triangle meshes can be "
-                                  "posed and rendered", field=fld + "/mode")
-            if prim.targets and (animated_weights or any(w != 0 for w in (mesh.weights or []))):
-                raise FormatError(self.path, "morph targets in use (non-zero or animated weights) are not supported",
-                                  field=fld + "/targets")
-            att = prim.attributes
-            for req in ("POSITION", "JOINTS_0", "WEIGHTS_0"):
-                if getattr(att, req, None) is None:
-                    raise FormatError(self.path, f"not a skinned glTF: the primitive has no {req}",
+        for node_k, mi in enumerate(mis):
+            jmap = node_joint_maps[node_k]
+            nj_skin = len(jmap)
+            mesh = g.meshes[g.nodes[mi].mesh]
+            animated_weights = any(ch.target.path == "weights" and ch.target.node == mi
+                                   for an in g.animations for ch in an.channels)
+            for pi, prim in enumerate(mesh.primitives):
+                fld = f"meshes/{g.nodes[mi].mesh}/primitives/{pi}"
+                mode = 4 if prim.mode is None else prim.mode
+                if mode in (0, 1, 2, 3):
+                    raise FormatError(self.path, f"primitive mode {mode} is not triangles; only triangle meshes can "
+                                      "be posed and rendered", field=fld + "/mode")
+                if prim.targets and (animated_weights or any(w != 0 for w in (mesh.weights or []))):
+                    raise FormatError(self.path, "morph targets in use (non-zero or animated weights) are not "
+                                      "supported", field=fld + "/targets")
+                att = prim.attributes
+                for req in ("POSITION", "JOINTS_0", "WEIGHTS_0"):
+                    if getattr(att, req, None) is None:
+                        raise FormatError(self.path, f"not a skinned glTF: the primitive has no {req}",
+                                          field=fld + "/attributes")
+                pos = r.accessor(att.POSITION, fld + "/attributes/POSITION").astype(np.float64)
+                if pos.shape[1] != 3:
+                    raise FormatError(self.path, "POSITION must be VEC3", field=fld + "/attributes/POSITION")
+                nv = len(pos)
+                js, ws = [], []
+                k = 0
+                while True:
+                    ja = getattr(att, f"JOINTS_{k}", None)
+                    wa = getattr(att, f"WEIGHTS_{k}", None)
+                    if ja is None or wa is None:
+                        break
+                    js.append(r.accessor(ja, fld + f"/attributes/JOINTS_{k}").astype(np.int64))
+                    ws.append(r.accessor(wa, fld + f"/attributes/WEIGHTS_{k}").astype(np.float64))
+                    k += 1
+                jj, ww = np.concatenate(js, 1), np.concatenate(ws, 1)
+                if jj.shape[0] != nv or ww.shape[0] != nv:
+                    raise FormatError(self.path, "JOINTS/WEIGHTS count differs from POSITION count",
                                       field=fld + "/attributes")
-            pos = r.accessor(att.POSITION, fld + "/attributes/POSITION").astype(np.float64)
-            if pos.shape[1] != 3:
-                raise FormatError(self.path, "POSITION must be VEC3", field=fld + "/attributes/POSITION")
-            nv = len(pos)
-            js, ws = [], []
-            s = 0
-            while True:
-                ja = getattr(att, f"JOINTS_{s}", None)
-                wa = getattr(att, f"WEIGHTS_{s}", None)
-                if ja is None or wa is None:
-                    break
-                js.append(r.accessor(ja, fld + f"/attributes/JOINTS_{s}").astype(np.int64))
-                ws.append(r.accessor(wa, fld + f"/attributes/WEIGHTS_{s}").astype(np.float64))
-                s += 1
-            if n_sets is None:
-                n_sets = s
-            elif s != n_sets:
-                raise FormatError(self.path, f"primitives disagree on the number of JOINTS_n sets ({s} vs {n_sets})",
-                                  field=fld + "/attributes")
-            jj, ww = np.concatenate(js, 1), np.concatenate(ws, 1)
-            if jj.shape[0] != nv or ww.shape[0] != nv:
-                raise FormatError(self.path, "JOINTS/WEIGHTS count differs from POSITION count", field=fld + "/attributes")
-            if jj.size and (jj.min() < 0 or jj.max() >= n_j):
-                raise FormatError(self.path, f"JOINTS_n index out of range [0, {n_j})", field=fld + "/attributes/JOINTS_0")
-            if np.any(ww < 0) or not np.all(np.isfinite(ww)):
-                raise FormatError(self.path, "negative or non-finite skin weights", field=fld + "/attributes/WEIGHTS_0")
-            ssum = ww.sum(1, keepdims=True)
-            if np.any(ssum <= 0):
-                raise FormatError(self.path, "a vertex has all-zero skin weights", field=fld + "/attributes/WEIGHTS_0")
-            ww = ww / ssum
-            uv_sets = []
-            for k in range(8):
-                ta = getattr(att, f"TEXCOORD_{k}", None)
-                if ta is None:
-                    break
-                uv_sets.append(r.accessor(ta, fld + f"/attributes/TEXCOORD_{k}")[:, :2].astype(np.float64))
-            col = np.ones((nv, 4))
-            if getattr(att, "COLOR_0", None) is not None:
-                c = r.accessor(att.COLOR_0, fld + "/attributes/COLOR_0")
-                col[:, : c.shape[1]] = c
-            if prim.indices is not None:
-                idx = r.accessor(prim.indices, fld + "/indices")[:, 0].astype(np.int64)
-                if idx.size and (idx.min() < 0 or idx.max() >= nv):
-                    raise FormatError(self.path, "index out of range of the vertices", field=fld + "/indices")
-            else:
-                idx = np.arange(nv, dtype=np.int64)
-            tris = _triangles(mode, idx, fld + "/mode", self.path)
-            key = prim.material
-            if key not in mat_map:
-                mat_map[key] = len(materials)
-                materials.append(self._material(key))
-            pos_l.append(pos)
-            f_l.append(tris + base)
-            uvs_l.append(uv_sets)
-            col_l.append(col)
-            jl.append(jj)
-            wl.append(ww)
-            fm_l.append(np.full(len(tris), mat_map[key], dtype=np.int64))
-            base += nv
+                if jj.size and (jj.min() < 0 or jj.max() >= nj_skin):
+                    raise FormatError(self.path, f"JOINTS_n index out of range [0, {nj_skin})",
+                                      field=fld + "/attributes/JOINTS_0")
+                if np.any(ww < 0) or not np.all(np.isfinite(ww)):
+                    raise FormatError(self.path, "negative or non-finite skin weights",
+                                      field=fld + "/attributes/WEIGHTS_0")
+                ssum = ww.sum(1, keepdims=True)
+                if np.any(ssum <= 0):
+                    raise FormatError(self.path, "a vertex has all-zero skin weights",
+                                      field=fld + "/attributes/WEIGHTS_0")
+                ww = ww / ssum
+                jj = jmap[jj]  # skin joint -> joint of the union
+                if n_sets is None:
+                    n_sets = k
+                if k != n_sets:  # pad to the widest set (zero weights on joint 0)
+                    width = 4 * max(k, n_sets)
+                    n_sets = max(k, n_sets)
+                    pad = lambda a, w: np.pad(a, ((0, 0), (0, w - a.shape[1])))  # noqa: E731
+                    jl[:] = [pad(a, width) for a in jl]
+                    wl[:] = [pad(a, width) for a in wl]
+                    jj, ww = pad(jj, width), pad(ww, width)
+                uv_sets = []
+                for t in range(8):
+                    ta = getattr(att, f"TEXCOORD_{t}", None)
+                    if ta is None:
+                        break
+                    uv_sets.append(r.accessor(ta, fld + f"/attributes/TEXCOORD_{t}")[:, :2].astype(np.float64))
+                col = np.ones((nv, 4))
+                if getattr(att, "COLOR_0", None) is not None:
+                    c = r.accessor(att.COLOR_0, fld + "/attributes/COLOR_0")
+                    col[:, : c.shape[1]] = c
+                if prim.indices is not None:
+                    idx = r.accessor(prim.indices, fld + "/indices")[:, 0].astype(np.int64)
+                    if idx.size and (idx.min() < 0 or idx.max() >= nv):
+                        raise FormatError(self.path, "index out of range of the vertices", field=fld + "/indices")
+                else:
+                    idx = np.arange(nv, dtype=np.int64)
+                tris = _triangles(mode, idx, fld + "/mode", self.path)
+                key = prim.material
+                if key not in mat_map:
+                    mat_map[key] = len(materials)
+                    materials.append(self._material(key))
+                pos_l.append(pos)
+                f_l.append(tris + base)
+                uvs_l.append(uv_sets)
+                col_l.append(col)
+                jl.append(jj)
+                wl.append(ww)
+                fm_l.append(np.full(len(tris), mat_map[key], dtype=np.int64))
+                fn_l.append(np.full(len(tris), node_k, dtype=np.int64))
+                base += nv
         self.bind_vertices = np.concatenate(pos_l, 0)
         self.faces = np.concatenate(f_l, 0).astype(np.int64)
-        n_uv = min(len(u) for u in uvs_l)
-        self.uv_sets = [np.concatenate([u[k] for u in uvs_l], 0) for k in range(n_uv)]
+        n_uv = max(len(u) for u in uvs_l)  # a set a primitive lacks is zeros there
+        self.uv_sets = [np.concatenate([u[k] if k < len(u) else np.zeros((len(p), 2)) for u, p in zip(uvs_l, pos_l)], 0)
+                        for k in range(n_uv)]
         self.uv = self.uv_sets[0] if self.uv_sets else np.zeros((len(self.bind_vertices), 2))
         self.vertex_color = np.concatenate(col_l, 0)
         self.skin_joints = np.concatenate(jl, 0)
         self.skin_weights = np.concatenate(wl, 0)
         self.face_material = np.concatenate(fm_l, 0)
+        self.face_mesh_node = np.concatenate(fn_l, 0)
         self.materials = materials
         self.texture = materials[0].texture if materials else None
         if len(self.faces) == 0:
-            raise FormatError(self.path, "the skinned mesh has no triangles", field=f"meshes/{g.nodes[mi].mesh}")
+            raise FormatError(self.path, "the skinned meshes have no triangles",
+                              field=f"meshes/{g.nodes[mis[0]].mesh}")
         # --- animations
         self._clips: dict[str, list[Channel]] = {}
         for ai, an in enumerate(g.animations):
@@ -575,6 +613,39 @@ class GltfPoser:
                     vals = _xyzw_to_wxyz(vals)
                 chans.append(Channel(int(ch.target.node), ch.target.path, interp, times, vals))
             self._clips[name] = chans
+
+    def _select_mesh_nodes(self, cands: list, mesh_node) -> list:
+        """Indices of the skinned mesh nodes ``mesh_node`` picks: None = all of them (file order);
+        a name, an index, a comma-separated string of names, or a list of names/indices."""
+        g = self._reader.g
+        if mesh_node is None:
+            return list(cands)
+        if isinstance(mesh_node, str):
+            items = [x.strip() for x in mesh_node.split(",") if x.strip()]
+        elif isinstance(mesh_node, (int, np.integer)):
+            items = [int(mesh_node)]
+        else:
+            items = []
+            for x in mesh_node:
+                items += [y.strip() for y in x.split(",") if y.strip()] if isinstance(x, str) else [int(x)]
+        if not items:
+            raise FormatError(self.path, "mesh_node: no mesh node named", field="nodes")
+        out = []
+        for it in items:
+            if isinstance(it, int):
+                if it not in cands:
+                    raise FormatError(self.path, f"node {it} is not a skinned mesh node (candidates: {cands})",
+                                      field="nodes")
+                mi = it
+            else:
+                named = [i for i in cands if g.nodes[i].name == it]
+                if not named:
+                    raise FormatError(self.path, f"no skinned mesh node named '{it}' (available: "
+                                      f"{[g.nodes[i].name for i in cands]})", field="nodes")
+                mi = named[0]
+            if mi not in out:
+                out.append(mi)
+        return out
 
     # ------------------------------------------------------------------ materials
     def _material(self, mi) -> Material:
@@ -776,9 +847,10 @@ def sample_texture(mat: Material, uv, lod=None) -> np.ndarray:
     return out
 
 
-def pose_gltf(path, mesh_node: str | int | None = None) -> GltfPoser:
+def pose_gltf(path, mesh_node: str | int | list | None = None) -> GltfPoser:
     """Open a skinned glTF 2.0 file (.glb/.gltf) for posing; see ``GltfPoser``.
 
-    ``mesh_node`` picks the skinned mesh node by name or index (default: the first node
-    with both a mesh and a skin). Raises FormatError for files that are not skinned glTF."""
+    ``mesh_node`` picks skinned mesh nodes: a name, an index, a comma-separated string of names
+    or a list of names/indices (default None: every node with both a mesh and a skin). Raises
+    FormatError for files that are not skinned glTF."""
     return GltfPoser(path, mesh_node)

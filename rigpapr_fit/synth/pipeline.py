@@ -92,8 +92,9 @@ class SynthSettings:
     """The skinned glTF 2.0 file (.glb/.gltf) to render."""
     clip: str | None = None
     """Animation to render (None: the file's first clip)."""
-    mesh_node: str | None = None
-    """Name of the skinned mesh node (None: the first node with a mesh and a skin)."""
+    mesh_node: str | list | None = None
+    """Skinned mesh nodes to render: a name, a comma-separated string of names or a list of names
+    (None: every node with a mesh and a skin, each primitive with its own skin and material)."""
     frames: int = 16
     """T, the number of video frames sampled over the clip."""
     frame_spacing: str = "loop"
@@ -654,6 +655,7 @@ def _manifest(s: SynthSettings, src: Path, poser: GltfPoser, clip, start, end, t
                  "refinement" if has_embree() else "numpy brute force (float64)"},
         "subject": {
             "name": src.stem, "source": str(src), "source_sha256": sha256_file(src), "mesh_node": poser.mesh_node_name,
+            "mesh_nodes": list(poser.mesh_node_names),
             "vertices": int(len(poser.bind_vertices)), "faces": int(len(poser.faces)), "joints": len(poser.joint_names),
             "joint_names": list(poser.joint_names), "parents": [int(p) for p in poser.parents],
             "units": "the glTF's own (not rescaled)",
