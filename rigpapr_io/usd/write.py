@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .._version import __version__
 from ..asset import WEIGHT_SUM_TOL, RiggedPointAsset, Skin
-from ..atomic import atomic_path
+from ..atomic import atomic_path, partial_dir
 from ..errors import AssetError, FormatError
 from ..transforms import compose_trs
 from .schema import (A_ASSET_NAME, A_BINDING_FRAME, A_CAM, A_CLIP_INDEX, A_CLIP_NAME, A_FEATURE_DIM, A_FORMAT_VERSION,
@@ -86,7 +85,7 @@ def save(asset: RiggedPointAsset, path, *, preset: str | UsdWriteSettings | None
     try:
         with tf_errors_as_format_errors(path, "write the file"):
             if suffix == ".usdz":
-                with atomic_path(path) as tmp, tempfile.TemporaryDirectory(prefix=".rigpapr_usdz_", dir=path.parent) as d:
+                with atomic_path(path) as tmp, partial_dir(path) as d:
                     inner = Path(d) / (sanitize_identifier(path.stem) + ".usdc")
                     _write_stage(asset, inner, settings, prov_json, settings_json)
                     _package_usdz(inner, tmp)
