@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from rigpapr_io.asset import PointCloud, RendererState, RiggedPointAsset, Skeleton, Skin, static_asset
-from rigpapr_io.camera import Camera
+from rigpapr_io.camera import Camera, save_camera
 from rigpapr_io.render import PAPRRenderer, RendererSettings
 
 from rigpapr_fit.fit import FitSettings, Phase1Settings, Phase2Settings, VideoInputs
@@ -173,3 +173,22 @@ def small_settings() -> FitSettings:
     s = tiny_settings(12, 16)
     s.checkpoint_every = 5
     return s
+
+
+def write_inputs(tmp_path, video):
+    """Write ``video`` as the files ``rigpapr fit`` reads (frames, masks, depth EXR, tracks) under ``tmp_path``."""
+    import OpenEXR
+    from PIL import Image
+
+    from rigpapr_fit.priors.tracking import save_tracks
+
+    (tmp_path / "frames").mkdir()
+    (tmp_path / "masks").mkdir()
+    (tmp_path / "depth").mkdir()
+    for f in range(video.num_frames):
+        Image.fromarray(np.clip(np.rint(video.frames[f] * 255), 0, 255).astype(np.uint8)).save(tmp_path / f"frames/{f:04d}.png")
+        Image.fromarray(video.masks[f].astype(np.uint8) * 255).save(tmp_path / f"masks/{f:04d}.png")
+        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+                     {"Z": video.depth[f].astype(np.float32)}).write(str(tmp_path / f"depth/{f:04d}.exr"))
+    save_camera(video.camera, tmp_path / "camera.json")
+    save_tracks(tmp_path / "tracks.npz", video.tracks)

@@ -6,29 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from rigpapr_io.camera import save_camera
 from rigpapr_io.errors import InputError
 from rigpapr_fit.fit.inputs import load_video_inputs
 
 from fitkit import small_settings as _small_settings, tiny_assets, tiny_camera, video3 as _video3
-
-
-def _write_inputs(tmp_path, video):
-    import OpenEXR
-    from PIL import Image
-
-    from rigpapr_fit.priors.tracking import save_tracks
-
-    (tmp_path / "frames").mkdir()
-    (tmp_path / "masks").mkdir()
-    (tmp_path / "depth").mkdir()
-    for f in range(video.num_frames):
-        Image.fromarray(np.clip(np.rint(video.frames[f] * 255), 0, 255).astype(np.uint8)).save(tmp_path / f"frames/{f:04d}.png")
-        Image.fromarray(video.masks[f].astype(np.uint8) * 255).save(tmp_path / f"masks/{f:04d}.png")
-        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
-                     {"Z": video.depth[f].astype(np.float32)}).write(str(tmp_path / f"depth/{f:04d}.exr"))
-    save_camera(video.camera, tmp_path / "camera.json")
-    save_tracks(tmp_path / "tracks.npz", video.tracks)
+from fitkit import write_inputs as _write_inputs
 
 
 def test_load_video_inputs_reads_every_prior(tmp_path):

@@ -14,9 +14,7 @@ from rigpapr_io.errors import FormatError, InputError
 from rigpapr_fit.cli import main
 from rigpapr_fit.fit.inputs import load_npy, load_video_inputs
 
-from test_fit_cli import _write_inputs
-from test_fit_e2e import _video3
-from test_fit_fixtures import tiny_assets, tiny_camera
+from fitkit import tiny_assets, tiny_camera, video3 as _video3, write_inputs as _write_inputs
 
 
 @pytest.fixture(scope="module")
