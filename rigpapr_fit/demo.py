@@ -17,7 +17,9 @@ DEFAULT_SAMPLE = Path(__file__).resolve().parent.parent / "samples" / "fox"
 def add_arguments(p):
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--sample", default=str(DEFAULT_SAMPLE), help="sample folder (default: the bundled samples/fox)")
-    p.add_argument("--preset", default="quick", choices=["quick", "paper"], help="fit preset (default quick)")
+    from .fit.settings import PRESETS
+
+    p.add_argument("--preset", default="quick", choices=sorted(PRESETS), help="fit preset (default quick)")
     p.add_argument("--tracks", choices=["builtin", "gt"], default="builtin",
                    help="track prior: the built-in OpenCV tracker (default) or the sample's ground-truth tracks "
                         "(an oracle standing in for CoTracker)")

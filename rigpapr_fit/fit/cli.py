@@ -23,14 +23,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                    "(default: derived from the background colour)")
     p.add_argument("--depth", help="depth prior: folder of per-frame .exr/.npy or a .npy stack, any scale")
     p.add_argument("--tracks", help="2D tracks (.npz, CoTracker layout); default: the built-in tracker")
-    p.add_argument("--preset", default="quick", choices=["quick", "paper"], help="settings preset (default quick)")
+    from .settings import ABLATIONS, PRESETS
+
+    p.add_argument("--preset", default="quick", choices=sorted(PRESETS), help="settings preset (default quick)")
     p.add_argument("--settings", help="a fit_settings.json to use instead of a preset")
     p.add_argument("--set", action="append", default=[], metavar="KEY=JSON", dest="overrides",
                    help="override one setting of the preset or --settings file, e.g. --set phase1.w_depth=1.0 "
                         "--set 'track_balance=\"joint\"' (repeatable; see fit_settings.json for the keys)")
     p.add_argument("--ablation", default="full",
-                   choices=["full", "phase1_only", "no_depth", "no_tracks", "no_correction_mlp",
-                            "no_weight_refinement", "no_priors"], help="switch one part of the method off")
+                   choices=list(ABLATIONS), help="switch one part of the method off")
     p.add_argument("--frames", type=int, help="use only the first N frames")
     p.add_argument("--fps", type=float, help="frame rate of a frame folder (default: the video's, else 30)")
     p.add_argument("--binding-frame", type=int, default=None, help="frame the cloud was reconstructed in (default 0)")

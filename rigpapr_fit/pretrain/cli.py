@@ -10,7 +10,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="CLOUD",
                         help="output static cloud: .usdc/.usda/.glb/.gltf (through rigpapr_io.save) or .npz; "
                              "checkpoints, previews and metrics are written beside it")
-    parser.add_argument("--preset", default="quick", choices=["quick", "paper", "tiny"],
+    from .settings import PRESETS
+
+    parser.add_argument("--preset", default="quick", choices=sorted(PRESETS),
                         help="training preset (quick: 2-core CPU in minutes; paper: the published recipe on a GPU)")
     parser.add_argument("--resume", action="store_true",
                         help="continue exactly from the checkpoint beside CLOUD (<stem>.pretrain.ckpt)")

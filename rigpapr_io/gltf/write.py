@@ -24,6 +24,7 @@ from ..errors import AssetError, FormatError
 from .schema import (ARRAY_BUFFER, CHUNK_BIN, CHUNK_JSON, ELEMENT_ARRAY_BUFFER, EXTRAS_KEY, FLOAT, GLB_MAGIC,
                      INFLUENCE_ATTR, MAX_VERTEX_STRIDE, OCTA_FACES, OCTA_OFFSETS, POINT_INDEX_ATTR, POINT_INDEX_BASE,
                      SCHEMA_ID, UBYTE, UINT, USHORT, proxy_subset, proxy_weights)
+from ..settings_base import pick_settings
 from .settings import GltfSettings, resolve_settings
 
 
@@ -426,14 +427,16 @@ def _our_sidecar(path: Path) -> Path | None:
     return None
 
 
-def save(asset: RiggedPointAsset, path, settings: GltfSettings | str | None = None, **options) -> Path:
+def save(asset: RiggedPointAsset, path, settings: GltfSettings | str | None = None, *,
+         preset: str | GltfSettings | None = None, **options) -> Path:
     """Write ``asset`` as ``.glb`` or ``.gltf`` (atomically). ``settings``: a GltfSettings or a preset
-    name (``PRESETS``); ``options`` override its fields, e.g. ``save(asset, "a.glb", proxy=False)``."""
+    name (``PRESETS``; ``preset=`` is the same by another name); ``options`` override its fields, e.g.
+    ``save(asset, "a.glb", proxy=False)``, as the USD writer's do. Bad options raise InputError."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".glb", ".gltf"):
         raise FormatError(path, f"glTF writer expects a .glb or .gltf path, got '{suffix}'")
-    settings = resolve_settings(settings, **options)
+    settings = resolve_settings(pick_settings(settings, preset), **options)
     doc, b = build(asset, settings)
     if suffix == ".glb":
         write_glb(path, doc, b)

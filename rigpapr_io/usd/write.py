@@ -18,6 +18,7 @@ from .schema import (A_ASSET_NAME, A_BINDING_FRAME, A_CAM, A_CLIP_INDEX, A_CLIP_
                      FORMAT_VERSION, HALF_MAX, PROXY, PV_FEATURES, PV_INFLUENCE, PV_POINT_INDEX, RENDERER, ROLE_POINTS,
                      ROLE_PROXY, SKEL, USD_SUFFIXES, WEIGHT_STORE, WEIGHT_TYPES, camera_lens, joint_paths, row_matrices,
                      sanitize_identifier, unique_identifiers, wxyz_to_quatf_layout)
+from ..settings_base import pick_settings
 from .settings import UsdWriteSettings, resolve_settings
 from .stage import require_pxr, tf_errors_as_format_errors
 
@@ -68,16 +69,18 @@ def _check_skin_fast(skin) -> None:
 
 
 # ----------------------------------------------------------------------------- writer
-def save(asset: RiggedPointAsset, path, *, preset: str | UsdWriteSettings | None = None, **options) -> Path:
+def save(asset: RiggedPointAsset, path, settings: UsdWriteSettings | str | None = None, *,
+         preset: str | UsdWriteSettings | None = None, **options) -> Path:
     """Write ``asset`` to ``path`` (``.usdc``, ``.usda``, ``.usd`` = crate, or ``.usdz``), atomically.
 
-    options: fields of ``UsdWriteSettings`` (e.g. ``mesh_proxy=True``); ``preset`` picks a named base
-    ("default", "dcc", "engine"). Bad input raises AssetError before anything is written."""
+    settings: a UsdWriteSettings or a preset name (``PRESETS``: "default", "dcc", "engine"; ``preset=`` is
+    the same by another name); options override its fields (e.g. ``mesh_proxy=True``), as the glTF
+    writer's do. Bad options raise InputError, a bad asset AssetError, both before anything is written."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in USD_SUFFIXES:
         raise FormatError(path, f"not a USD suffix '{path.suffix}'; expected one of {list(USD_SUFFIXES)}")
-    settings = resolve_settings(preset, options)
+    settings = resolve_settings(pick_settings(settings, preset), **options)
     check_asset(asset)
     prov_json = _json_dumps(asset.provenance.to_dict(), "provenance")
     settings_json = _json_dumps(asset.renderer.settings, "renderer.settings") if asset.renderer is not None else None

@@ -15,7 +15,7 @@ from rigpapr_io import usd  # noqa: E402
 from rigpapr_io.asset import (Animation, PointCloud, Provenance, RendererState, RiggedPointAsset,  # noqa: E402
                               Skeleton, static_asset)
 from rigpapr_io.camera import Camera  # noqa: E402
-from rigpapr_io.errors import AssetError, FormatError  # noqa: E402
+from rigpapr_io.errors import AssetError, FormatError, InputError  # noqa: E402
 from rigpapr_io.kinematics import axis_angle_to_quat, compose_trs, forward_kinematics, lbs  # noqa: E402
 from rigpapr_io.synthetic import random_asset  # noqa: E402
 
@@ -591,7 +591,7 @@ def test_bad_assets_are_refused_before_writing(tmp_path, assets):
     with pytest.raises(AssetError, match="points.positions"):
         usd.save(a, tmp_path / "x.usdc")
     assert list(tmp_path.iterdir()) == []
-    with pytest.raises(AssetError, match="unknown option"):
+    with pytest.raises(InputError, match="unknown USD writer option"):
         usd.save(assets[4], tmp_path / "x.usdc", mesh_prox=True)
     with pytest.raises(FormatError, match="suffix"):
         usd.save(assets[4], tmp_path / "x.abc")
