@@ -56,9 +56,7 @@ MAX_VERTEX_STRIDE = 252  # glTF byteStride limit for vertex attributes
 INTERPOLATIONS = ("LINEAR", "STEP", "CUBICSPLINE")
 CLAMP_TO_EDGE, MIRRORED_REPEAT, REPEAT = 33071, 33648, 10497  # sampler wrap modes
 
-# -- the proxy: octahedron +x, -x, +y, -y, +z, -z; 8 outward (counter-clockwise) faces
-OCTA_OFFSETS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float32)
-OCTA_FACES = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]], np.int64)
+# -- the proxy's geometry: rigpapr_io.proxy (shared with the USD writer)
 
 
 def proxy_subset(num_points: int, max_points: int | None) -> np.ndarray:

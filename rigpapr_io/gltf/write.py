@@ -21,8 +21,9 @@ from .._version import __version__
 from ..asset import RiggedPointAsset, normalize_float32
 from ..atomic import atomic_path
 from ..errors import AssetError, FormatError
+from ..proxy import OCTA_OFFSETS, octahedron_proxy
 from .schema import (ARRAY_BUFFER, CHUNK_BIN, CHUNK_JSON, ELEMENT_ARRAY_BUFFER, EXTRAS_KEY, FLOAT, GLB_MAGIC,
-                     INFLUENCE_ATTR, MAX_VERTEX_STRIDE, OCTA_FACES, OCTA_OFFSETS, POINT_INDEX_ATTR, POINT_INDEX_BASE,
+                     INFLUENCE_ATTR, MAX_VERTEX_STRIDE, POINT_INDEX_ATTR, POINT_INDEX_BASE,
                      SCHEMA_ID, UBYTE, UINT, USHORT, proxy_subset, proxy_weights)
 from ..settings_base import pick_settings
 from .settings import GltfSettings, resolve_settings
@@ -285,7 +286,7 @@ def _build_proxy(b: _Builder, asset: RiggedPointAsset, settings) -> dict:
     idx = proxy_subset(pts.num_points, settings.proxy_max_points)
     m = len(idx)
     r = np.float32(settings.proxy_scale * pts.radius)
-    pos = (pts.positions[idx, None, :] + r * OCTA_OFFSETS[None]).reshape(-1, 3).astype(np.float32)
+    pos, faces = octahedron_proxy(pts.positions[idx], r)
     j4, w4 = proxy_weights(asset, idx)
     jt = np.uint8 if asset.num_joints <= 256 else np.uint16
     attrs = {"POSITION": b.array(pos, "VEC3", ARRAY_BUFFER, minmax=True),
@@ -298,7 +299,7 @@ def _build_proxy(b: _Builder, asset: RiggedPointAsset, settings) -> dict:
     attrs[POINT_INDEX_ATTR] = b.array(np.repeat(link, 6, axis=0), "VEC4", ARRAY_BUFFER)
     if pts.colors is not None:
         attrs["COLOR_0"] = b.array(np.repeat(pts.colors[idx], 6, axis=0), "VEC3", ARRAY_BUFFER)
-    faces = (np.arange(m, dtype=np.int64)[:, None, None] * 6 + OCTA_FACES[None]).reshape(-1, 1)
+    faces = faces.reshape(-1, 1)
     it = np.uint16 if 6 * m <= 65535 else np.uint32
     indices = b.array(faces.astype(it), "SCALAR", ELEMENT_ARRAY_BUFFER)
     mat = b.add("materials", {"name": f"{asset.name}_proxy", "doubleSided": False,

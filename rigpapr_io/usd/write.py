@@ -11,6 +11,7 @@ from .._version import __version__
 from ..asset import WEIGHT_SUM_TOL, RiggedPointAsset, Skin
 from ..atomic import atomic_path, partial_dir
 from ..errors import AssetError, FormatError
+from ..proxy import octahedron_proxy
 from ..transforms import compose_trs
 from .schema import (A_ASSET_NAME, A_BINDING_FRAME, A_CAM, A_CLIP_INDEX, A_CLIP_NAME, A_FEATURE_DIM, A_FORMAT_VERSION,
                      A_FPS, A_JOINT_NAMES, A_NUM_FRAMES, A_PROVENANCE, A_R_DTYPES, A_R_NAMES, A_R_SETTINGS, A_R_WEIGHT,
@@ -22,7 +23,7 @@ from ..settings_base import pick_settings
 from .settings import UsdWriteSettings, resolve_settings
 from .stage import require_pxr, tf_errors_as_format_errors
 
-__all__ = ["save", "check_asset", "octahedron_proxy"]
+__all__ = ["save", "check_asset"]
 
 
 def _json_dumps(obj, field_name: str) -> str:
@@ -246,27 +247,13 @@ def _bind(prim, skel, idx: np.ndarray, w: np.ndarray) -> None:
     b.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
 
 
-# octahedron: vertices +x -x +y -y +z -z; 8 outward (counter-clockwise) triangles
-_OCTA_DIRS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float64)
-_OCTA_TRIS = np.array([[0, 2, 4], [0, 5, 2], [0, 4, 3], [0, 3, 5], [1, 4, 2], [1, 2, 5], [1, 3, 4], [1, 5, 3]], np.int32)
-
-
-def octahedron_proxy(positions: np.ndarray, radius: float):
-    """Proxy geometry: (vertices [6N, 3] float32, face vertex indices [8N*3] int32).
-
-    Vertex 6i+v belongs to point i; the 6 vertices of a point are symmetric about it."""
-    p = np.asarray(positions, dtype=np.float64)
-    verts = (p[:, None, :] + radius * _OCTA_DIRS[None]).astype(np.float32).reshape(-1, 3)
-    faces = (_OCTA_TRIS[None] + 6 * np.arange(len(p), dtype=np.int32)[:, None, None]).reshape(-1)
-    return verts, faces
-
-
 def _write_proxy(stage, path, skel, asset: RiggedPointAsset, st: UsdWriteSettings) -> None:
     from pxr import Sdf, UsdGeom, Vt
 
     pc, skin = asset.points, asset.skin
     n = pc.num_points
     verts, faces = octahedron_proxy(pc.positions, pc.radius * st.proxy_scale)
+    faces = faces.astype(np.int32).reshape(-1)
     mesh = UsdGeom.Mesh.Define(stage, path)
     mp = mesh.GetPrim()
     mp.CreateAttribute(A_ROLE, Sdf.ValueTypeNames.Token, custom=True).Set(ROLE_PROXY)
