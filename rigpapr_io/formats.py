@@ -12,7 +12,7 @@ import importlib
 from pathlib import Path
 
 from .errors import FormatError
-from .untrusted import check_regular_file
+from .untrusted import check_regular_file, reader_guard
 
 FORMATS: dict[str, str] = {
     ".usdc": "rigpapr_io.usd",
@@ -42,7 +42,8 @@ def load(path):
     path = Path(path)
     mod = format_module(path)
     check_regular_file(path, "asset")
-    return mod.load(path)
+    with reader_guard(path):
+        return mod.load(path)
 
 
 def validate(path, **options):
@@ -50,4 +51,5 @@ def validate(path, **options):
     path = Path(path)
     mod = format_module(path)
     check_regular_file(path, "asset")
-    return mod.validate(path, **options)
+    with reader_guard(path):
+        return mod.validate(path, **options)

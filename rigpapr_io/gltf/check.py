@@ -15,14 +15,14 @@ import json
 import os
 import shutil
 import subprocess
-import urllib.parse
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from ..asset import pose_at_time
-from ..errors import FormatError
+from ..errors import FormatError, RigPaprError
+from ..untrusted import resolve_uri
 from ..kinematics import lbs
 from ..validation import Problem, ValidationReport
 from .read import load
@@ -44,26 +44,37 @@ class _File:
             elif b.uri.startswith("data:"):
                 self.bufs.append(base64.b64decode(b.uri.split(",", 1)[1]))
             else:
-                self.bufs.append((path.parent / urllib.parse.unquote(b.uri)).read_bytes())
+                self.bufs.append(resolve_uri(path, b.uri, f"/buffers/{i}/uri", "buffer").read_bytes())
 
     def acc(self, i: int) -> np.ndarray:
         """Accessor i as float64 [count, n] (MAT4: [count, 4, 4] with rows as rows)."""
         a = self.g.accessors[i]
-        if a.sparse is not None:
-            raise NotImplementedError("sparse accessors")
         dt = np.dtype(COMPONENT_DTYPES[a.componentType]).newbyteorder("<")
         n = TYPE_SIZES[a.type]
-        v = self.g.bufferViews[a.bufferView]
-        stride = v.byteStride or dt.itemsize * n
-        base = (v.byteOffset or 0) + (a.byteOffset or 0)
-        raw = np.frombuffer(self.bufs[v.buffer], np.uint8)
-        rows = base + stride * np.arange(a.count)[:, None] + np.arange(dt.itemsize * n)[None]
-        out = raw[rows].copy().view(dt).reshape(a.count, n).astype(np.float64)
+        if a.bufferView is None:
+            out = np.zeros((a.count, n), np.float64)
+        else:
+            out = self._rows(a.bufferView, a.byteOffset or 0, a.count, dt, n)
+        if a.sparse is not None:  # sparse substitution: values replace the rows at strictly increasing indices
+            sp = a.sparse
+            it = np.dtype({5121: np.uint8, 5123: np.uint16, 5125: np.uint32}[sp.indices.componentType]).newbyteorder("<")
+            idx = self._rows(sp.indices.bufferView, sp.indices.byteOffset or 0, sp.count, it, 1, packed=True)[:, 0]
+            out[idx.astype(np.int64)] = self._rows(sp.values.bufferView, sp.values.byteOffset or 0, sp.count, dt, n,
+                                                   packed=True)
         if a.normalized and dt.kind in "iu":
             out = np.maximum(out / np.iinfo(dt).max, -1.0)
         if a.type == "MAT4":
             out = out.reshape(-1, 4, 4).transpose(0, 2, 1)
         return out
+
+    def _rows(self, view_index: int, offset: int, count: int, dt, n: int, packed: bool = False) -> np.ndarray:
+        """``count`` elements of ``n`` x ``dt`` from a bufferView, as float64 [count, n] (``packed``: no stride)."""
+        v = self.g.bufferViews[view_index]
+        stride = dt.itemsize * n if packed or not v.byteStride else v.byteStride
+        base = (v.byteOffset or 0) + offset
+        raw = np.frombuffer(self.bufs[v.buffer], np.uint8)
+        rows = base + stride * np.arange(count)[:, None] + np.arange(dt.itemsize * n)[None]
+        return raw[rows].copy().view(dt).reshape(count, n).astype(np.float64)
 
 
 def _qmat(q):  # q [4] xyzw -> 3x3
@@ -168,11 +179,33 @@ def _prim_data(f: _File, prim):
     return f.acc(prim.attributes.POSITION), sets
 
 
+def _worse(a, b):
+    """max() in which NaN wins (a NaN error is a failed check, never 0)."""
+    if a is None:
+        return b
+    if np.isnan(a) or np.isnan(b):
+        return float("nan")
+    return max(a, b)
+
+
 def independent_check(path, asset, report: ValidationReport, *, times_per_clip: int = 3, tolerance: float = 1e-5) -> None:
-    """Append the independent evaluation's figures (and an error when above ``tolerance``) to ``report``."""
+    """Append the independent evaluation's figures (and an error when above ``tolerance`` or not a number)
+    to ``report``. A file the evaluation cannot follow (a structure the reader tolerated) is an error
+    in the report, never an exception."""
+    try:
+        _independent_check(path, asset, report, times_per_clip=times_per_clip, tolerance=tolerance)
+    except RigPaprError as exc:
+        report.error(getattr(exc, "field", None) or "", f"independent check: {exc}")
+    except Exception as exc:  # noqa: BLE001 -- pygltflib and numpy raise what they like on odd files
+        report.error("", f"the independent check cannot evaluate this file: {type(exc).__name__}: {exc}")
+
+
+def _independent_check(path, asset, report: ValidationReport, *, times_per_clip: int, tolerance: float) -> None:
     path = Path(path)
     try:
         f = _File(path)
+    except RigPaprError:
+        raise
     except Exception as exc:  # pygltflib raises what it likes on broken files
         report.error("", f"pygltflib cannot parse the file for the independent check: {exc}")
         return
@@ -185,11 +218,7 @@ def independent_check(path, asset, report: ValidationReport, *, times_per_clip: 
     else:
         prim_list = [p for i, n in enumerate(g.nodes) if n.skin == 0 and n.mesh is not None for p in g.meshes[n.mesh].primitives]
         anim_index = list(range(len(g.animations)))
-    try:
-        prims = [_prim_data(f, p) for p in prim_list]
-    except NotImplementedError as exc:
-        report.warning("", f"independent check skipped: {exc} not supported")
-        return
+    prims = [_prim_data(f, p) for p in prim_list]
     pos0 = asset.points.positions.astype(np.float64)
     size = float(np.linalg.norm(pos0.max(0) - pos0.min(0))) or 1.0
     # the rest pose (node TRS, no animation) vs the project's LBS under the skeleton's rest
@@ -197,7 +226,7 @@ def independent_check(path, asset, report: ValidationReport, *, times_per_clip: 
     rest = asset.pose_with(sk.rest_rotations, sk.rest_translations[0], axis_angle=False)
     rest_err = float(np.abs(_skin_prims(f, prims, _world(f, None, None), skin) - rest).max()) / size
     report.checks["independent.rest_rel_err"] = rest_err
-    if rest_err > tolerance:
+    if not rest_err <= tolerance:  # NaN fails too
         report.error("/nodes", f"independent glTF skinning of the rest pose differs from the project's LBS by "
                      f"{rest_err:.3g} (relative to the cloud's size) > {tolerance:g}")
     worst, n_key, n_between = 0.0, 0, 0
@@ -218,24 +247,24 @@ def independent_check(path, asset, report: ValidationReport, *, times_per_clip: 
             ind = _skin_prims(f, prims, world, skin)
             ours = asset.pose(fr, ci) if fr is not None else pose_at_time(asset, ci, t)
             err = float(np.abs(ind - ours).max()) / size
-            cw = max(cw, err)
+            cw = _worse(cw, err)
             if fr is None:
                 n_between += 1
             else:
                 n_key += 1
             if ext is not None and ext.get("proxy") and fr is not None:
-                proxy_worst = max(proxy_worst or 0.0, _proxy_err(f, g, ext, world, skin, asset, ci, fr, size))
+                proxy_worst = _worse(proxy_worst, _proxy_err(f, g, ext, world, skin, asset, ci, fr, size))
         report.checks[f"independent.{clip.name}.max_rel_err"] = cw
-        worst = max(worst, cw)
+        worst = _worse(worst, cw)
     report.checks["independent.max_rel_err"] = worst if asset.animations else None
     report.checks["independent.key_times"] = n_key
     report.checks["independent.between_key_times"] = n_between
     if proxy_worst is not None:
         report.checks["independent.proxy_max_rel_err"] = proxy_worst
-    if worst > tolerance:
+    if not worst <= tolerance:
         report.error("/skins/0", f"independent glTF skinning differs from the project's LBS by {worst:.3g} "
                      f"(relative to the cloud's size) > {tolerance:g}")
-    if proxy_worst is not None and proxy_worst > tolerance:
+    if proxy_worst is not None and not proxy_worst <= tolerance:
         report.error(f"/meshes/{ext['proxy']['mesh']}", f"proxy octahedron centroids differ from the project's "
                      f"top-4 LBS by {proxy_worst:.3g} > {tolerance:g}")
 
@@ -307,8 +336,8 @@ def validate(path, *, khronos: bool | None = None, times_per_clip: int = 3, tole
                 report.checks[f"khronos.{k}"] = issues.get(k, 0)
     try:
         asset = load(path)
-    except FormatError as exc:
-        report.error(exc.field or "", f"the rigpapr reader refused the file: {exc}")
+    except RigPaprError as exc:
+        report.error(getattr(exc, "field", None) or "", f"the rigpapr reader refused the file: {exc}")
         return report
     independent_check(path, asset, report, times_per_clip=times_per_clip, tolerance=tolerance)
     return report

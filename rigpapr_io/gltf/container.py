@@ -11,13 +11,13 @@ import base64
 import json
 import mmap
 import struct
-import urllib.parse
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import FormatError
+from ..untrusted import current_limits, resolve_uri
 from .schema import CHUNK_BIN, CHUNK_JSON, COMPONENT_DTYPES, GLB_MAGIC, TYPE_SIZES
 
 
@@ -54,9 +54,9 @@ class GltfContainer:
         acc = self.item("accessors", index, pointer)
         where = f"/accessors/{index}"
         ctype, atype, count = acc.get("componentType"), acc.get("type"), acc.get("count")
-        if ctype not in COMPONENT_DTYPES:
+        if not isinstance(ctype, int) or isinstance(ctype, bool) or ctype not in COMPONENT_DTYPES:
             self.fail(f"componentType {ctype!r} is not one of {sorted(COMPONENT_DTYPES)}", where + "/componentType")
-        if atype not in TYPE_SIZES:
+        if not isinstance(atype, str) or atype not in TYPE_SIZES:
             self.fail(f"type {atype!r} is not one of {sorted(TYPE_SIZES)}", where + "/type")
         if not isinstance(count, int) or isinstance(count, bool) or count < 1:
             self.fail(f"count must be an integer >= 1, got {count!r}", where + "/count")
@@ -80,7 +80,11 @@ class GltfContainer:
                 self.fail(f"accessor needs {need} bytes but its bufferView has {len(data)} "
                           f"(count {count}, stride {stride})", where + "/count")
             arr = np.ndarray((count, ncomp), dtype=dtype, buffer=data, offset=off, strides=(stride, dtype.itemsize))
-        else:
+        else:  # all zeros (sparse values may follow): a size the file does not pay for, so it is bounded
+            limit = current_limits().max_unbacked_bytes
+            if count * elem > limit:
+                self.fail(f"accessor without a bufferView declares {count} x {elem} bytes, more than "
+                          f"ReadLimits.max_unbacked_bytes = {limit} (env RIGPAPR_MAX_UNBACKED_BYTES)", where + "/count")
             arr = np.zeros((count, ncomp), dtype=dtype)
         if "sparse" in acc:
             arr = self._apply_sparse(arr.copy(), acc["sparse"], where + "/sparse")
@@ -98,7 +102,12 @@ class GltfContainer:
         single copy of the view; otherwise the accessors are read and concatenated."""
         accs = [self.item("accessors", i, pointer) for i in indices]
         first = accs[0]
+        def plain_int(v):
+            return isinstance(v, int) and not isinstance(v, bool)
+
         same = all(a.get("bufferView") == first.get("bufferView") and "sparse" not in a and
+                   plain_int(a.get("byteOffset", 0)) and plain_int(a.get("componentType")) and
+                   isinstance(a.get("type"), str) and plain_int(a.get("count")) and
                    a.get("componentType") == first.get("componentType") and a.get("count") == first.get("count") and
                    a.get("type") == first.get("type") and not a.get("normalized", False) for a in accs)
         if same and "bufferView" in first and first.get("componentType") in COMPONENT_DTYPES and first.get("type") in TYPE_SIZES:
@@ -157,11 +166,18 @@ class GltfContainer:
             self.fail(f"buffer {buffer} does not exist", pointer)
         data = self.buffers[buffer]
         try:
-            dt = np.dtype(dtype).newbyteorder("<")
-        except TypeError:
-            self.fail(f"unknown dtype {dtype!r}", pointer)
-        shape = tuple(int(s) for s in shape)
-        n = int(np.prod(shape, dtype=np.int64)) if shape else 1
+            dt = np.dtype(dtype).newbyteorder("<") if isinstance(dtype, str) else None
+        except (TypeError, ValueError, SyntaxError):
+            dt = None
+        if dt is None or dt.kind not in "biuf" or dt.itemsize == 0:
+            self.fail(f"dtype must name a numeric type, got {dtype!r}", pointer)
+        if not isinstance(shape, (list, tuple)) or not all(
+                isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in shape):
+            self.fail(f"shape must be a list of non-negative integers, got {shape!r}", pointer)
+        shape = tuple(shape)
+        n = 1
+        for s in shape:  # Python integers: no int64 overflow
+            n *= s
         if not isinstance(byte_offset, int) or byte_offset < 0 or byte_length != n * dt.itemsize:
             self.fail(f"byteLength {byte_length} does not match dtype {dt.name} x shape {list(shape)}", pointer)
         if byte_offset + byte_length > len(data):
@@ -210,8 +226,34 @@ def _to_float(arr: np.ndarray, normalized: bool) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- parsing
 def read_container(path) -> GltfContainer:
-    """Parse ``path`` (GLB by its magic, else glTF JSON) and load every buffer."""
+    """Parse ``path`` (GLB by its magic, else glTF JSON) and load every buffer. A ``.gltf`` replaced
+    while it is read (its sidecar removed by the writer that replaced it) is read again."""
     path = Path(path)
+    for attempt in range(SIDECAR_RETRIES + 1):
+        before = _identity(path)
+        try:
+            return _read_container(path)
+        except FormatError as exc:
+            if attempt == SIDECAR_RETRIES or exc.field is None or not exc.field.startswith("/buffers/") \
+                    or _identity(path) == before:
+                raise
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+SIDECAR_RETRIES = 5
+"""How many times a ``.gltf`` whose external buffer vanished because the file was replaced meanwhile is
+read again."""
+
+
+def _identity(path: Path):
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_ino, st.st_mtime_ns, st.st_size
+
+
+def _read_container(path: Path) -> GltfContainer:
     raw = _read_file(path)
     if len(raw) >= 4 and struct.unpack_from("<I", raw)[0] == GLB_MAGIC:
         doc, bin_chunk = _parse_glb(path, raw)
@@ -271,6 +313,8 @@ def _parse_json(path: Path, raw: bytes) -> dict:
         doc = json.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise FormatError(path, "neither a GLB (magic 'glTF') nor UTF-8 glTF JSON") from None
+    except RecursionError:
+        raise FormatError(path, "invalid glTF JSON: nested too deeply") from None
     except json.JSONDecodeError as exc:
         raise FormatError(path, f"invalid glTF JSON: {exc}") from None
     if not isinstance(doc, dict):
@@ -299,9 +343,7 @@ def _load_buffer(c: GltfContainer, i: int, buf: dict, bin_chunk):
         except ValueError as exc:
             c.fail(f"bad base64 data URI: {exc}", where + "/uri")
     else:
-        p = c.path.parent / urllib.parse.unquote(uri)
-        if not p.is_file():
-            c.fail(f"cannot read external buffer '{uri}': no such file beside the .gltf", where + "/uri")
+        p = resolve_uri(c.path, uri, where + "/uri", "buffer")
         data = _read_file(p)
     if len(data) < length:
         c.fail(f"buffer declares {length} bytes but holds {len(data)} (truncated?)", where + "/byteLength")

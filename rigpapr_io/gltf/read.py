@@ -75,7 +75,10 @@ def _node_rest(c: GltfContainer, i: int):
             t, q, s = _decompose(m.reshape(4, 4).T, c, where + "/matrix")
         else:
             t = np.asarray(node.get("translation", [0, 0, 0]), np.float64)
-            q = _quat_xyzw_to_wxyz(node.get("rotation", [0, 0, 0, 1]))
+            r = np.asarray(node.get("rotation", [0, 0, 0, 1]), np.float64)
+            if r.shape != (4,):
+                c.fail(f"rotation must be 4 numbers (x, y, z, w), got shape {list(r.shape)}", where + "/rotation")
+            q = _quat_xyzw_to_wxyz(r)
             s = np.asarray(node.get("scale", [1, 1, 1]), np.float64)
     except (TypeError, ValueError):
         c.fail("translation/rotation/scale must be arrays of numbers", where)
@@ -201,6 +204,8 @@ def _fold_needed(c: GltfContainer, rig: _Rig, animated: set) -> bool:
 def _channel_data(c: GltfContainer, anim: dict, ai: int, si, path: str):
     where = f"/animations/{ai}/samplers/{si}"
     samplers = anim.get("samplers", [])
+    if not isinstance(samplers, list):
+        c.fail("samplers must be an array", f"/animations/{ai}/samplers")
     if not isinstance(si, int) or not 0 <= si < len(samplers) or not isinstance(samplers[si], dict):
         c.fail(f"sampler {si!r} out of range", f"/animations/{ai}/samplers")
     smp = samplers[si]
@@ -299,8 +304,14 @@ def _clip_from_gltf(c: GltfContainer, rig: _Rig, rest, ai: int, name: str, fold:
         c.fail("channels must be an array", where + "/channels")
     data = {}
     for ci, ch in enumerate(chans):
-        tgt = ch.get("target", {}) if isinstance(ch, dict) else {}
+        if not isinstance(ch, dict) or not isinstance(ch.get("target"), dict):
+            c.fail("a channel must be an object with a target object", f"{where}/channels/{ci}/target")
+        tgt = ch["target"]
         node, path = tgt.get("node"), tgt.get("path")
+        if node is not None and (not isinstance(node, int) or isinstance(node, bool)):
+            c.fail(f"target.node must be a node index, got {node!r}", f"{where}/channels/{ci}/target/node")
+        if not isinstance(path, str):
+            c.fail(f"target.path must be a string, got {path!r}", f"{where}/channels/{ci}/target/path")
         if path not in ("translation", "rotation", "scale") or node not in wanted:
             continue  # morph weights, pointers, or nodes outside the rig
         if (node, path) in data:
@@ -365,7 +376,10 @@ def _prim_attrs(c: GltfContainer, mi: int, pi: int) -> dict:
     counts = {}
     for name, ai in attrs.items():
         acc = c.item("accessors", ai, f"/meshes/{mi}/primitives/{pi}/attributes/{name}")
-        counts[name] = acc.get("count")
+        count = acc.get("count")
+        if not isinstance(count, int) or isinstance(count, bool):
+            c.fail(f"count must be an integer, got {count!r}", f"/accessors/{ai}/count")
+        counts[name] = count
     if len(set(counts.values())) != 1:
         c.fail(f"attribute counts differ: {counts}", f"/meshes/{mi}/primitives/{pi}/attributes")
     return attrs
@@ -410,7 +424,8 @@ def _load_rigpapr(c: GltfContainer, ext: dict) -> RiggedPointAsset:
     n = len(pos)
     if pos.shape != (n, 3) or pos.dtype != np.float32 or n != pe["count"]:
         c.fail(f"POSITION must be {pe['count']} float VEC3", pw + "/POSITION")
-    for name in pe["joints"] + pe["weights"] + pe["features"] + [pe["influence"]["attribute"]]:
+    for name in pe["joints"] + pe["weights"] + pe["features"] + [pe["influence"]["attribute"]] + \
+            ([pe["colors"]] if pe.get("colors") else []):
         if name not in attrs:
             c.fail(f"attribute {name} named by the extras is missing", pw)
     k, d = pe["influenceCount"], pe["featureDim"]
@@ -490,6 +505,8 @@ def _load_generic(c: GltfContainer) -> RiggedPointAsset:
     for ni in mesh_nodes:
         mi = nodes[ni]["mesh"]
         mesh = c.item("meshes", mi, f"/nodes/{ni}/mesh")
+        if not isinstance(mesh.get("primitives", []), list):
+            c.fail("primitives must be an array", f"/meshes/{mi}/primitives")
         for pi in range(len(mesh.get("primitives", []))):
             attrs = _prim_attrs(c, mi, pi)
             pw = f"/meshes/{mi}/primitives/{pi}/attributes"
@@ -501,6 +518,8 @@ def _load_generic(c: GltfContainer) -> RiggedPointAsset:
             j_l.append(rig.skin_map[j.astype(np.int64)])
             w_l.append(w)
             col_l.append(_vertex_colors(c, mesh["primitives"][pi], attrs, pw, len(pos)))
+    if not pos_l:
+        c.fail("the skinned meshes have no primitives", f"/meshes/{nodes[mesh_nodes[0]]['mesh']}/primitives")
     kmax = max(j.shape[1] for j in j_l)
     j_all = np.concatenate([np.pad(j, ((0, 0), (0, kmax - j.shape[1]))) for j in j_l])
     w_all = np.concatenate([np.pad(w, ((0, 0), (0, kmax - w.shape[1]))) for w in w_l]).astype(np.float64)
@@ -520,8 +539,8 @@ def _load_generic(c: GltfContainer) -> RiggedPointAsset:
     animated = set()
     for a in anims:
         for ch in a.get("channels", []) if isinstance(a.get("channels"), list) else []:
-            if isinstance(ch, dict) and isinstance(ch.get("target"), dict):
-                animated.add(ch["target"].get("node"))
+            if isinstance(ch, dict) and isinstance(ch.get("target"), dict) and isinstance(ch["target"].get("node"), int):
+                animated.add(ch["target"]["node"])
     fold = _fold_needed(c, rig, animated)
     if fold:
         acc = np.eye(4)
@@ -586,16 +605,31 @@ def _sample_texture(c: GltfContainer, ti, uv: np.ndarray) -> np.ndarray:
 
             data = base64.b64decode(uri.partition(",")[2])
         else:
-            import urllib.parse
+            from ..untrusted import resolve_uri
 
+            p = resolve_uri(c.path, uri, f"/images/{tex.get('source')}/uri", "image")
             try:
-                data = (c.path.parent / urllib.parse.unquote(uri)).read_bytes()
+                data = p.read_bytes()
             except OSError as exc:
                 c.fail(f"cannot read image '{uri}': {exc}", "/images")
     else:
         c.fail("image has neither bufferView nor uri", "/images")
+    import warnings
+
+    from ..untrusted import current_limits
+
+    limit = current_limits().max_image_pixels
     try:
-        im = np.asarray(Image.open(io.BytesIO(data)).convert("RGB"), np.float64) / 255.0
+        with warnings.catch_warnings():  # the size is checked here against ReadLimits.max_image_pixels
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            pil = Image.open(io.BytesIO(data))
+        w, h = pil.size
+        if w * h > limit:
+            c.fail(f"the image declares {w}x{h} pixels, more than ReadLimits.max_image_pixels = {limit} "
+                   "(env RIGPAPR_MAX_IMAGE_PIXELS)", f"/images/{tex.get('source')}")
+        im = np.asarray(pil.convert("RGB"), np.float64) / 255.0
+    except FormatError:
+        raise
     except Exception as exc:  # PIL raises many types
         c.fail(f"cannot decode the base colour image: {exc}", "/images")
     smp = c.items("samplers")[tex["sampler"]] if isinstance(tex.get("sampler"), int) and tex["sampler"] < len(c.items("samplers")) else {}

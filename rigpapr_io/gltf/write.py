@@ -380,7 +380,9 @@ def write_gltf(path: Path, doc: dict, b: _Builder, embed: bool) -> None:
 
     The sidecar is named by its content hash and written (atomically) before the ``.gltf`` is
     renamed into place, so the ``.gltf`` on disk always refers to a complete, matching ``.bin``;
-    a sidecar of ours that the replaced ``.gltf`` referred to is removed afterwards."""
+    a sidecar of ours that the replaced ``.gltf`` referred to is removed afterwards. Writers of the
+    same folder take turns (an advisory lock on the folder), so one never removes the sidecar
+    another's ``.gltf`` is about to refer to; a reader that finds the sidecar gone reads again."""
     if embed:
         data = b"".join(bytes(c) for c in b.chunks)
         doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(data).decode("ascii")
@@ -392,9 +394,35 @@ def write_gltf(path: Path, doc: dict, b: _Builder, embed: bool) -> None:
         h.update(c)
     bin_name = f"{path.stem}.{h.hexdigest()}.bin"
     bin_path = path.parent / bin_name
+    doc["buffers"][0]["uri"] = bin_name
+    with _folder_lock(path):
+        _write_pair(path, doc, b, bin_path)
+
+
+@contextlib.contextmanager
+def _folder_lock(path: Path):
+    """An exclusive advisory lock (flock) on ``path``'s folder, where the platform has one."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path.parent, os.O_RDONLY)
+    except OSError:  # the write itself reports the folder's problem, naming the file
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _write_pair(path: Path, doc: dict, b: "_Builder", bin_path: Path) -> None:
     old_bin = _our_sidecar(path)
     existed = bin_path.exists()
-    doc["buffers"][0]["uri"] = bin_name
     with atomic_path(bin_path) as tmp, open(tmp, "wb") as f:
         for c in b.chunks:
             f.write(c)

@@ -468,7 +468,12 @@ class _Reader:
         all_times = sorted(set().union(*[set(s) for s in authored]))
         if self.ours:
             nf = self.get(prim, A_NUM_FRAMES)
-            expect = list(range(int(nf))) if nf is not None else list(range(len(all_times)))
+            if nf is not None and (isinstance(nf, bool) or not isinstance(nf, (int, np.integer))
+                                   or int(nf) != len(all_times)):
+                # checked before anything is sized by it: every frame 0..numFrames-1 must be a time sample
+                self.fail(f"numFrames {nf!r} must be an integer equal to the {len(all_times)} authored time samples",
+                          f"{where}.{A_NUM_FRAMES}")
+            expect = list(range(len(all_times)))
             for nm, s in samples.items():
                 if [float(x) for x in s] != [float(x) for x in expect]:
                     missing = sorted(set(expect) - set(s))
@@ -620,8 +625,17 @@ class _Reader:
             if dt not in WEIGHT_TYPES:
                 self.fail(f"unknown dtype {dt!r} for renderer weight {nm!r}", f"{where}.{A_R_DTYPES}")
             a = self.array(v, np.dtype(dt), f"{where}.{attr}")
-            shape = tuple(int(x) for x in shape)
-            if int(np.prod(shape)) != a.size:
+            try:
+                shape = tuple(int(x) for x in shape)
+            except (TypeError, ValueError, OverflowError):
+                self.fail(f"renderer weight {nm!r} has a shape that is not a list of integers", f"{where}.{attr}:shape")
+            if any(x < 0 for x in shape):
+                self.fail(f"renderer weight {nm!r} has a negative dimension in its shape {list(shape)}",
+                          f"{where}.{attr}:shape")
+            count = 1
+            for x in shape:  # Python integers: no int64 overflow
+                count *= x
+            if count != a.size:
                 self.fail(f"renderer weight {nm!r} holds {a.size} values for shape {list(shape)}", f"{where}.{attr}")
             weights[nm] = a.reshape(shape)
         try:
