@@ -196,7 +196,12 @@ def run_case(path: Path) -> tuple[str, str]:
 def _run_case(path: Path) -> tuple[str, str]:
     import rigpapr_io
     from rigpapr_io.errors import RigPaprError
-    from rigpapr_io.untrusted import ReaderBug
+
+    try:
+        from rigpapr_io.untrusted import ReaderBug
+    except ImportError:  # a version of the project before the guard (benchmarks/fuzz_bench.py --before)
+        class ReaderBug(Exception):
+            pass
 
     try:
         rigpapr_io.load(path)

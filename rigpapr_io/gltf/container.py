@@ -229,14 +229,17 @@ def read_container(path) -> GltfContainer:
     """Parse ``path`` (GLB by its magic, else glTF JSON) and load every buffer. A ``.gltf`` replaced
     while it is read (its sidecar removed by the writer that replaced it) is read again."""
     path = Path(path)
+    raw = _read_file(path)
     for attempt in range(SIDECAR_RETRIES + 1):
-        before = _identity(path)
         try:
-            return _read_container(path)
+            return _read_container(path, raw)
         except FormatError as exc:
-            if attempt == SIDECAR_RETRIES or exc.field is None or not exc.field.startswith("/buffers/") \
-                    or _identity(path) == before:
+            if attempt == SIDECAR_RETRIES or exc.field is None or not exc.field.startswith("/buffers/"):
                 raise
+            again = _read_file(path)
+            if bytes(again) == bytes(raw):  # the same document: its buffer really is missing
+                raise
+            raw = again
     raise AssertionError("unreachable")  # pragma: no cover
 
 
@@ -245,16 +248,7 @@ SIDECAR_RETRIES = 5
 read again."""
 
 
-def _identity(path: Path):
-    try:
-        st = path.stat()
-    except OSError:
-        return None
-    return st.st_ino, st.st_mtime_ns, st.st_size
-
-
-def _read_container(path: Path) -> GltfContainer:
-    raw = _read_file(path)
+def _read_container(path: Path, raw) -> GltfContainer:
     if len(raw) >= 4 and struct.unpack_from("<I", raw)[0] == GLB_MAGIC:
         doc, bin_chunk = _parse_glb(path, raw)
     else:

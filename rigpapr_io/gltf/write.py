@@ -371,6 +371,12 @@ def write_glb(path: Path, doc: dict, b: _Builder) -> None:
         f.write(b"\0" * binpad)
 
 
+def glob_escape(text: str) -> str:
+    import glob
+
+    return glob.escape(text)
+
+
 def sidecar_pattern(stem: str) -> re.Pattern:
     return re.compile(re.escape(stem) + r"\.[0-9a-f]{16}\.bin")
 
@@ -437,6 +443,13 @@ def _write_pair(path: Path, doc: dict, b: "_Builder", bin_path: Path) -> None:
     if old_bin is not None and old_bin != bin_path:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(old_bin)
+    # sidecars of this target left by a writer killed between its .bin and its .gltf: every writer of the
+    # folder holds the folder lock, so a sidecar of ours that the .gltf does not name belongs to no one
+    pat = sidecar_pattern(path.stem)
+    for other in path.parent.glob(f"{glob_escape(path.stem)}.*.bin"):
+        if other != bin_path and pat.fullmatch(other.name):
+            with contextlib.suppress(OSError):
+                os.unlink(other)
 
 
 def _our_sidecar(path: Path) -> Path | None:

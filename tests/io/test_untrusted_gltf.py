@@ -284,3 +284,15 @@ def test_two_writers_and_a_reader_never_see_a_torn_pair(tmp_path):
     bins = sorted(p.name for p in tmp_path.glob("*.bin"))
     assert len(bins) == 1 and json.loads(target.read_text())["buffers"][0]["uri"] == bins[0]
     assert [p.name for p in tmp_path.iterdir() if "rigpapr-partial" in p.name] == []
+
+
+def test_an_orphan_sidecar_of_a_killed_writer_is_removed_by_the_next_write(tmp_path):
+    target = tmp_path / "a.gltf"
+    rigpapr_io.save(random_asset(n=50, k=2, b=4, frames=2, seed=1), target, proxy=False)
+    orphan = tmp_path / "a.0123456789abcdef.bin"  # a complete .bin whose .gltf never replaced the old one
+    orphan.write_bytes(b"\0" * 64)
+    keep = tmp_path / "b.0123456789abcdef.bin"  # another target's sidecar
+    keep.write_bytes(b"\0" * 64)
+    rigpapr_io.save(random_asset(n=60, k=2, b=4, frames=2, seed=2), target, proxy=False)
+    assert not orphan.exists() and keep.exists()
+    assert len(list(tmp_path.glob("a.*.bin"))) == 1 and rigpapr_io.load(target).num_points == 60
