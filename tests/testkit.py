@@ -13,3 +13,7 @@ SAM = ASSETS / "Sam.glb"
 SIMPLE_SKIN = ASSETS / "SimpleSkin.gltf"
 PAPR_OFFICIAL = ROOT / "tests" / "fixtures" / "papr-official"
 SAMPLES = ROOT / "samples"
+# procedural subjects made by this project (rigpapr_fit.synth.make_subject; CC0)
+WALKER = ASSETS / "Walker.glb"
+HEXAPOD = ASSETS / "Hexapod.glb"
+SERPENT = ASSETS / "Serpent.glb"

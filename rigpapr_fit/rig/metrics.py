@@ -18,7 +18,7 @@ placement).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -180,3 +180,167 @@ def reference_from_gltf(path, n_points: int, noise: float = 0.001, seed: int = 0
     diag = float(np.linalg.norm(sk.vertices.max(0) - sk.vertices.min(0)))
     pts = pts + rng.normal(scale=noise * diag, size=pts.shape)
     return Reference(pts, w, sk.joint_positions, sk.parents, list(sk.joint_names), sk.vertices, sk)
+
+
+# ----------------------------------------------------------------------------- limbs
+def limb_chains(parents) -> list:
+    """One chain per leaf of a joint tree: the leaf and its ancestors up to, not including, the
+    first one with two or more children (or the root). [[leaf, parent, ...], ...] in leaf order."""
+    parents = np.asarray(parents)
+    kids = np.zeros(len(parents), np.int64)
+    np.add.at(kids, parents[parents >= 0], 1)
+    out = []
+    for leaf in _leaves(parents):
+        chain = [int(leaf)]
+        p = int(parents[leaf])
+        while p >= 0 and kids[p] == 1 and parents[p] >= 0:
+            chain.append(p)
+            p = int(parents[p])
+        out.append(chain)
+    return out
+
+
+@dataclass
+class LimbMatch:
+    """The limbs of a predicted rig matched one-to-one to a reference rig's by the surface they move.
+
+    A limb is a leaf's chain (``limb_chains``); its region is the soft membership of each point,
+    the sum of the chain's joint weights. iou [Lg, Lp]: soft IoU (sum min / sum max) of the
+    regions; pairs: (reference limb, predicted limb) matched greedily by IoU, kept when
+    >= ``min_iou``; reference_limbs: the reference's limbs that move some of the surface (a
+    chain whose weights are all zero moves nothing and cannot be found)."""
+
+    iou: np.ndarray
+    pairs: list
+    reference_limbs: list
+    predicted_limbs: list
+    reference_names: list = field(default_factory=list)
+
+    @property
+    def num_matched(self) -> int:
+        return len(self.pairs)
+
+    @property
+    def num_reference(self) -> int:
+        return len(self.reference_limbs)
+
+    @property
+    def unmatched_reference(self) -> list:
+        got = {g for g, _ in self.pairs}
+        return [self.reference_names[g] if self.reference_names else g for g in range(len(self.reference_limbs))
+                if g not in got]
+
+
+def match_limbs(w_pred, parents_pred, w_ref, parents_ref, ref_names=None, min_iou: float = 0.3) -> LimbMatch:
+    """Match limbs by the points they move (see ``LimbMatch``): independent of where a rig puts its
+    leaf joints (at the limb's tip, as the Fox's, or at its root, as Sam's)."""
+    w_pred = np.asarray(w_pred, np.float64)
+    w_ref = np.asarray(w_ref, np.float64)
+    cg = [c for c in limb_chains(parents_ref) if w_ref[:, c].sum() > 1e-6 * len(w_ref)]
+    cp = limb_chains(parents_pred)
+    mg = np.stack([w_ref[:, c].sum(1) for c in cg], 1) if cg else np.zeros((len(w_ref), 0))
+    mp = np.stack([w_pred[:, c].sum(1) for c in cp], 1) if cp else np.zeros((len(w_pred), 0))
+    iou = np.zeros((len(cg), len(cp)))
+    for g in range(len(cg)):
+        iou[g] = np.minimum(mg[:, g:g + 1], mp).sum(0) / np.maximum(np.maximum(mg[:, g:g + 1], mp).sum(0), 1e-12)
+    d = iou.copy()
+    pairs = []
+    while d.size and d.max() >= min_iou:
+        g, p = np.unravel_index(np.argmax(d), d.shape)
+        pairs.append((int(g), int(p)))
+        d[g, :] = -1
+        d[:, p] = -1
+    names = [ref_names[c[0]] for c in cg] if ref_names is not None else []
+    return LimbMatch(iou, sorted(pairs), cg, cp, names)
+
+
+def winding_number(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """[N] generalised winding number of a triangle mesh at points [N, 3] (sum of the triangles'
+    signed solid angles / 4 pi, Van Oosterom & Strackee): ~1 inside a closed outward-wound surface,
+    ~0 outside; overlapping closed parts add up (2 inside both), small holes only blur it."""
+    tri = np.asarray(vertices, np.float64)[np.asarray(faces)]
+    out = np.empty(len(points))
+    for i in range(0, len(points), chunk):
+        q = np.asarray(points[i:i + chunk], np.float64)
+        a, b, c = (tri[None, :, k] - q[:, None] for k in range(3))
+        la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
+        det = np.einsum("qfk,qfk->qf", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("qfk,qfk->qf", a, b) * lc + np.einsum("qfk,qfk->qf", b, c) * la
+               + np.einsum("qfk,qfk->qf", c, a) * lb)
+        out[i:i + chunk] = np.arctan2(det, den).sum(1) / (2 * np.pi)
+    return out
+
+
+def ray_winding_number(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """[N] winding number of a closed triangle mesh at points [N, 3] counted along one ray per
+    point: +1 for each crossing out of the surface, -1 for each crossing into it (the sign of the
+    face normal along the ray). Integer and exact for closed meshes (overlapping parts add up),
+    much faster than ``winding_number`` (Embree through trimesh when available)."""
+    import trimesh
+
+    m = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces), process=False)
+    d = np.array([0.5773, 0.5779, 0.5769])  # off the axes: no ray runs along an edge of a box-like mesh
+    d = d / np.linalg.norm(d)
+    q = np.asarray(points, np.float64)
+    tri, ray = m.ray.intersects_id(q, np.tile(d, (len(q), 1)), multiple_hits=True, return_locations=False)
+    sign = np.sign(m.face_normals[tri] @ d)
+    out = np.zeros(len(q))
+    np.add.at(out, ray, sign)
+    return out
+
+
+def bone_outside(joints, parents, vertices, faces, surface_points=None, step: float = 0.005,
+                 resolution: float = 0.005) -> float:
+    """How far a skeleton leaves the body: the largest distance (in the unit cube of ``vertices``)
+    from a point sampled along a bone (every ``step``) that lies outside the mesh (|winding
+    number| < 0.5, ``ray_winding_number``) to the surface (``surface_points``, default the vertices). 0 when every bone
+    stays inside; a bone that crosses empty space (between two legs, over a gap) scores the depth
+    of its excursion. Samples within ``resolution`` of the surface are not tested (they cannot
+    score more than that)."""
+    c, s = unit_cube(vertices)
+    pj = (np.asarray(joints, np.float64) - c) * s
+    v = (np.asarray(vertices, np.float64) - c) * s
+    surf = v if surface_points is None else (np.asarray(surface_points, np.float64) - c) * s
+    smp = sample_bones(pj, parents, step)
+    dist = cKDTree(surf).query(smp)[0]
+    far = dist > resolution
+    if not far.any():
+        return 0.0
+    out = np.abs(ray_winding_number(smp[far], v, faces)) < 0.5  # either winding
+    if out.any():  # confirm with the exact winding number (a ray can count coincident faces once)
+        idx = np.flatnonzero(far)[out]
+        idx = idx[np.abs(winding_number(smp[idx], v, faces)) < 0.5]
+        return float(dist[idx].max()) if len(idx) else 0.0
+    return 0.0
+
+
+def reference_at_time(path, n_points: int, clip: str | None = None, t: float | None = None, noise: float = 0.001,
+                      seed: int = 0, mesh_node=None) -> Reference:
+    """Sample the surface of a skinned glTF posed at time ``t`` of ``clip`` (default: the file's
+    first clip at its first key, the binding frame of ``rigpapr synth``), every skinned mesh (or
+    ``mesh_node``'s), area-uniform with barycentric weights and Gaussian noise of std ``noise`` x
+    the bounding-box diagonal. ``joints`` are the joints' world positions at that time, ``vertices``
+    the posed mesh; ``skin`` is the GltfPoser."""
+    from rigpapr_fit.synth.gltf_pose import pose_gltf
+
+    p = pose_gltf(path, mesh_node)
+    clip = clip if clip is not None else (p.clip_names[0] if p.clip_names else None)
+    if t is None:
+        t = p.clip_range(clip)[0] if clip is not None else 0.0
+    v = p.skinned_vertices(clip, t)
+    dense = np.zeros((len(v), len(p.joint_names)))
+    for k in range(p.skin_joints.shape[1]):
+        np.add.at(dense, (np.arange(len(v)), p.skin_joints[:, k]), p.skin_weights[:, k])
+    rng = np.random.default_rng(seed)
+    tri = v[p.faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    f = rng.choice(len(area), size=n_points, p=area / area.sum())
+    a, b = rng.random(n_points), rng.random(n_points)
+    flip = a + b > 1
+    a[flip], b[flip] = 1 - a[flip], 1 - b[flip]
+    bary = np.stack([1 - a - b, a, b], 1)
+    pts = np.einsum("nk,nkc->nc", bary, tri[f])
+    w = np.einsum("nk,nkj->nj", bary, dense[p.faces[f]])
+    diag = float(np.linalg.norm(v.max(0) - v.min(0)))
+    pts = pts + rng.normal(scale=noise * diag, size=pts.shape)
+    return Reference(pts, w, p.joint_world(clip, t), p.parents.copy(), list(p.joint_names), v, p)
