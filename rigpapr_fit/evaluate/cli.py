@@ -17,6 +17,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clip", default="0", help="the asset's clip in 'fit' mode: index or name (default 0)")
     parser.add_argument("--max-novel", type=int, default=None, help="evaluate only the first N novel cameras")
     parser.add_argument("--no-lpips", action="store_true", help="skip LPIPS (reported as absent)")
+    parser.add_argument("--no-perceptual", action="store_true",
+                        help="skip the perceptual metric (LPIPS from a local folder, else ST-LPIPS)")
     parser.add_argument("--device", default=None, help="torch device for rendering (default: CUDA if available)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -36,7 +38,7 @@ def run(args) -> int:
         ref = reference_from_ground_truth(folder, int(frame or 0))
     rep = evaluate(asset, args.gt, reference_world=ref, mode=args.mode, clip=clip, out_dir=args.out,
                    device=torch.device(args.device) if args.device else None, max_novel=args.max_novel,
-                   lpips=not args.no_lpips, progress=not args.quiet)
+                   lpips=not args.no_lpips, perceptual=not args.no_perceptual, progress=not args.quiet)
     print(rep.to_markdown())
     if args.out:
         print(f"wrote {args.out}/report.md, metrics.csv, metrics.json, contact_sheet.png")

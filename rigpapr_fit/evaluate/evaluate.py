@@ -6,6 +6,9 @@ camera of the ground truth, for every frame, and measures
 
 - PSNR / SSIM / LPIPS per view and frame (LPIPS only where complete weights exist on this
   machine; otherwise reported as absent with the reason, never substituted);
+- a perceptual distance (``rigpapr_fit.evaluate.perceptual``): LPIPS from its weights in a local
+  folder, else ST-LPIPS (shift-tolerant LPIPS, its own column name, never called LPIPS) when the
+  ``metrics`` extra is installed; ``perceptual_name`` says which, or why there is none;
 - Chamfer distance per frame between the deformed points ``asset.pose(f)`` and the skinned
   ground-truth surface samples (definition in ``rigpapr_fit.evaluate.metrics``: squared NN
   distances, both directions summed, in units of the GT bounding-box diagonal at frame 0).
@@ -43,13 +46,15 @@ __all__ = ["ViewScores", "EvalReport", "GroundTruth", "load_ground_truth", "eval
 @dataclass
 class ViewScores:
     """Per-frame image metrics of one camera. kind: ``"train"`` (the driving view) or ``"novel"``;
-    psnr, ssim [T]; lpips [T] or None when LPIPS is absent."""
+    psnr, ssim [T]; lpips [T] or None when LPIPS is absent; perceptual [T] (the report's
+    ``perceptual_name`` metric) or None."""
 
     name: str
     kind: str
     psnr: np.ndarray
     ssim: np.ndarray
     lpips: np.ndarray | None
+    perceptual: np.ndarray | None = None
 
     def mean(self) -> tuple[float, float, float | None]:
         return (float(np.mean(self.psnr)), float(np.nanmean(self.ssim)) if np.isfinite(self.ssim).any() else math.nan,
@@ -77,6 +82,9 @@ class EvalReport:
     asset_name: str = "asset"
     gt_dir: str = ""
     images: list = field(default_factory=list)
+    perceptual_name: str = "none"
+    """the perceptual metric of ``ViewScores.perceptual``: "ST-LPIPS (AlexNet)", "LPIPS (AlexNet,
+    v0.1)", or "none: " and why."""
 
     # ------------------------------------------------------------------ summaries
     def summary(self) -> list[dict]:
@@ -94,7 +102,9 @@ class EvalReport:
         for label, vs in (("training view", train), ("novel views", novel)):
             if vs:
                 p, s, l = agg(vs)
-                rows.append({"set": label, "cameras": len(vs), "psnr": p, "ssim": s, "lpips": l})
+                pc = (float(np.concatenate([v.perceptual for v in vs]).mean())
+                      if all(v.perceptual is not None for v in vs) else None)
+                rows.append({"set": label, "cameras": len(vs), "psnr": p, "ssim": s, "lpips": l, "perceptual": pc})
         return rows
 
     @property
@@ -103,16 +113,19 @@ class EvalReport:
 
     def to_markdown(self) -> str:
         lp = "LPIPS ↓" if "available" in self.lpips_status else "LPIPS (absent)"
+        pname = self.perceptual_name.split(" ")[0] if not self.perceptual_name.startswith("none") else "perceptual"
         out = [f"# Evaluation of `{self.asset_name}` against `{self.gt_dir}`", "",
-               f"mode: **{self.mode}**, clip `{self.clip}`, {self.frames} frames; LPIPS: {self.lpips_status}", "",
-               f"| set | cameras | PSNR ↑ | SSIM ↑ | {lp} | Chamfer ×1e3 ↓ | mean dist (%D) ↓ |",
-               "|---|---|---|---|---|---|---|"]
+               f"mode: **{self.mode}**, clip `{self.clip}`, {self.frames} frames; LPIPS: {self.lpips_status}; "
+               f"perceptual: {self.perceptual_name}", "",
+               f"| set | cameras | PSNR ↑ | SSIM ↑ | {lp} | {pname} ↓ | Chamfer ×1e3 ↓ | mean dist (%D) ↓ |",
+               "|---|---|---|---|---|---|---|---|"]
         rows = self.summary()
         for i, r in enumerate(rows):
             l = "—" if r["lpips"] is None else f"{r['lpips']:.3f}"
+            pc = "—" if r.get("perceptual") is None else f"{r['perceptual']:.4f}"
             cd = f"{1e3 * self.chamfer_mean:.3f}" if i == 0 else ""
             md = f"{100 * float(np.mean(self.mean_distance)):.3f}" if i == 0 else ""
-            out.append(f"| {r['set']} | {r['cameras']} | {r['psnr']:.2f} | {r['ssim']:.4f} | {l} | {cd} | {md} |")
+            out.append(f"| {r['set']} | {r['cameras']} | {r['psnr']:.2f} | {r['ssim']:.4f} | {l} | {pc} | {cd} | {md} |")
         out += ["", "Chamfer: mean squared nearest-neighbour distance, both directions summed, lengths in units of "
                 f"D = {self.scale:.4g} (GT bounding-box diagonal at frame 0); mean dist: symmetric mean unsquared "
                 "NN distance in % of D.", "", "## Per frame", "",
@@ -129,22 +142,26 @@ class EvalReport:
         """One row per (view, frame) with psnr, ssim, lpips, plus chamfer rows (view ``surface``)."""
         buf = io.StringIO()
         w = csv.writer(buf)
-        w.writerow(["mode", "clip", "view", "kind", "frame", "psnr", "ssim", "lpips", "chamfer", "mean_distance"])
+        w.writerow(["mode", "clip", "view", "kind", "frame", "psnr", "ssim", "lpips", "chamfer", "mean_distance",
+                    "perceptual"])
         for v in self.views:
             for f in range(self.frames):
                 w.writerow([self.mode, self.clip, v.name, v.kind, f, f"{v.psnr[f]:.6f}", f"{v.ssim[f]:.6f}",
-                            "" if v.lpips is None else f"{v.lpips[f]:.6f}", "", ""])
+                            "" if v.lpips is None else f"{v.lpips[f]:.6f}", "", "",
+                            "" if v.perceptual is None else f"{v.perceptual[f]:.6f}"])
         for f in range(self.frames):
             w.writerow([self.mode, self.clip, "surface", "chamfer", f, "", "", "", f"{self.chamfer[f]:.9g}",
-                        f"{self.mean_distance[f]:.9g}"])
+                        f"{self.mean_distance[f]:.9g}", ""])
         return buf.getvalue()
 
     def to_json(self) -> dict:
         return {"mode": self.mode, "clip": self.clip, "frames": self.frames, "scale": self.scale,
-                "lpips_status": self.lpips_status, "summary": self.summary(), "chamfer_mean": self.chamfer_mean,
+                "lpips_status": self.lpips_status, "perceptual_name": self.perceptual_name,
+                "summary": self.summary(), "chamfer_mean": self.chamfer_mean,
                 "mean_distance_mean": float(np.mean(self.mean_distance)),
                 "views": [{"name": v.name, "kind": v.kind, "psnr": v.psnr.tolist(), "ssim": v.ssim.tolist(),
-                           "lpips": None if v.lpips is None else v.lpips.tolist()} for v in self.views],
+                           "lpips": None if v.lpips is None else v.lpips.tolist(),
+                           "perceptual": None if v.perceptual is None else v.perceptual.tolist()} for v in self.views],
                 "chamfer": self.chamfer.tolist(), "mean_distance": self.mean_distance.tolist()}
 
 
@@ -341,7 +358,8 @@ def _side_by_side(gt_img: np.ndarray, pred: np.ndarray) -> np.ndarray:
 
 
 def evaluate(asset, gt_dir, renderer=None, *, mode: str = "fit", clip: int | str = 0, out_dir=None,
-             device=None, max_novel: int | None = None, lpips: bool = True, batch_rays: int = 16384,
+             device=None, max_novel: int | None = None, lpips: bool = True, perceptual: bool = True,
+             batch_rays: int = 16384,
              progress: bool = False, reference_world: np.ndarray | None = None,
              max_frames: int | None = None) -> EvalReport:
     """Render and score ``asset`` against the ground truth in ``gt_dir`` (see the module docstring).
@@ -351,7 +369,8 @@ def evaluate(asset, gt_dir, renderer=None, *, mode: str = "fit", clip: int | str
     the first novel cameras; out_dir: write report.md, metrics.csv, metrics.json and images there;
     max_frames: score only the first frames of the ground truth (e.g. a fit of the first 8 frames);
     reference_world: for ``mode="repose"``, the GT joints' world matrices in the asset's bind pose
-    (see ``clip_from_ground_truth``; default the ground truth's frame 0)."""
+    (see ``clip_from_ground_truth``; default the ground truth's frame 0); perceptual: also score
+    the perceptual metric (``perceptual.perceptual_metric``) where one is available."""
     from rigpapr_io.render.renderer import renderer_from_asset_state
 
     if mode not in ("fit", "repose"):
@@ -393,8 +412,14 @@ def evaluate(asset, gt_dir, renderer=None, *, mode: str = "fit", clip: int | str
     lp_status = lp.status if lp is not None else "absent: disabled (--no-lpips)"
     if lp is not None and not lp.available:
         lp = None
+    pm, pm_name = None, "none: disabled"
+    if perceptual:
+        from .perceptual import missing_hint, perceptual_metric
+
+        pm = perceptual_metric()
+        pm_name = pm.name if pm is not None else "none: " + missing_hint()
     scale = bbox_diagonal(gt.samples[0])
-    scores = {n: ([], [], []) for _, n, _, _ in cams}
+    scores = {n: ([], [], [], []) for _, n, _, _ in cams}
     chamf, mdist = [], []
     out = Path(out_dir) if out_dir is not None else None
     sheets = {n: [] for _, n, _, _ in cams}
@@ -421,12 +446,15 @@ def evaluate(asset, gt_dir, renderer=None, *, mode: str = "fit", clip: int | str
             scores[name][0].append(m.psnr)
             scores[name][1].append(m.ssim)
             scores[name][2].append(m.lpips)
+            if pm is not None:
+                scores[name][3].append(pm.distance(img.cpu().numpy(), tgt))
             if out is not None:
                 sheets[name].append(_side_by_side(tgt, img.cpu().numpy()))
     views = [ViewScores(n, kind, np.array(scores[n][0]), np.array(scores[n][1]),
-                        None if lp is None else np.array(scores[n][2], dtype=np.float64)) for kind, n, _, _ in cams]
+                        None if lp is None else np.array(scores[n][2], dtype=np.float64),
+                        None if pm is None else np.array(scores[n][3], dtype=np.float64)) for kind, n, _, _ in cams]
     rep = EvalReport(views, np.array(chamf), np.array(mdist), scale, lp_status, mode, clip_name, t_len,
-                     getattr(asset, "name", "asset"), str(gt.root))
+                     getattr(asset, "name", "asset"), str(gt.root), perceptual_name=pm_name)
     if out is not None:
         write_outputs(rep, out, sheets)
     return rep
