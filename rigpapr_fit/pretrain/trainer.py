@@ -31,7 +31,7 @@ from .settings import PretrainSettings
 __all__ = ["PretrainTrainer", "StepStats", "EvalResult", "renderer_settings_for", "lr_factor",
            "grow_candidates", "CHECKPOINT_FORMAT"]
 
-CHECKPOINT_FORMAT = "rigpapr.pretrain-checkpoint/1"
+CHECKPOINT_FORMAT = "rigpapr.pretrain-checkpoint/2"  # 2: tensors and plain values only (state_io)
 GROUPS = ("points", "features", "tau", "networks")
 
 
@@ -110,11 +110,9 @@ class PretrainTrainer:
 
     def __init__(self, settings: PretrainSettings, train: MultiViewData, test: MultiViewData | None = None,
                  device=None, *, _state: dict | None = None):
-        from rigpapr_io.numba_threads import prefer_workqueue
         from rigpapr_io.render import PAPRRenderer, RendererSettings
 
         settings.validate()
-        prefer_workqueue()
         self.settings = settings
         self.train_data = train
         self.test_data = test

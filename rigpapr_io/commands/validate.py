@@ -31,7 +31,7 @@ def run(args) -> int:
         _dump(args.json, report)
         return 0 if report["failed"] == 0 and report["passed"] > 0 else 1
 
-    from rigpapr_io import validate
+    from rigpapr_io.formats import validate
 
     rep = validate(args.path)
     for p in rep.problems:
@@ -50,4 +50,6 @@ def _dump(dest, obj):
     if dest == "-":
         sys.stdout.write(text + "\n")
     else:
-        Path(dest).write_text(text)
+        from rigpapr_io.atomic import atomic_write_text
+
+        atomic_write_text(Path(dest), text + "\n")
