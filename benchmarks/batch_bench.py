@@ -3,7 +3,8 @@ user would type them) against ``rigpapr batch`` on the local engine (1 worker x 
 2 workers x 1 thread) and on a local Ray instance (``ray.init(num_cpus=2)``, 2 concurrent tasks); plus the Ray
 engine's cost per task (empty Ray tasks, and the batch's own difference to the local engine).
 
-A small subject is the bundled Fox (its ready cloud, video, masks, depth and ground-truth tracks) fitted on its
+The one-by-one runs use 1 thread as the batch's workers do (on a CPU shared with other jobs 2 threads were far
+slower: OpenMP's barriers spin when the cores are oversubscribed). A small subject is the bundled Fox (its ready cloud, video, masks, depth and ground-truth tracks) fitted on its
 first 3 frames with a few iterations (``FIT_SET``), seeds 0..N-1 so the subjects differ; stages rig + fit.
 
     python benchmarks/batch_bench.py [--out out/batch_bench] [--counts 1 2 4] [--configs ...]
@@ -23,7 +24,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 FOX = ROOT / "samples" / "fox"
-FIT_SET = ["max_frames=3", "phase1.iterations=12", "phase1.sweep_back_iterations=0", "phase2.iterations=12",
+FIT_SET = ["max_frames=3", "phase1.iterations=6", "phase1.sweep_back_iterations=0", "phase2.iterations=6",
            "write_preview=false"]
 CONFIGS = ("one_by_one", "local_w1_t1", "local_w1_t2", "local_w2_t1", "ray_2cpu")
 
@@ -40,9 +41,10 @@ def manifest(path: Path, n: int) -> Path:
     return path
 
 
-def one_by_one(out: Path, n: int) -> float:
-    """rigpapr rig + rigpapr fit for each subject in turn, default threads (what a user types)."""
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+def one_by_one(out: Path, n: int, threads: int = 1) -> float:
+    """rigpapr rig + rigpapr fit for each subject in turn, at ``threads`` torch/OpenMP threads."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+           "OMP_NUM_THREADS": str(threads), "NUMBA_NUM_THREADS": str(threads)}
     cli = [sys.executable, "-m", "rigpapr_fit.cli"]
     v = FOX / "video"
     t0 = time.perf_counter()
@@ -54,7 +56,7 @@ def one_by_one(out: Path, n: int) -> float:
         subprocess.run(cli + ["fit", "--cloud", str(FOX / "cloud.usdc"), "--rig", str(d / "rig.glb"),
                               "--video", str(v / "frames"), "--camera", str(v / "camera.json"), "--masks",
                               str(v / "masks"), "--depth", str(v / "depth"), "--tracks", str(FOX / "gt" / "tracks.npz"),
-                              "--out", str(d / "fit"), "--quiet"] + sets, check=True, env=env,
+                              "--out", str(d / "fit"), "--quiet", "--threads", str(threads)] + sets, check=True, env=env,
                        stdout=subprocess.DEVNULL)
     return time.perf_counter() - t0
 
