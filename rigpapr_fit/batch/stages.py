@@ -345,6 +345,9 @@ def run_stage(task: StageTask) -> StageOutcome:
 
     from rigpapr_io.atomic import atomic_write_text
 
+    from rigpapr_io.process import tune_process
+
+    tune_process()  # a worker is a program of its own: the allocator and numba choices of the CLI (idempotent)
     t0 = time.perf_counter()
     _reset_peak_rss()
     sp = subject_paths(task.subject, task.out)
