@@ -466,8 +466,9 @@ class _Reader:
             self.warn(f"{where}: no translations, rotations or scales authored; skipped")
             return None, None
         all_times = sorted(set().union(*[set(s) for s in authored]))
-        if self.ours:
-            nf = self.get(prim, A_NUM_FRAMES)
+        nf = self.get(prim, A_NUM_FRAMES) if self.ours else None
+        one_pose = nf is not None and int(nf) == 1 and not all_times  # a one-frame clip: default values
+        if self.ours and not one_pose:
             expect = list(range(int(nf))) if nf is not None else list(range(len(all_times)))
             for nm, s in samples.items():
                 if [float(x) for x in s] != [float(x) for x in expect]:
@@ -582,7 +583,8 @@ class _Reader:
             native = {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "near": near, "far": far}
             vals = dict(native)
             if all(v is not None for v in exact.values()):
-                bad = [k for k in native if abs(exact[k] - native[k]) > 1e-5 * max(1.0, abs(exact[k]))]
+                # the written clippingRange is narrowed to the subject (usd.write.clipping_range): not compared
+                bad = [k for k in ("fx", "fy", "cx", "cy") if abs(exact[k] - native[k]) > 1e-5 * max(1.0, abs(exact[k]))]
                 if bad:
                     self.warn(f"{where}: lens attributes disagree with the exact {NS}: copies ({bad}); using the lens")
                 else:

@@ -3,7 +3,8 @@ layout the writer, the reader and the checks agree on (docs/conventions.md).
 
 Layout of a file written here (``<root>`` is the sanitised asset name, the default prim)::
 
-    /<root>                 SkelRoot (identity)    rigpapr:formatVersion, assetName, provenance (JSON)
+    /<root>                 SkelRoot (identity)    rigpapr:formatVersion, assetName, provenance (JSON),
+                                                   kind component, extentsHint per frame
       Skel                  Skeleton (identity)    joints (path tokens), bindTransforms, restTransforms,
                                                    rigpapr:jointNames, exact rest TRS copies,
                                                    skel:animationSource -> the primary clip
@@ -12,10 +13,12 @@ Layout of a file written here (``<root>`` is the sanitised asset name, the defau
       Cloud                 Points (BindingAPI)    points, widths, ids, jointIndices/jointWeights (K),
                                                    primvars:rigpapr:features (D), primvars:rigpapr:influence,
                                                    displayColor, rigpapr:radius
-      Proxy                 Mesh (BindingAPI)      optional octahedron per point, skinned the same way
-      Cameras/<camera>      Camera                 xformOp:transform = cam_to_world^T, lens attributes,
-                                                   exact rigpapr:fx/fy/cx/cy/width/height/near/far/name
+      Proxy                 Mesh (BindingAPI)      optional octahedron per point, skinned the same way,
+                                                   purpose proxy (the Points then purpose render)
       Renderer              Scope                  rigpapr:renderer:* (settings JSON, one array per weight)
+    /Cameras/<camera>       Camera                 beside the model: xformOp:transform = cam_to_world^T,
+                                                   lens attributes, clippingRange around the subject,
+                                                   exact rigpapr:fx/fy/cx/cy/width/height/near/far/name
 
 Every ``rigpapr:`` attribute is listed in ``schemas/usd_namespace.md``. USD stores row-vector
 matrices, so matrices are transposed here and nowhere else; USD's ``GfQuatf`` memory order is

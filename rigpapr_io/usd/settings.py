@@ -22,6 +22,11 @@ class UsdWriteSettings:
     points); 4 keeps the top 4 renormalized (for importers limited to 4)."""
     proxy_scale: float = 1.0
     """Proxy octahedron size as a multiple of the point radius."""
+    proxy_purpose: str = "proxy"
+    """UsdGeom purpose of the mesh proxy: 'proxy' (the Points become its render purpose and point
+    to it through ``proxyPrim``: viewports draw the mesh, renders the Points; Blender imports proxy
+    prims only with its importer's Proxy option) or 'default' (both always drawn, and imported by
+    Blender's defaults)."""
     exact_copies: bool = True
     """Store float32-exact copies of data a native USD type would round (half scales, rest TRS as
     matrices, float lens attributes), so ``load`` is bit-exact. Off gives a pure-UsdSkel file whose
@@ -30,7 +35,7 @@ class UsdWriteSettings:
 
 PRESETS: dict[str, UsdWriteSettings] = {
     "default": UsdWriteSettings(),
-    "dcc": UsdWriteSettings(mesh_proxy=True, proxy_influences=None),
+    "dcc": UsdWriteSettings(mesh_proxy=True, proxy_influences=None, proxy_purpose="default"),
     "engine": UsdWriteSettings(mesh_proxy=True, proxy_influences=4),
 }
 
@@ -50,6 +55,8 @@ def resolve_settings(preset: str | UsdWriteSettings | None, options: dict) -> Us
     s = replace(base, **options)
     if s.proxy_influences is not None and int(s.proxy_influences) < 1:
         raise AssetError("usd.proxy_influences", f"must be None or >= 1, got {s.proxy_influences}")
+    if s.proxy_purpose not in ("proxy", "default"):
+        raise AssetError("usd.proxy_purpose", f"expected 'proxy' or 'default', got {s.proxy_purpose!r}")
     if not (math.isfinite(s.proxy_scale) and s.proxy_scale > 0):
         raise AssetError("usd.proxy_scale", f"must be > 0, got {s.proxy_scale}")
     return s

@@ -112,7 +112,7 @@ def _package_usdz(usdc: Path, out: Path) -> None:
 
 def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov_json: str,
                  settings_json: str | None) -> None:
-    from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
+    from pxr import Kind, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
     stage = Usd.Stage.CreateNew(str(path))
     if stage is None:
@@ -126,8 +126,9 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
     UsdGeom.SetStageMetersPerUnit(stage, asset.meters_per_unit)
     stage.SetTimeCodesPerSecond(primary.fps if primary else 30.0)
     stage.SetFramesPerSecond(primary.fps if primary else 30.0)
-    stage.SetStartTimeCode(0)
-    stage.SetEndTimeCode(max(primary.num_frames - 1, 0) if primary else 0)
+    if primary is not None and primary.num_frames > 1:  # a one-frame clip is a pose, not a time range
+        stage.SetStartTimeCode(0)
+        stage.SetEndTimeCode(primary.num_frames - 1)
 
     root_path = Sdf.Path("/" + sanitize_identifier(asset.name))
     root = UsdSkel.Root.Define(stage, root_path)
@@ -137,6 +138,7 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
     rp.CreateAttribute(A_WRITER, Sdf.ValueTypeNames.String, custom=True).Set(f"rigpapr {__version__}")
     rp.CreateAttribute(A_ASSET_NAME, Sdf.ValueTypeNames.String, custom=True).Set(asset.name)
     rp.CreateAttribute(A_PROVENANCE, Sdf.ValueTypeNames.String, custom=True).Set(prov_json)
+    Usd.ModelAPI(rp).SetKind(Kind.Tokens.component)
 
     # -- skeleton
     jpaths = joint_paths(skel_.names, skel_.parents)
@@ -180,7 +182,8 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
         s_half = a.scales.astype(np.float16)
         with Sdf.ChangeBlock():
             for f in range(a.num_frames):
-                tc = Usd.TimeCode(f)
+                # a one-frame clip (a rest or bind pose) is written as default values: no zero-length range
+                tc = Usd.TimeCode(f) if a.num_frames > 1 else Usd.TimeCode.Default()
                 tr.Set(Vt.Vec3fArray.FromNumpy(a.translations[f]), tc)
                 rot.Set(Vt.QuatfArray.FromNumpy(q_layout[f]), tc)
                 sc.Set(Vt.Vec3hArray.FromNumpy(s_half[f]), tc)
@@ -214,15 +217,31 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
     if pc.colors is not None:
         pts.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex).Set(Vt.Vec3fArray.FromNumpy(pc.colors))
 
-    # -- optional mesh proxy
+    # -- optional mesh proxy: purpose proxy, paired with the Points as their render purpose
     if st.mesh_proxy:
-        _write_proxy(stage, root_path.AppendChild(PROXY), skel, asset, st)
+        mesh = _write_proxy(stage, root_path.AppendChild(PROXY), skel, asset, st)
+        if st.proxy_purpose == "proxy":
+            mesh.CreatePurposeAttr(UsdGeom.Tokens.proxy)
+            pts.CreatePurposeAttr(UsdGeom.Tokens.render)
+            pts.CreateProxyPrimRel().SetTargets([mesh.GetPath()])
 
-    # -- cameras
+    # -- bounds: extentsHint on the SkelRoot at every frame of the primary clip (UsdSkel does not
+    # skin the Points' extent, so bounds from the rest extent miss the moving points)
+    n_box = len(asset.animations) if asset.cameras else min(1, len(asset.animations))  # cameras see every clip
+    clip_boxes = [_frame_boxes(asset, ci) for ci in range(n_box)]
+    hints = skinned_extents_hint(asset, st, clip_boxes[0] if clip_boxes else None)
+    model = UsdGeom.ModelAPI(rp)
+    for f, hint in enumerate(hints):
+        tc = Usd.TimeCode(f) if len(hints) > 1 else Usd.TimeCode.Default()
+        model.SetExtentsHint(Vt.Vec3fArray.FromNumpy(hint), tc)
+
+    # -- cameras: a sibling of the SkelRoot (not part of the model), clipped to the subject
     if asset.cameras:
-        UsdGeom.Scope.Define(stage, root_path.AppendChild(CAMERAS))
-    for ci, (c, cid) in enumerate(zip(asset.cameras, unique_identifiers(c.name for c in asset.cameras))):
-        _write_camera(stage, root_path.AppendChild(CAMERAS).AppendChild(cid), c, ci, st)
+        cam_root = Sdf.Path("/" + (CAMERAS if root_path.name != CAMERAS else CAMERAS + "_"))
+        UsdGeom.Scope.Define(stage, cam_root)
+        lo, hi = _bounds_over_clips(asset, clip_boxes)
+        for ci, (c, cid) in enumerate(zip(asset.cameras, unique_identifiers(c.name for c in asset.cameras))):
+            _write_camera(stage, cam_root.AppendChild(cid), c, ci, st, clipping_range(c, lo, hi))
 
     # -- renderer
     if asset.renderer is not None:
@@ -258,7 +277,7 @@ def octahedron_proxy(positions: np.ndarray, radius: float):
     return verts, faces
 
 
-def _write_proxy(stage, path, skel, asset: RiggedPointAsset, st: UsdWriteSettings) -> None:
+def _write_proxy(stage, path, skel, asset: RiggedPointAsset, st: UsdWriteSettings):
     from pxr import Sdf, UsdGeom, Vt
 
     pc, skin = asset.points, asset.skin
@@ -273,18 +292,17 @@ def _write_proxy(stage, path, skel, asset: RiggedPointAsset, st: UsdWriteSetting
     mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
     mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
     mesh.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([verts.min(0), verts.max(0)])))
-    idx, w = skin.joint_indices, skin.joint_weights
-    if st.proxy_influences is not None and st.proxy_influences < skin.k:
-        s = Skin.from_topk(idx[:, :st.proxy_influences], w[:, :st.proxy_influences])
-        idx, w = s.joint_indices, s.joint_weights
+    ps = _proxy_skin(asset, st)
+    idx, w = ps.joint_indices, ps.joint_weights
     _bind(mp, skel, np.repeat(idx, 6, axis=0), np.repeat(w, 6, axis=0))
     col = pc.colors if pc.colors is not None else np.full((n, 3), 0.6, np.float32)
     mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex).Set(Vt.Vec3fArray.FromNumpy(np.repeat(col, 6, axis=0)))
     UsdGeom.PrimvarsAPI(mp).CreatePrimvar(PV_POINT_INDEX, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex).Set(
         Vt.IntArray.FromNumpy(np.repeat(np.arange(n, dtype=np.int32), 6)))
+    return mesh
 
 
-def _write_camera(stage, path, c, index: int, st: UsdWriteSettings) -> None:
+def _write_camera(stage, path, c, index: int, st: UsdWriteSettings, clip_range: tuple[float, float]) -> None:
     from pxr import Gf, Sdf, UsdGeom
 
     cam = UsdGeom.Camera.Define(stage, path)
@@ -296,7 +314,7 @@ def _write_camera(stage, path, c, index: int, st: UsdWriteSettings) -> None:
     cam.CreateVerticalApertureAttr(lens["verticalAperture"])
     cam.CreateHorizontalApertureOffsetAttr(lens["horizontalApertureOffset"])
     cam.CreateVerticalApertureOffsetAttr(lens["verticalApertureOffset"])
-    cam.CreateClippingRangeAttr(Gf.Vec2f(c.near, c.far))
+    cam.CreateClippingRangeAttr(Gf.Vec2f(*clip_range))
     p = cam.GetPrim()
     p.CreateAttribute(A_CAM["name"], Sdf.ValueTypeNames.String, custom=True).Set(c.name)
     p.CreateAttribute(A_CAM["index"], Sdf.ValueTypeNames.Int, custom=True).Set(index)
@@ -305,6 +323,99 @@ def _write_camera(stage, path, c, index: int, st: UsdWriteSettings) -> None:
     if st.exact_copies:
         for k in ("fx", "fy", "cx", "cy", "near", "far"):
             p.CreateAttribute(A_CAM[k], Sdf.ValueTypeNames.Double, custom=True).Set(float(getattr(c, k)))
+
+
+def _frame_boxes(asset: RiggedPointAsset, clip: int, skin: Skin | None = None) -> np.ndarray:
+    """[T, 3, 3] float64 per frame of clip ``clip``: min, max of the skinned points (with ``skin``,
+    default the asset's) and, in row 2, the largest singular value of any joint's skinning matrix
+    (a bound on how much LBS stretches an offset from a point: LBS blends the matrices convexly)."""
+    from ..lbs_numba import lbs_numpy
+
+    skin = skin or asset.skin
+    a = asset.animations[clip]
+    out = np.empty((a.num_frames, 3, 3))
+    for f in range(a.num_frames):
+        mats = asset.skinning_matrices(f, clip)
+        p = lbs_numpy(asset.points.positions, skin.joint_indices, skin.joint_weights, mats)
+        out[f, 0], out[f, 1] = p.min(0), p.max(0)
+        out[f, 2] = np.linalg.svd(mats[:, :3, :3], compute_uv=False).max()
+    return out
+
+
+def _grow(lo, hi, r) -> np.ndarray:
+    """[2, 3] float32 box (lo - r, hi + r) rounded outward to float32."""
+    lo, hi = np.asarray(lo, np.float64) - r, np.asarray(hi, np.float64) + r
+    lo32, hi32 = lo.astype(np.float32), hi.astype(np.float32)
+    lo32 = np.where(lo32 > lo, np.nextafter(lo32, np.float32(-np.inf)), lo32)
+    hi32 = np.where(hi32 < hi, np.nextafter(hi32, np.float32(np.inf)), hi32)
+    return np.stack([lo32, hi32])
+
+
+def _proxy_skin(asset: RiggedPointAsset, st: UsdWriteSettings) -> Skin:
+    """The skin of the mesh proxy's vertices (all K, or the top ``proxy_influences`` renormalized)."""
+    skin = asset.skin
+    if st.proxy_influences is not None and st.proxy_influences < skin.k:
+        return Skin.from_topk(skin.joint_indices[:, :st.proxy_influences], skin.joint_weights[:, :st.proxy_influences])
+    return skin
+
+
+def skinned_extents_hint(asset: RiggedPointAsset, st: UsdWriteSettings, boxes: np.ndarray | None = None
+                         ) -> list[np.ndarray]:
+    """The SkelRoot's ``extentsHint`` at each frame of the primary clip (one entry when the asset has
+    no clip or a one-frame one): float32 [2 * P, 3] min/max pairs in UsdGeom's purpose order
+    (default, render, proxy; an empty purpose is the box (+inf, -inf)). The Points' box is the skinned
+    points grown by the point radius (their widths); the mesh proxy's is its skinned vertex centres
+    grown by the octahedron half-size times the largest stretch of any skinning matrix (``boxes``: the
+    primary clip's ``_frame_boxes`` when already computed). The Points
+    are the default purpose, or render when the mesh proxy is written with purpose proxy (with
+    purpose default, one pair holds both)."""
+    pc = asset.points
+    if asset.animations:
+        boxes = _frame_boxes(asset, 0) if boxes is None else boxes
+        pskin = _proxy_skin(asset, st)
+        pboxes = _frame_boxes(asset, 0, pskin) if st.mesh_proxy and pskin is not asset.skin else boxes
+    else:
+        boxes = pboxes = np.stack([pc.positions.min(0), pc.positions.max(0), np.ones(3)])[None].astype(np.float64)
+    empty = np.array([[np.inf] * 3, [-np.inf] * 3], np.float32)
+    hints = []
+    for box, pbox in zip(boxes, pboxes):
+        pts = _grow(box[0], box[1], pc.radius)
+        if st.mesh_proxy:
+            prx = _grow(pbox[0], pbox[1], pc.radius * st.proxy_scale * pbox[2, 0])
+            hints.append(np.concatenate([empty, pts, prx]) if st.proxy_purpose == "proxy" else
+                         np.stack([np.minimum(pts[0], prx[0]), np.maximum(pts[1], prx[1])]))
+        else:
+            hints.append(pts)
+    return hints
+
+
+def _bounds_over_clips(asset: RiggedPointAsset, clip_boxes: list) -> tuple[np.ndarray, np.ndarray]:
+    """(min [3], max [3]) float64 of the skinned points over every frame of every clip (``clip_boxes``:
+    ``_frame_boxes`` of each clip), with the bind positions, grown by the point radius."""
+    pos = asset.points.positions
+    lo, hi = pos.min(0).astype(np.float64), pos.max(0).astype(np.float64)
+    for b in clip_boxes:
+        lo, hi = np.minimum(lo, b[:, 0].min(0)), np.maximum(hi, b[:, 1].max(0))
+    r = asset.points.radius
+    return lo - r, hi + r
+
+
+CLIP_MARGIN = 2.0
+"""Cameras' USD clipping range: the subject's bounding sphere (over every frame of every clip) seen
+from the camera, widened by this factor (near / 2, far * 2)."""
+
+
+def clipping_range(c, lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
+    """(near, far) for camera ``c``'s USD clippingRange: the camera's own range narrowed to the
+    subject's bounding sphere widened by CLIP_MARGIN, so depth precision is spent on the subject (the
+    asset's cameras default to 1e-3..1e6). The camera's own near/far stay in the exact copies."""
+    centre, radius = 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo))
+    d = float(np.linalg.norm(c.position - centre))
+    near = max(c.near, (d - radius) / CLIP_MARGIN) if d > radius else c.near
+    far = min(c.far, (d + radius) * CLIP_MARGIN)
+    if not far > near:
+        near, far = c.near, c.far
+    return float(near), float(far)
 
 
 def _write_renderer(stage, path, r, settings_json: str) -> None:

@@ -40,7 +40,8 @@ def main(argv: list[str]) -> int:
         res = bpy.ops.import_scene.gltf(filepath=str(src))
         fps_override = None
     elif suffix.startswith(".usd"):
-        res = bpy.ops.wm.usd_import(filepath=str(src))
+        # the mesh proxy is written with purpose proxy; Blender's importer takes render purpose only by default
+        res = bpy.ops.wm.usd_import(filepath=str(src), import_proxy=True)
         fps_override = None
     else:
         print(f"unsupported file {src}", file=sys.stderr)

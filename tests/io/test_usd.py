@@ -179,7 +179,7 @@ def test_usd_stores_what_the_issue_asks(tmp_path, assets):
     assert np.array_equal(np.array(bnd.GetGeomBindTransformAttr().Get()), np.eye(4))
     assert np.array_equal(np.array(pts.GetDisplayColorPrimvar().Get()), a.points.colors)
     # cameras: transform is cam_to_world transposed
-    cam = stage.GetPrimAtPath(f"{root.GetPath()}/Cameras/side_view")
+    cam = stage.GetPrimAtPath("/Cameras/side_view")  # beside the SkelRoot, not inside the model
     m = np.array(UsdGeom.Camera(cam).ComputeLocalToWorldTransform(0))
     assert np.array_equal(m.T, a.cameras[1].cam_to_world)
     assert root.GetChild("Renderer").GetAttribute("rigpapr:renderer:weightNames").Get()[0] == "key.0.weight"
