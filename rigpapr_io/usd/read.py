@@ -466,10 +466,12 @@ class _Reader:
             self.warn(f"{where}: no translations, rotations or scales authored; skipped")
             return None, None
         all_times = sorted(set().union(*[set(s) for s in authored]))
-        if self.ours:
-            nf = self.get(prim, A_NUM_FRAMES)
-            if nf is not None and (isinstance(nf, bool) or not isinstance(nf, (int, np.integer))
-                                   or int(nf) != len(all_times)):
+        nf = self.get(prim, A_NUM_FRAMES) if self.ours else None
+        if nf is not None and (isinstance(nf, bool) or not isinstance(nf, (int, np.integer))):
+            self.fail(f"numFrames {nf!r} must be an integer", f"{where}.{A_NUM_FRAMES}")
+        one_pose = nf is not None and int(nf) == 1 and not all_times  # a one-frame clip: default values
+        if self.ours and not one_pose:
+            if nf is not None and int(nf) != len(all_times):
                 # checked before anything is sized by it: every frame 0..numFrames-1 must be a time sample
                 self.fail(f"numFrames {nf!r} must be an integer equal to the {len(all_times)} authored time samples",
                           f"{where}.{A_NUM_FRAMES}")
@@ -587,7 +589,8 @@ class _Reader:
             native = {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "near": near, "far": far}
             vals = dict(native)
             if all(v is not None for v in exact.values()):
-                bad = [k for k in native if abs(exact[k] - native[k]) > 1e-5 * max(1.0, abs(exact[k]))]
+                # the written clippingRange is narrowed to the subject (usd.write.clipping_range): not compared
+                bad = [k for k in ("fx", "fy", "cx", "cy") if abs(exact[k] - native[k]) > 1e-5 * max(1.0, abs(exact[k]))]
                 if bad:
                     self.warn(f"{where}: lens attributes disagree with the exact {NS}: copies ({bad}); using the lens")
                 else:
