@@ -21,6 +21,11 @@ class UsdWriteSettings:
     points); 4 keeps the top 4 renormalized (for importers limited to 4)."""
     proxy_scale: float = option(1.0, gt=0, unit="x point radius")
     """Proxy octahedron size as a multiple of the point radius."""
+    proxy_purpose: str = option("proxy", choices=("proxy", "default"))
+    """UsdGeom purpose of the mesh proxy: 'proxy' (the Points become its render purpose and point
+    to it through ``proxyPrim``: viewports draw the mesh, renders the Points; Blender imports proxy
+    prims only with its importer's Proxy option) or 'default' (both always drawn, and imported by
+    Blender's defaults)."""
     exact_copies: bool = True
     """Store float32-exact copies of data a native USD type would round (half scales, rest TRS as
     matrices, float lens attributes), so ``load`` is bit-exact. Off gives a pure-UsdSkel file whose
@@ -32,7 +37,7 @@ class UsdWriteSettings:
 
 PRESETS: dict[str, UsdWriteSettings] = {
     "default": UsdWriteSettings(),
-    "dcc": UsdWriteSettings(mesh_proxy=True, proxy_influences=None),
+    "dcc": UsdWriteSettings(mesh_proxy=True, proxy_influences=None, proxy_purpose="default"),
     "engine": UsdWriteSettings(mesh_proxy=True, proxy_influences=4),
 }
 
