@@ -23,10 +23,19 @@ import numpy as np
 
 import importlib.util
 
-_spec = importlib.util.spec_from_file_location("interop_ref", Path(__file__).resolve().parents[1] / "tests" / "interop_ref.py")
-R = importlib.util.module_from_spec(_spec)  # the tests' independent references, loaded from their file
-sys.modules["interop_ref"] = R
-_spec.loader.exec_module(R)
+TESTS = Path(__file__).resolve().parents[1] / "tests"
+
+
+def _load(name: str, path: Path):
+    """Import a module of the tests from its file (registered under ``name``; sys.path untouched)."""
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+R = _load("interop_ref", TESTS / "interop_ref.py")  # the tests' independent references
 
 FRAMES = (1, 3)
 
@@ -117,7 +126,8 @@ def main() -> int:
             row(ver, "proxy centroids vs asset.pose", max(np.abs(R.centroids(px[t]) - poses[f]).max() for t, f in enumerate(FRAMES)),
                 top4([R.centroids(v) for v in px]))
         # Blender
-        from test_interop_blender import _blender, bpy_python
+        blender = _load("test_interop_blender", TESTS / "io" / "test_interop_blender.py")
+        _blender, bpy_python = blender._blender, blender.bpy_python
 
         py, why = bpy_python()
         if py:
