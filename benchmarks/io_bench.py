@@ -219,5 +219,5 @@ UsdSkel (LBS given the matrices) {lbs['usdskel_s'] * 1e3:.1f} ms → **{lbs['usd
 if __name__ == "__main__":
     from rigpapr_io.process import tune_process
 
-    tune_process()  # the process-wide tuning the command line applies
+    tune_process(allocator=False)  # numba's threading layer as the CLI has it; memory figures of an untuned allocator
     main()

@@ -113,5 +113,5 @@ def main(argv=None):
 if __name__ == "__main__":
     from rigpapr_io.process import tune_process
 
-    tune_process()  # the process-wide tuning the command line applies
+    tune_process(allocator=False)  # numba's threading layer as the CLI has it; memory figures of an untuned allocator
     main()

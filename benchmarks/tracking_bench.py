@@ -166,5 +166,5 @@ def write_md(path: Path, args, track_rows, pnp_rows) -> None:
 if __name__ == "__main__":
     from rigpapr_io.process import tune_process
 
-    tune_process()  # the process-wide tuning the command line applies
+    tune_process(allocator=False)  # numba's threading layer as the CLI has it; memory figures of an untuned allocator
     sys.exit(main())

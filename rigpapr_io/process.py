@@ -32,12 +32,15 @@ class ProcessTuning:
     """True when glibc's mmap and trim thresholds were raised (False off glibc or when the user chose)."""
     numba_threading_layer: str
     """numba's threading layer in effect ("none" without numba; "default" when numba's threads had
-    already started before the call)."""
+    already started before the call; "untouched" when not asked to choose)."""
 
 
-def tune_process() -> ProcessTuning:
-    """Apply the process-wide tuning described in the module docstring; idempotent."""
-    from .malloc_tuning import keep_freed_memory
+def tune_process(*, allocator: bool = True, numba_threads: bool = True) -> ProcessTuning:
+    """Apply the process-wide tuning described in the module docstring; idempotent. ``allocator=False``
+    leaves glibc alone (a program that measures memory as an untuned process has it), ``numba_threads
+    =False`` leaves numba's threading layer alone."""
+    from .malloc_tuning import _state, keep_freed_memory
     from .numba_threads import prefer_workqueue
 
-    return ProcessTuning(keep_freed_memory(), prefer_workqueue())
+    kept = keep_freed_memory() if allocator else bool(_state.get("applied", False))
+    return ProcessTuning(kept, prefer_workqueue() if numba_threads else "untouched")
