@@ -38,10 +38,12 @@ class ValidationReport:
         """The official validators that did not run -> why."""
         return {k: v for k, v in self.official.items() if v is not None}
 
-    def not_run(self, validator: str, why: str, required: bool) -> None:
-        """Record that official ``validator`` did not run: an error when ``required``, else a warning."""
+    def not_run(self, validator: str, why: str, required: bool, asked_off: bool = False) -> None:
+        """Record that official ``validator`` did not run: an error when ``required``, else a warning
+        (none when the caller switched it off, ``asked_off``: then only ``official`` says so)."""
         self.official[validator] = why
-        (self.error if required else self.warning)("", f"{validator} did not run: {why}", validator)
+        if required or not asked_off:
+            (self.error if required else self.warning)("", f"{validator} did not run: {why}", validator)
 
     def to_dict(self) -> dict:
         return {"path": self.path, "ok": self.ok, "checks": self.checks, "official": self.official,

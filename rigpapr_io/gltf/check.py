@@ -283,7 +283,7 @@ def validate(path, *, khronos: bool | None = None, require_official: bool = Fals
     path = Path(path)
     report = ValidationReport(str(path))
     if khronos is False:
-        report.not_run("gltf-validator", "skipped (khronos=False)", require_official)
+        report.not_run("gltf-validator", "switched off (khronos=False)", require_official, asked_off=True)
     else:
         why = khronos_available()
         if why:

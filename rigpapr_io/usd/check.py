@@ -304,7 +304,7 @@ def _validate(path: Path, st: UsdValidateSettings, report: ValidationReport) -> 
         if st.usd_validators:
             run_usd_validators(stage, report, st.require_official)
         else:
-            report.not_run("UsdValidation", "skipped (usd_validators=False)", st.require_official)
+            report.not_run("UsdValidation", "switched off (usd_validators=False)", st.require_official, asked_off=True)
         structural_checks(stage, report, ours)
     except Tf.ErrorException as exc:
         report.error(str(path), f"USD raised while validating: {' '.join(str(exc).split())[:400]}")

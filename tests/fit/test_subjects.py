@@ -22,14 +22,14 @@ from rigpapr_fit.rig.metrics import (bone_outside, limb_chains, match_limbs, ray
 from rigpapr_fit.synth import SynthSettings, cast_rays_reference, load_depth_exr, pose_gltf, read_manifest, synthesize
 from rigpapr_fit.synth import make_subject as ms
 
-from testkit import FOX, HEXAPOD, SAM, SERPENT, WALKER, ROOT
+from testkit import FOX, HEXAPOD, NODE_DIR, SAM, SERPENT, WALKER
 
 SUBJECT_FILES = {"walker": WALKER, "hexapod": HEXAPOD, "serpent": SERPENT}
 
 
 def _khronos(path) -> dict:
     assert shutil.which("node"), "Node.js ('node') is required for the Khronos validator"
-    assert (ROOT / "tests" / "js" / "node_modules" / "gltf-validator").is_dir(), "run `npm ci --prefix tests/js`"
+    assert (NODE_DIR / "node_modules" / "gltf-validator").is_dir(), "run `npm ci --prefix tools/node`"
     return gltf.run_khronos_validator(path)["issues"]
 
 
