@@ -353,7 +353,9 @@ def _write_outputs(out: Path, result: FitResult, prob: FitProblem, settings: Fit
         paths.update(write_preview(out, result, prob, settings, renders))
     if write_assets:
         from rigpapr_io import save
+        from rigpapr_io.render.bake import with_baked_colors
 
+        result.asset = with_baked_colors(result.asset)  # the cloud's colours, or baked from its renderer
         for name in ("asset.usdc", "asset.glb"):
             save(result.asset, out / name)
             paths[name] = out / name

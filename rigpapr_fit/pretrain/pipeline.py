@@ -226,6 +226,9 @@ def finish(trainer: PretrainTrainer, out, data_dir, lpips_state: str = "not requ
     pc = PointCloud(trainer.points.detach().cpu().numpy(), trainer.features.detach().cpu().numpy(),
                     trainer.tau.detach().cpu().numpy())
     asset = static_asset(pc, RendererState(rs, weights), trainer.train_data.cameras, prov, name=out.stem)
+    from rigpapr_io.render.bake import with_baked_colors
+
+    asset = with_baked_colors(asset)  # display colours for viewers that cannot run the renderer
     save_cloud(asset, out)
     atomic_write_text(out.with_name(out.stem + "_metrics.json"), json.dumps(metrics, indent=2))
     log(f"wrote {out} ({trainer.num_points} points)")

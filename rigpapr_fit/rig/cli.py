@@ -108,6 +108,9 @@ def run(args) -> int:
         asset.provenance.notes["rig_method"] = "brought by the user (file rig)"
     if Path(args.cloud).is_file():
         asset.provenance.add_source(args.cloud, "cloud")
+    from rigpapr_io.render.bake import with_baked_colors
+
+    asset = with_baked_colors(asset)  # the cloud's colours, or baked from its renderer
     rigpapr_io.save(asset, out)
     image = Path(args.image) if args.image else out.with_name(out.stem + "_rig.png")
     sk = asset.skeleton

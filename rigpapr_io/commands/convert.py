@@ -9,14 +9,26 @@ def add_arguments(p):
                    help="USD: also write the skinned mesh proxy (for DCCs that do not skin Points, e.g. Blender)")
     p.add_argument("--no-proxy", dest="proxy", action="store_false", default=None,
                    help="glTF: do not write the skinned triangle proxy")
+    p.add_argument("--bake-colors", dest="bake_colors", action="store_true",
+                   help="when the asset has no per-point colours, bake them from its renderer (views all around "
+                        "the cloud, rigpapr_io.render.bake), so viewers and DCCs show the subject")
 
 
 def run(args) -> int:
     from pathlib import Path
 
+    from rigpapr_io.errors import InputError
     from rigpapr_io.formats import load, save
 
     asset = load(args.input)
+    note = ""
+    if args.bake_colors and asset.points.colors is None:
+        if asset.renderer is None:
+            raise InputError(f"{args.input}: --bake-colors needs the asset's renderer; this asset has none")
+        from rigpapr_io.render.bake import with_baked_colors
+
+        asset = with_baked_colors(asset)
+        note = ", colours baked from its renderer"
     opts = {}
     suffix = Path(args.output).suffix.lower()
     if suffix.startswith(".usd") and args.mesh_proxy:
@@ -24,5 +36,5 @@ def run(args) -> int:
     if suffix in (".glb", ".gltf") and args.proxy is False:
         opts["proxy"] = False
     save(asset, args.output, **opts)
-    print(f"wrote {args.output} ({asset.num_points} points, {asset.num_joints} joints, {len(asset.animations)} clips)")
+    print(f"wrote {args.output} ({asset.num_points} points, {asset.num_joints} joints, {len(asset.animations)} clips{note})")
     return 0

@@ -503,8 +503,11 @@ def _vertex_colors(c: GltfContainer, prim: dict, attrs: dict, pw: str, n: int) -
 
 
 def _sample_texture(c: GltfContainer, ti, uv: np.ndarray) -> np.ndarray:
-    """Bilinear sample [N, 3] of texture ``ti`` at glTF UVs (origin top-left), honouring wrap modes."""
+    """Bilinear sample [N, 3] of texture ``ti`` at glTF UVs (origin top-left), honouring wrap modes; linear
+    values (a base colour texture is sRGB-encoded, glTF 2.0 3.9.2), so they multiply COLOR_0 and the factor."""
     from PIL import Image
+
+    from ..colorspace import srgb_to_linear
 
     tex = c.item("textures", ti, "/textures")
     img = c.item("images", tex.get("source"), f"/textures/{ti}/source")
@@ -527,7 +530,7 @@ def _sample_texture(c: GltfContainer, ti, uv: np.ndarray) -> np.ndarray:
     else:
         c.fail("image has neither bufferView nor uri", "/images")
     try:
-        im = np.asarray(Image.open(io.BytesIO(data)).convert("RGB"), np.float64) / 255.0
+        im = srgb_to_linear(np.asarray(Image.open(io.BytesIO(data)).convert("RGB"), np.float64) / 255.0)
     except Exception as exc:  # PIL raises many types
         c.fail(f"cannot decode the base colour image: {exc}", "/images")
     smp = c.items("samplers")[tex["sampler"]] if isinstance(tex.get("sampler"), int) and tex["sampler"] < len(c.items("samplers")) else {}

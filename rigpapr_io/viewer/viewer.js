@@ -134,7 +134,8 @@ async function main() {
   let spec = await cameraSpec();
   if (!spec) spec = framingCamera(bbox, 960, 640);
   const renderer = new THREE.WebGLRenderer({ antialias: !exact, preserveDrawingBuffer: true });
-  renderer.outputColorSpace = THREE.LinearSRGBColorSpace; // show stored colours as they are (conventions.md)
+  // COLOR_0 is linear (glTF 2.0, conventions.md): encode to sRGB for the screen as glTF viewers do
+  renderer.outputColorSpace = THREE.SRGBColorSpace;
   renderer.toneMapping = THREE.NoToneMapping;
   renderer.setPixelRatio(exact ? 1 : window.devicePixelRatio || 1);
   stageEl.appendChild(renderer.domElement);

@@ -399,6 +399,7 @@ def test_fox_import():
     uv = np.frombuffer(blob, np.float32, acc.count * 2, v.byteOffset + (acc.byteOffset or 0)).reshape(-1, 2)
     h, w = img.shape[:2]
     near = img[np.mod(np.floor(uv[:, 1] * h), h).astype(int), np.mod(np.floor(uv[:, 0] * w), w).astype(int)]
+    near = np.where(near <= 0.04045, near / 12.92, ((near + 0.055) / 1.055) ** 2.4)  # sRGB texels, linear colours
     assert np.median(np.abs(near - a.points.colors)) < 0.02
     assert a.points.colors.std(0).min() > 0.05  # really textured, not a constant
 

@@ -25,12 +25,16 @@ import interop_ref as R  # noqa: E402
 
 from rigpapr_io import save  # noqa: E402
 from rigpapr_io.camera import Camera, save_camera  # noqa: E402
+from rigpapr_io.colorspace import linear_to_srgb  # noqa: E402
 from rigpapr_io.cli import main as cli_main  # noqa: E402
 from rigpapr_io.commands import view  # noqa: E402
 from rigpapr_io.errors import FormatError, InputError  # noqa: E402
 from rigpapr_io.synthetic import random_asset  # noqa: E402
 
+from testkit import SAMPLES  # noqa: E402
+
 MIN_IOU, MAX_COLOR = 0.97, 0.02
+SAMPLE_CLOUD = SAMPLES / "fox" / "cloud.usdc"
 
 
 def _dump(name: str, shot, ref) -> None:
@@ -62,8 +66,8 @@ def case(tmp_path_factory):
 
 
 def _reference(case, frame, clip=0):
-    px = case["proxy"]
-    return R.rasterize(R.proxy_at(case["asset"], px, frame, clip), px.faces, px.colors, case["camera"])
+    px = case["proxy"]  # COLOR_0 is linear; the page shows it sRGB-encoded
+    return R.rasterize(R.proxy_at(case["asset"], px, frame, clip), px.faces, linear_to_srgb(px.colors), case["camera"])
 
 
 # ----------------------------------------------------------------------------- no browser
@@ -269,3 +273,66 @@ def test_frame_png_from_usd_converts(case, tmp_path):
                      "--camera", str(case["dir"] / "cam.json")]) == 0
     c = R.compare(R.load_png(out), *_reference(case, 1))
     assert c.iou >= MIN_IOU, c
+
+
+# ----------------------------------------------------------------------------- a real subject
+def _fox_view(camera_index: int, scale: int = 2):
+    from rigpapr_io import load
+
+    cloud = load(SAMPLE_CLOUD)
+    c = cloud.cameras[camera_index]
+    return cloud, Camera(c.cam_to_world, c.fx * scale, c.fy * scale, c.cx * scale, c.cy * scale, c.width * scale,
+                         c.height * scale, f"view{camera_index}")
+
+
+def _papr_render(cloud, cam) -> np.ndarray:
+    import torch
+
+    from rigpapr_io.render import renderer_from_asset_state
+
+    r = renderer_from_asset_state(cloud.renderer)
+    with torch.no_grad():
+        im = r.render_image(*(torch.as_tensor(x) for x in (cloud.points.positions, cloud.points.features,
+                                                           cloud.points.influence)), cam)
+    return im.rgb.double().numpy()
+
+
+@needs_browser
+def test_pretrained_cloud_with_baked_colours_shows_the_subject(tmp_path):
+    """`convert --bake-colors` of the sample's pretrained cloud, shown by `view --frame-png`, against the
+    project's own PAPR render of the same camera (three of the cloud's training cameras, 256x256):
+    the silhouettes (pixels off the white background) overlap and the mean colours over them agree;
+    without colours the page is blank (white on white), and a flat grey proxy fails the colour check."""
+    from rigpapr_io import load
+
+    glb, plain, grey = tmp_path / "fox.glb", tmp_path / "plain.glb", tmp_path / "grey.glb"
+    assert cli_main(["convert", str(SAMPLE_CLOUD), str(glb), "--bake-colors"]) == 0
+    baked = load(glb)
+    assert baked.points.colors is not None
+    save(load(SAMPLE_CLOUD), plain)
+    baked.points.colors = np.full_like(baked.points.colors, 0.6)
+    save(baked, grey)
+    ious, maes, mean_ds = [], [], []
+    for ci in (0, 21, 42):
+        cloud, cam = _fox_view(ci)
+        save_camera(cam, tmp_path / "cam.json")
+        ref = _papr_render(cloud, cam)
+        got = {}
+        for name, path in (("baked", glb), ("plain", plain), ("grey", grey)) if ci == 42 else (("baked", glb),):
+            out = tmp_path / f"{name}{ci}.png"
+            assert cli_main(["view", str(path), "--frame-png", str(out), "--camera", str(tmp_path / "cam.json")]) == 0
+            got[name] = R.load_png(out)
+        _dump(f"view_fox_baked_cam{ci}.png", got["baked"], ref)
+        mr, ms = R.image_mask(ref), R.image_mask(got["baked"])
+        assert mr.sum() > 2000  # the subject covers a good part of the view
+        ious.append(R.iou(ms, mr))
+        both = ms & mr
+        maes.append(float(np.abs(got["baked"][both] - ref[both]).mean()))
+        mean_ds.append(float(np.abs(got["baked"][both].mean(0) - ref[both].mean(0)).max()))
+        if ci == 42:
+            assert R.image_mask(got["plain"]).sum() < 0.02 * mr.sum()  # the blank page of a cloud without colours
+            mg = R.image_mask(got["grey"]) & mr
+            assert np.abs(got["grey"][mg].mean(0) - ref[mg].mean(0)).max() > 0.25
+    assert min(ious) >= 0.6 and np.mean(ious) >= 0.75, ious
+    assert max(mean_ds) <= 0.15, mean_ds
+    assert max(maes) <= 0.2, maes
