@@ -1,8 +1,6 @@
 """``rigpapr info`` on assets the project writes: a pretrained cloud, a rigged cloud, a fitted asset."""
 import json
 import re
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -73,11 +71,7 @@ def test_rigged_cloud_header_and_glb_proxy_described(tmp_path, capsys):
 
 
 def test_fitted_asset_header(tmp_path, capsys):
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "fit"))
-    try:
-        from test_fit_fixtures import render_video, tiny_assets, tiny_camera, tiny_settings
-    finally:
-        sys.path.pop(0)
+    from fitkit import render_video, tiny_assets, tiny_camera, tiny_settings
     from rigpapr_fit.fit import fit
 
     cloud, rig = tiny_assets(n=400)
