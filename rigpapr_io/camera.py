@@ -73,8 +73,8 @@ class Camera:
             setattr(self, k, v)
         self.near = _number(self.near, f"camera[{self.name}].near")
         self.far = _number(self.far, f"camera[{self.name}].far")
-        if not (math.isfinite(self.near) and self.near > 0):
-            raise AssetError(f"camera[{self.name}].near", f"expected a finite distance > 0, got {self.near}")
+        if not (math.isfinite(self.near) and self.near >= 0):
+            raise AssetError(f"camera[{self.name}].near", f"expected a finite distance >= 0, got {self.near}")
         if not self.far > self.near:  # far may be +inf; NaN fails here too
             raise AssetError(f"camera[{self.name}].far", f"expected a distance > near ({self.near}), got {self.far}")
         for k in ("width", "height"):

@@ -53,7 +53,7 @@ def _camera(d, tmp_path, **change):
 
 @pytest.mark.parametrize("change,field,expected", [
     ({"cx": float("nan")}, "[cx]", "principal point must be finite"),
-    ({"near": float("inf")}, "[near]", "finite distance > 0"),
+    ({"near": float("inf")}, "[near]", "finite distance >= 0"),
     ({"near": 5.0, "far": 2.0}, "[far]", "distance > near"),
     ({"cam_to_world": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]]}, "[cam_to_world]", "singular"),
 ])
