@@ -190,8 +190,17 @@ def finish(trainer: PretrainTrainer, out, data_dir, lpips_state: str = "not requ
         metrics.update({"test_psnr": round(ev.psnr, 4), "test_ssim": round(ev.ssim, 5),
                         "test_psnr_per_view": [round(p, 4) for p in ev.per_view_psnr],
                         "test_views": trainer.test_data.num_views, "test_lpips": ev.lpips})
+        from rigpapr_fit.evaluate.perceptual import missing_hint, perceptual_metric
+
+        pm = perceptual_metric()
+        metrics["perceptual_metric"] = pm.name if pm is not None else "none: " + missing_hint()
+        if pm is not None:
+            d = pm.distances([np.asarray(x)[..., :3] for x in ev.renders], [np.asarray(x)[..., :3] for x in ev.targets])
+            metrics["test_perceptual"] = round(float(np.nanmean(d)), 5) if np.isfinite(d).any() else None
         log(f"held-out PSNR {ev.psnr:.2f} dB, SSIM {ev.ssim:.4f} over {trainer.test_data.num_views} test views"
-            + ("" if ev.lpips is None else f", LPIPS {ev.lpips:.4f}"))
+            + ("" if ev.lpips is None else f", LPIPS {ev.lpips:.4f}")
+            + (f", {pm.short} {metrics['test_perceptual']:.4f}" if pm is not None and metrics.get("test_perceptual")
+               is not None else ""))
         if write_previews:
             from .preview import write_comparison_png
 

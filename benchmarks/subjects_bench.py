@@ -1,0 +1,343 @@
+"""Every subject, in the paper's protocol: synth -> pretrain -> rig -> fit -> eval, one row per subject.
+
+    python benchmarks/subjects_bench.py assets/Fox.glb assets/Walker.glb ... [--preset quick|tiny]
+        [--out runs/subjects] [--write-md benchmarks/subjects_results.md] [--clip NAME] [--threads N]
+    python benchmarks/subjects_bench.py --rig-only assets/*.glb     # the auto-rig scores alone (fast)
+
+Protocol per subject (a skinned, animated glTF is all it needs): ``rigpapr synth`` renders the ring at
+the binding frame (the clip's first key), one fixed driving camera for the clip, and novel cameras
+that no fit sees; ``rigpapr pretrain`` trains the static cloud on the ring (held-out PSNR on the
+ring's test views); the auto-rig rigs the cloud and is scored against the artist's rig at the
+binding frame; the fit runs twice, with ground-truth depth + tracks (standing in for learned depth
+and tracking priors) and with the built-in priors only (no depth, the built-in tracker); each fit is
+scored by ``rigpapr_fit.evaluate`` (training view, novel views, the perceptual metric, Chamfer), and
+the no-motion baseline (the binding pose held at every frame, novel views) beside it.
+
+Resumable: each stage writes OUT/SUBJECT/STAGE.done.json with its numbers, wall time and peak memory
+(every stage runs in its own subprocess); a rerun skips the stages that are done, and a stage cut
+off part-way resumes from its checkpoint where the stage has one (pretrain, fit).
+
+The auto-rig scores (rig stage, and ``--rig-only``) are on 20k surface samples of the posed artist
+mesh at the binding frame (``rigpapr_fit.rig.metrics.reference_at_time``, noise 0.1 % of the
+diagonal): CD-J2J / J2B / B2B (x10^-2, MagicArticulate's, unit cube of the mesh), limbs matched
+one-to-one by the surface they move / the artist's limbs (``match_limbs``), limbs found, and how
+far a bone leaves the body (``bone_outside``, unit cube); the rig stage also rigs the trained cloud
+itself and scores its skeleton the same way.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+STAGES = ["synth", "pretrain", "rig", "fit_gt", "fit_builtin", "eval_gt", "eval_builtin", "baseline"]
+PRESETS = {
+    # name: (synth overrides, pretrain preset, pretrain overrides, fit preset, fit overrides)
+    "quick": (dict(frames=16, size=128), "quick", {}, "quick", []),
+    "tiny": (dict(frames=2, size=32, ring=6, ring_test=2, novel=1, num_tracks=64, num_surface_samples=400,
+                  write_mp4=False, write_preview=False), "tiny", {"iters": 20},
+             "quick", ["phase1.iterations=3", "phase2.iterations=2", "phase1.sweep_back_iterations=0",
+                       "write_preview=false", "checkpoint_every=2"]),
+}
+
+
+def subject_name(path) -> str:
+    return Path(path).stem
+
+
+# ----------------------------------------------------------------------------- stages (each in a subprocess)
+def stage_synth(src: Path, d: Path, preset: str, clip: str | None) -> dict:
+    from rigpapr_fit.synth import SynthSettings, synthesize
+
+    over = dict(PRESETS[preset][0], source=str(src), progress=False, overwrite=True)
+    if clip:
+        over["clip"] = clip
+    res = synthesize(SynthSettings.from_preset("default", **over), d / "synth")
+    m = res.manifest
+    return {"clip": m["clip"]["name"], "frames": m["frames"]["count"], "meshes": m["subject"]["mesh_nodes"],
+            "vertices": m["subject"]["vertices"], "joints": m["subject"]["joints"]}
+
+
+def stage_pretrain(src: Path, d: Path, preset: str, threads: int | None) -> dict:
+    from rigpapr_fit.pretrain import PretrainSettings, pretrain
+    from rigpapr_fit.pretrain.pipeline import checkpoint_path
+
+    s = PretrainSettings.preset(PRESETS[preset][1])
+    for k, v in PRESETS[preset][2].items():
+        setattr(s, k, v)
+    if threads:
+        s.torch_threads = threads
+    out = d / "cloud.usdc"
+    res = pretrain(d / "synth" / "static", out, s, resume=checkpoint_path(out).exists(), progress=False,
+                   log=lambda *a: None, write_previews=False)
+    m = res.metrics
+    return {"heldout_psnr": m.get("test_psnr"), "heldout_ssim": m.get("test_ssim"),
+            "heldout_perceptual": m.get("test_perceptual"), "perceptual_metric": m.get("perceptual_metric"),
+            "points": res.num_points, "steps": res.steps}
+
+
+def rig_scores(src: Path, clip: str | None, cloud_points=None, n: int = 20000) -> dict:
+    """Auto-rig scores against the artist's rig at the binding frame (module docstring)."""
+    from rigpapr_fit.rig import autorig
+    from rigpapr_fit.rig.metrics import bone_outside, match_limbs, reference_at_time, score_skeleton
+
+    ref = reference_at_time(src, n, clip)
+    t0 = time.perf_counter()
+    r = autorig(ref.points)
+    secs = time.perf_counter() - t0
+    sk = score_skeleton(r.joint_positions, r.parents, ref.joints, ref.parents, ref.vertices)
+    lm = match_limbs(r.weights_dense, r.parents, ref.weights, ref.parents, ref.names)
+    out = {"j2j": 100 * sk.cd_j2j, "j2b": 100 * sk.cd_j2b, "b2b": 100 * sk.cd_b2b, "limbs_found": r.num_limbs,
+           "limbs_matched": lm.num_matched, "artist_limbs": lm.num_reference, "joints": r.num_joints,
+           "artist_joints": len(ref.names), "unmatched": lm.unmatched_reference,
+           "bone_outside": bone_outside(r.joint_positions, r.parents, ref.vertices, ref.skin.faces, ref.points),
+           "rig_s": secs}
+    if cloud_points is not None:  # the trained cloud's own rig: skeleton scores, limbs by the artist's weights
+        from scipy.spatial import cKDTree
+
+        rc = autorig(cloud_points)
+        skc = score_skeleton(rc.joint_positions, rc.parents, ref.joints, ref.parents, ref.vertices)
+        w_ref = ref.weights[cKDTree(ref.points).query(cloud_points)[1]]
+        lmc = match_limbs(rc.weights_dense, rc.parents, w_ref, ref.parents, ref.names)
+        out.update(cloud_j2j=100 * skc.cd_j2j, cloud_j2b=100 * skc.cd_j2b, cloud_b2b=100 * skc.cd_b2b,
+                   cloud_limbs_found=rc.num_limbs, cloud_limbs_matched=lmc.num_matched)
+    return out
+
+
+RIG_SAMPLES = {"quick": 20000, "tiny": 5000}
+
+
+def stage_rig(src: Path, d: Path, clip: str | None, preset: str = "quick") -> dict:
+    import rigpapr_io
+    from rigpapr_fit.rig import autorig, rig_asset
+
+    cloud = rigpapr_io.load(d / "cloud.usdc")
+    r = autorig(cloud.points.positions)
+    asset = rig_asset(cloud, result=r)
+    rigpapr_io.save(asset, d / "rig.usdc")
+    man = json.loads((d / "synth" / "manifest.json").read_text())
+    return rig_scores(src, man["clip"]["name"], np.asarray(cloud.points.positions, np.float64), RIG_SAMPLES[preset])
+
+
+def stage_fit(d: Path, which: str, preset: str, threads: int | None) -> dict:
+    import rigpapr_io
+    from rigpapr_fit.fit import FitSettings, fit, load_video_inputs
+
+    sd = d / "synth"
+    s = FitSettings.preset_named(PRESETS[preset][3]).with_overrides(list(PRESETS[preset][4]))
+    s.num_threads = threads
+    cloud = rigpapr_io.load(d / "cloud.usdc")
+    rig = rigpapr_io.load(d / "rig.usdc")
+    bg = cloud.renderer.settings.get("bkg_colour", (1, 1, 1))
+    gt = which == "gt"
+    video = load_video_inputs(sd / "video/frames", sd / "video/camera.json", masks=sd / "video/masks",
+                              depth=sd / "video/depth" if gt else None, tracks=sd / "gt/tracks.npz" if gt else None,
+                              background=bg)
+    out = d / f"fit_{which}"
+    res = fit(cloud, rig, video, s, out, resume=(out / "checkpoint.pt").exists(), progress=False)
+    return {"train_psnr_fit": res.metrics["final"]["psnr_mean"], "priors": res.priors}
+
+
+def _scores(rep) -> dict:
+    rows = {r["set"]: r for r in rep.summary()}
+    t, n = rows.get("training view", {}), rows.get("novel views", {})
+    return {"train_psnr": t.get("psnr"), "train_ssim": t.get("ssim"), "train_perceptual": t.get("perceptual"),
+            "novel_psnr": n.get("psnr"), "novel_ssim": n.get("ssim"), "novel_perceptual": n.get("perceptual"),
+            "chamfer": rep.chamfer_mean, "perceptual_metric": rep.perceptual_name,
+            "novel_psnr_per_frame": np.mean([v.psnr for v in rep.views if v.kind == "novel"], 0).tolist()}
+
+
+def stage_eval(d: Path, which: str) -> dict:
+    import rigpapr_io
+    from rigpapr_fit.evaluate import evaluate
+
+    rep = evaluate(rigpapr_io.load(d / f"fit_{which}" / "asset.usdc"), d / "synth", out_dir=d / f"eval_{which}")
+    return _scores(rep)
+
+
+def stage_baseline(d: Path) -> dict:
+    """The binding pose held at every frame (no motion at all), scored like a fit."""
+    from dataclasses import replace
+
+    import rigpapr_io
+    from rigpapr_io.asset import Animation
+    from rigpapr_fit.evaluate import evaluate
+
+    a = rigpapr_io.load(d / "fit_gt" / "asset.usdc")
+    clip = a.animations[0]
+    bf = clip.binding_frame or 0
+    t = clip.rotations.shape[0]
+    held = Animation("no_motion", clip.fps, np.repeat(clip.rotations[bf:bf + 1], t, 0),
+                     np.repeat(clip.translations[bf:bf + 1], t, 0), np.repeat(clip.scales[bf:bf + 1], t, 0), 0)
+    rep = evaluate(replace(a, animations=[held]), d / "synth", out_dir=d / "eval_baseline")
+    return _scores(rep)
+
+
+def run_stage(stage: str, src: Path, d: Path, preset: str, clip: str | None, threads: int | None) -> dict:
+    if stage == "synth":
+        return stage_synth(src, d, preset, clip)
+    if stage == "pretrain":
+        return stage_pretrain(src, d, preset, threads)
+    if stage == "rig":
+        return stage_rig(src, d, clip, preset)
+    if stage.startswith("fit_"):
+        return stage_fit(d, stage[4:], preset, threads)
+    if stage.startswith("eval_"):
+        return stage_eval(d, stage[5:])
+    if stage == "baseline":
+        return stage_baseline(d)
+    raise SystemExit(f"unknown stage {stage}")
+
+
+def done_path(d: Path, stage: str) -> Path:
+    return d / f"{stage}.done.json"
+
+
+def run_subject(src: Path, out: Path, preset: str, clip: str | None, threads: int | None, log=print,
+                in_process: bool = False) -> dict:
+    """Every stage of one subject, each in a subprocess (or in this process: then the peak memory
+    is this process's so far), skipping the stages already done."""
+    d = out / subject_name(src)
+    d.mkdir(parents=True, exist_ok=True)
+    res = {}
+    for stage in STAGES:
+        p = done_path(d, stage)
+        if not p.exists() and in_process:
+            log(f"{subject_name(src)}: {stage} ...")
+            record_stage(stage, src, d, preset, clip, threads)
+        elif not p.exists():
+            log(f"{subject_name(src)}: {stage} ...")
+            cmd = [sys.executable, str(Path(__file__).resolve()), "--stage", stage, "--subject-dir", str(d),
+                   "--preset", preset, str(src)] + (["--clip", clip] if clip else []) + \
+                  (["--threads", str(threads)] if threads else [])
+            env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+            r = subprocess.run(cmd, env=env)
+            if r.returncode != 0 or not p.exists():
+                raise SystemExit(f"{subject_name(src)}: stage {stage} failed (exit {r.returncode})")
+        res[stage] = json.loads(p.read_text())
+    return res
+
+
+def record_stage(stage: str, src: Path, d: Path, preset: str, clip: str | None, threads: int | None) -> dict:
+    """Run one stage and write its record (numbers, wall_s, peak_rss_gib) as STAGE.done.json."""
+    t0 = time.perf_counter()
+    rec = run_stage(stage, src, d, preset, clip, threads)
+    rec.update(wall_s=time.perf_counter() - t0, peak_rss_gib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20)
+    tmp = done_path(d, stage).with_suffix(".part")
+    tmp.write_text(json.dumps(rec, indent=1, default=float))
+    tmp.replace(done_path(d, stage))
+    return rec
+
+
+def row_of(name: str, res: dict) -> dict:
+    """The table row of one subject from its stages' records."""
+    rig = res["rig"]
+    row = {"subject": name, "heldout_psnr": res["pretrain"]["heldout_psnr"], "j2j": rig["j2j"], "j2b": rig["j2b"],
+           "b2b": rig["b2b"], "limbs": f"{rig['limbs_matched']}/{rig['artist_limbs']} ({rig['limbs_found']} found)",
+           "limbs_matched": rig["limbs_matched"], "baseline_novel_psnr": res["baseline"]["novel_psnr"],
+           "perceptual_metric": res["eval_gt"]["perceptual_metric"]}
+    for w in ("gt", "builtin"):
+        e = res[f"eval_{w}"]
+        for k in ("train_psnr", "train_ssim", "novel_psnr", "novel_ssim", "novel_perceptual", "chamfer"):
+            row[f"{w}_{k}"] = e[k]
+    row["minutes"] = sum(res[s]["wall_s"] for s in STAGES) / 60
+    row["peak_gib"] = max(res[s]["peak_rss_gib"] for s in STAGES)
+    return row
+
+
+def _f(v, fmt):
+    return "—" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, fmt)
+
+
+COLUMNS = [("static held-out PSNR", "heldout_psnr", ".2f"), ("CD-J2J", "j2j", ".2f"), ("CD-J2B", "j2b", ".2f"),
+           ("CD-B2B", "b2b", ".2f"), ("limbs matched / artist's (found)", "limbs", "s")] + \
+    [(f"{w}: {c}", f"{k}_{f}", fmt) for k, w in (("gt", "GT depth+tracks"), ("builtin", "built-in priors"))
+     for c, f, fmt in (("train PSNR", "train_psnr", ".2f"), ("train SSIM", "train_ssim", ".3f"),
+                       ("novel PSNR", "novel_psnr", ".2f"), ("novel SSIM", "novel_ssim", ".3f"),
+                       ("novel perceptual", "novel_perceptual", ".4f"), ("Chamfer x1e3", "chamfer_e3", ".2f"))] + \
+    [("no motion: novel PSNR", "baseline_novel_psnr", ".2f"), ("minutes", "minutes", ".1f"),
+     ("peak GiB", "peak_gib", ".2f")]
+
+
+def table(rows: list) -> list:
+    """Markdown lines: one row per subject plus the mean of every numeric column."""
+    for r in rows:
+        for w in ("gt", "builtin"):
+            r[f"{w}_chamfer_e3"] = None if r.get(f"{w}_chamfer") is None else 1e3 * r[f"{w}_chamfer"]
+    lines = ["| subject | " + " | ".join(c for c, _, _ in COLUMNS) + " |", "|---" * (len(COLUMNS) + 1) + "|"]
+    for r in rows:
+        lines.append(f"| {r['subject']} | " + " | ".join(_f(r.get(k), f) for _, k, f in COLUMNS) + " |")
+    mean = []
+    for _, k, f in COLUMNS:
+        vals = [r.get(k) for r in rows]
+        num = [v for v in vals if isinstance(v, (int, float)) and v is not None and np.isfinite(v)]
+        mean.append(_f(float(np.mean(num)), f) if f != "s" and len(num) == len(rows) and num else "")
+    lines.append("| **mean** | " + " | ".join(mean) + " |")
+    return lines
+
+
+def rig_only(paths: list, clip: str | None) -> list:
+    lines = ["| subject | joints (artist's) | CD-J2J | CD-J2B | CD-B2B | limbs matched / artist's | limbs found | "
+             "bone outside the body | rig s |", "|---|---|---|---|---|---|---|---|---|"]
+    for p in paths:
+        r = rig_scores(Path(p), clip)
+        lines.append(f"| {subject_name(p)} | {r['joints']} ({r['artist_joints']}) | {r['j2j']:.2f} | {r['j2b']:.2f} | "
+                     f"{r['b2b']:.2f} | {r['limbs_matched']}/{r['artist_limbs']} | {r['limbs_found']} | "
+                     f"{r['bone_outside']:.3f} | {r['rig_s']:.1f} |")
+        print(lines[-1], flush=True)
+    return lines
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("subjects", nargs="+", help="skinned, animated glTF files (.glb/.gltf)")
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="quick")
+    ap.add_argument("--out", default="runs/subjects", help="working folder (one subfolder per subject)")
+    ap.add_argument("--write-md", default=None, help="also write the table (with machine, date, command) here")
+    ap.add_argument("--clip", default=None, help="clip to render (default: each file's first)")
+    ap.add_argument("--threads", type=int, default=None, help="torch threads of pretrain and fit")
+    ap.add_argument("--rig-only", action="store_true", help="only the auto-rig scores (20k surface samples)")
+    ap.add_argument("--in-process", action="store_true",
+                    help="run the stages in this process (faster start; peak memory is then the whole run's)")
+    ap.add_argument("--stage", choices=STAGES, help=argparse.SUPPRESS)
+    ap.add_argument("--subject-dir", help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    for p in a.subjects:
+        if not Path(p).is_file():
+            raise SystemExit(f"subject: {p} does not exist")
+    if a.stage:  # one stage, in this (sub)process
+        record_stage(a.stage, Path(a.subjects[0]).resolve(), Path(a.subject_dir), a.preset, a.clip, a.threads)
+        return 0
+    if a.rig_only:
+        lines = rig_only(a.subjects, a.clip)
+    else:
+        rows = [row_of(subject_name(p), run_subject(Path(p).resolve(), Path(a.out), a.preset, a.clip, a.threads,
+                                                    in_process=a.in_process)) for p in a.subjects]
+        lines = table(rows)
+        (Path(a.out) / "rows.json").write_text(json.dumps(rows, indent=1, default=float))
+        pm = {r["perceptual_metric"] for r in rows}
+        lines += ["", f"Perceptual metric: {', '.join(sorted(pm))}."]
+    print("\n".join(lines))
+    if a.write_md:
+        head = [f"Machine: {os.cpu_count()} CPU cores ({platform.machine()}), Python {platform.python_version()}. "
+                f"Date: {datetime.date.today().isoformat()}.",
+                "Command: `python benchmarks/subjects_bench.py " + " ".join(sys.argv[1:] if argv is None else argv) + "`",
+                ""]
+        Path(a.write_md).write_text("\n".join(head + lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
