@@ -88,12 +88,13 @@ def stage_pretrain(src: Path, d: Path, preset: str, threads: int | None) -> dict
             "points": res.num_points, "steps": res.steps}
 
 
-def rig_scores(src: Path, clip: str | None, cloud_points=None, n: int = 20000) -> dict:
-    """Auto-rig scores against the artist's rig at the binding frame (module docstring)."""
+def rig_scores(src: Path, clip: str | None, cloud_points=None, n: int = 20000, t: float | None = None) -> dict:
+    """Auto-rig scores against the artist's rig at the binding frame (or at time ``t`` of the clip;
+    module docstring)."""
     from rigpapr_fit.rig import autorig
     from rigpapr_fit.rig.metrics import bone_outside, match_limbs, reference_at_time, score_skeleton
 
-    ref = reference_at_time(src, n, clip)
+    ref = reference_at_time(src, n, clip, t)
     t0 = time.perf_counter()
     r = autorig(ref.points)
     secs = time.perf_counter() - t0
@@ -288,14 +289,55 @@ def table(rows: list) -> list:
     return lines
 
 
-def rig_only(paths: list, clip: str | None) -> list:
+def rig_only(paths: list, clip: str | None, t: float | None = None) -> list:
     lines = ["| subject | joints (artist's) | CD-J2J | CD-J2B | CD-B2B | limbs matched / artist's | limbs found | "
              "bone outside the body | rig s |", "|---|---|---|---|---|---|---|---|---|"]
     for p in paths:
-        r = rig_scores(Path(p), clip)
+        r = rig_scores(Path(p), clip, t=t)
         lines.append(f"| {subject_name(p)} | {r['joints']} ({r['artist_joints']}) | {r['j2j']:.2f} | {r['j2b']:.2f} | "
                      f"{r['b2b']:.2f} | {r['limbs_matched']}/{r['artist_limbs']} | {r['limbs_found']} | "
                      f"{r['bone_outside']:.3f} | {r['rig_s']:.1f} |")
+        print(lines[-1], flush=True)
+    return lines
+
+
+def distance_sweep(src: Path, sample: Path, factors: list, work: Path) -> list:
+    """Held-out PSNR of a trained static cloud (SAMPLE/cloud.usdc, trained on SAMPLE's ring) on the
+    ring's held-out directions re-rendered at factor x the ring's distance (same seed, so the same
+    directions; ground truth by ``rigpapr synth`` at the binding frame). Returns Markdown lines."""
+    import torch
+    from PIL import Image
+
+    import rigpapr_io
+    from rigpapr_io.camera import load_nerf_transforms
+    from rigpapr_io.render.renderer import renderer_from_asset_state
+    from rigpapr_fit.losses import psnr
+    from rigpapr_fit.synth import SynthSettings, synthesize
+
+    man = json.loads((sample / "manifest.json").read_text())
+    base = float(man["cameras"]["static_train"]["distance"])
+    st = man["settings"]
+    cloud = rigpapr_io.load(sample / "cloud.usdc")
+    r = renderer_from_asset_state(cloud.renderer).eval()
+    pts, feats, infl = (torch.as_tensor(x) for x in (cloud.points.positions, cloud.points.features,
+                                                    cloud.points.influence))
+    lines = ["| distance / ring's | distance | held-out PSNR (mean of views) | min view |", "|---|---|---|---|"]
+    for k in factors:
+        out = work / f"d{k:.2f}"
+        if not (out / "manifest.json").exists():
+            synthesize(SynthSettings.from_preset("default", source=str(src), clip=st["clip"], frames=1, size=st["size"],
+                                                 ring=st["ring"], ring_test=st["ring_test"], novel=0, seed=st["seed"],
+                                                 fov_deg=st["fov_deg"], camera_distance=k * base, num_tracks=8,
+                                                 num_surface_samples=100, write_mp4=False, write_preview=False,
+                                                 write_raster=False, progress=False, overwrite=True), out)
+        ps = []
+        for cam, img in load_nerf_transforms(out / "static" / "transforms_test.json"):
+            rgba = np.asarray(Image.open(img), np.float32) / 255
+            gt = rgba[..., :3] * rgba[..., 3:] + (1 - rgba[..., 3:])  # on white, as pretrain scores it
+            with torch.no_grad():
+                pred = r.render_image(pts, feats, infl, cam).rgb.clamp(0, 1)
+            ps.append(float(psnr(pred, torch.as_tensor(gt))))
+        lines.append(f"| {k:.2f} | {k * base:.1f} | {np.mean(ps):.2f} | {np.min(ps):.2f} |")
         print(lines[-1], flush=True)
     return lines
 
@@ -309,8 +351,13 @@ def main(argv=None) -> int:
     ap.add_argument("--clip", default=None, help="clip to render (default: each file's first)")
     ap.add_argument("--threads", type=int, default=None, help="torch threads of pretrain and fit")
     ap.add_argument("--rig-only", action="store_true", help="only the auto-rig scores (20k surface samples)")
+    ap.add_argument("--time", type=float, default=None, help="--rig-only: pose at this clip time (s), not the first key")
     ap.add_argument("--in-process", action="store_true",
                     help="run the stages in this process (faster start; peak memory is then the whole run's)")
+    ap.add_argument("--distance-sweep", default=None, metavar="SAMPLE",
+                    help="held-out PSNR of SAMPLE/cloud.usdc (e.g. samples/fox) against camera distance "
+                         "(--factors x the ring's) for the one subject given")
+    ap.add_argument("--factors", type=float, nargs="+", default=[0.7, 0.8, 0.9, 1.0, 1.1, 1.25, 1.4])
     ap.add_argument("--stage", choices=STAGES, help=argparse.SUPPRESS)
     ap.add_argument("--subject-dir", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -320,8 +367,11 @@ def main(argv=None) -> int:
     if a.stage:  # one stage, in this (sub)process
         record_stage(a.stage, Path(a.subjects[0]).resolve(), Path(a.subject_dir), a.preset, a.clip, a.threads)
         return 0
-    if a.rig_only:
-        lines = rig_only(a.subjects, a.clip)
+    if a.distance_sweep:
+        lines = distance_sweep(Path(a.subjects[0]).resolve(), Path(a.distance_sweep), a.factors,
+                               Path(a.out) / "distance_sweep")
+    elif a.rig_only:
+        lines = rig_only(a.subjects, a.clip, a.time)
     else:
         rows = [row_of(subject_name(p), run_subject(Path(p).resolve(), Path(a.out), a.preset, a.clip, a.threads,
                                                     in_process=a.in_process)) for p in a.subjects]
