@@ -138,7 +138,7 @@ def test_local_batch_gives_the_stages_assets_and_a_bad_subject_fails_alone(local
                                         "batch_end"}
 
 
-def test_rerun_does_nothing_and_a_changed_option_reruns_only_its_stage(local_batch):
+def test_rerun_does_nothing_and_a_changed_option_reruns_only_its_stage(local_batch, capsys):
     tmp, _ = local_batch
     out = tmp / "out"
     good = _manifest(tmp / "good.toml", [SUBJECTS["a"], SUBJECTS["b"]])
@@ -146,6 +146,9 @@ def test_rerun_does_nothing_and_a_changed_option_reruns_only_its_stage(local_bat
              and not p.name.startswith("summary")]
     before = {p: p.stat().st_mtime_ns for p in files}
     n_events = len(_events(out))
+    assert rigpapr(["batch", good, "--check"]) == 0  # the plan, every stage already done
+    assert capsys.readouterr().out.splitlines()[:2] == ["a: " + " ".join(s + "*" for s in STAGES),
+                                                        "b: " + " ".join(s + "*" for s in STAGES)]
     res = run_batch(good, progress=False)
     assert res.ok and res.tasks_run == 0
     new = _events(out)[n_events:]
