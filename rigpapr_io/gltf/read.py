@@ -522,8 +522,11 @@ def _vertex_colors(c: GltfContainer, prim: dict, attrs: dict, pw: str, n: int) -
 
 
 def _sample_texture(c: GltfContainer, ti, uv: np.ndarray) -> np.ndarray:
-    """Bilinear sample [N, 3] of texture ``ti`` at glTF UVs (origin top-left), honouring wrap modes."""
+    """Bilinear sample [N, 3] of texture ``ti`` at glTF UVs (origin top-left), honouring wrap modes; linear
+    values (a base colour texture is sRGB-encoded, glTF 2.0 3.9.2), so they multiply COLOR_0 and the factor."""
     from PIL import Image
+
+    from ..colorspace import srgb_to_linear
 
     tex = c.item("textures", ti, "/textures")
     img = c.item("images", tex.get("source"), f"/textures/{ti}/source")
@@ -559,7 +562,7 @@ def _sample_texture(c: GltfContainer, ti, uv: np.ndarray) -> np.ndarray:
         if w * h > limit:
             c.fail(f"the image declares {w}x{h} pixels, more than ReadLimits.max_image_pixels = {limit} "
                    "(env RIGPAPR_MAX_IMAGE_PIXELS)", f"/images/{tex.get('source')}")
-        im = np.asarray(pil.convert("RGB"), np.float64) / 255.0
+        im = srgb_to_linear(np.asarray(pil.convert("RGB"), np.float64) / 255.0)
     except FormatError:
         raise
     except Exception as exc:  # PIL raises many types
