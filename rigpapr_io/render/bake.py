@@ -150,7 +150,7 @@ def with_baked_colors(asset, settings: BakeSettings | None = None, *, replace: b
     asset itself when it already has colours (unless ``replace``), has no renderer, or its renderer
     draws no point in any view (with a warning); otherwise a copy with new ``points.colors`` (the
     other arrays are shared, not copied)."""
-    from ..render import renderer_from_asset_state
+    from .renderer import renderer_from_asset_state
 
     if asset.renderer is None or (asset.points.colors is not None and not replace):
         return asset
