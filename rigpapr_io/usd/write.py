@@ -11,6 +11,7 @@ from .._version import __version__
 from ..asset import WEIGHT_SUM_TOL, RiggedPointAsset, Skin
 from ..atomic import atomic_path, partial_dir
 from ..errors import AssetError, FormatError
+from ..proxy import octahedron_proxy
 from ..transforms import compose_trs
 from .schema import (A_ASSET_NAME, A_BINDING_FRAME, A_CAM, A_CLIP_INDEX, A_CLIP_NAME, A_FEATURE_DIM, A_FORMAT_VERSION,
                      A_FPS, A_JOINT_NAMES, A_NUM_FRAMES, A_PROVENANCE, A_R_DTYPES, A_R_NAMES, A_R_SETTINGS, A_R_WEIGHT,
@@ -18,10 +19,11 @@ from .schema import (A_ASSET_NAME, A_BINDING_FRAME, A_CAM, A_CLIP_INDEX, A_CLIP_
                      FORMAT_VERSION, HALF_MAX, PROXY, PV_FEATURES, PV_INFLUENCE, PV_POINT_INDEX, RENDERER, ROLE_POINTS,
                      ROLE_PROXY, SKEL, USD_SUFFIXES, WEIGHT_STORE, WEIGHT_TYPES, camera_lens, joint_paths, row_matrices,
                      sanitize_identifier, unique_identifiers, wxyz_to_quatf_layout)
+from ..settings_base import pick_settings
 from .settings import UsdWriteSettings, resolve_settings
 from .stage import require_pxr, tf_errors_as_format_errors
 
-__all__ = ["save", "check_asset", "octahedron_proxy"]
+__all__ = ["save", "check_asset"]
 
 
 def _json_dumps(obj, field_name: str) -> str:
@@ -68,16 +70,18 @@ def _check_skin_fast(skin) -> None:
 
 
 # ----------------------------------------------------------------------------- writer
-def save(asset: RiggedPointAsset, path, *, preset: str | UsdWriteSettings | None = None, **options) -> Path:
+def save(asset: RiggedPointAsset, path, settings: UsdWriteSettings | str | None = None, *,
+         preset: str | UsdWriteSettings | None = None, **options) -> Path:
     """Write ``asset`` to ``path`` (``.usdc``, ``.usda``, ``.usd`` = crate, or ``.usdz``), atomically.
 
-    options: fields of ``UsdWriteSettings`` (e.g. ``mesh_proxy=True``); ``preset`` picks a named base
-    ("default", "dcc", "engine"). Bad input raises AssetError before anything is written."""
+    settings: a UsdWriteSettings or a preset name (``PRESETS``: "default", "dcc", "engine"; ``preset=`` is
+    the same by another name); options override its fields (e.g. ``mesh_proxy=True``), as the glTF
+    writer's do. Bad options raise InputError, a bad asset AssetError, both before anything is written."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in USD_SUFFIXES:
         raise FormatError(path, f"not a USD suffix '{path.suffix}'; expected one of {list(USD_SUFFIXES)}")
-    settings = resolve_settings(preset, options)
+    settings = resolve_settings(pick_settings(settings, preset), **options)
     check_asset(asset)
     prov_json = _json_dumps(asset.provenance.to_dict(), "provenance")
     settings_json = _json_dumps(asset.renderer.settings, "renderer.settings") if asset.renderer is not None else None
@@ -262,27 +266,13 @@ def _bind(prim, skel, idx: np.ndarray, w: np.ndarray) -> None:
     b.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
 
 
-# octahedron: vertices +x -x +y -y +z -z; 8 outward (counter-clockwise) triangles
-_OCTA_DIRS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float64)
-_OCTA_TRIS = np.array([[0, 2, 4], [0, 5, 2], [0, 4, 3], [0, 3, 5], [1, 4, 2], [1, 2, 5], [1, 3, 4], [1, 5, 3]], np.int32)
-
-
-def octahedron_proxy(positions: np.ndarray, radius: float):
-    """Proxy geometry: (vertices [6N, 3] float32, face vertex indices [8N*3] int32).
-
-    Vertex 6i+v belongs to point i; the 6 vertices of a point are symmetric about it."""
-    p = np.asarray(positions, dtype=np.float64)
-    verts = (p[:, None, :] + radius * _OCTA_DIRS[None]).astype(np.float32).reshape(-1, 3)
-    faces = (_OCTA_TRIS[None] + 6 * np.arange(len(p), dtype=np.int32)[:, None, None]).reshape(-1)
-    return verts, faces
-
-
 def _write_proxy(stage, path, skel, asset: RiggedPointAsset, st: UsdWriteSettings):
     from pxr import Sdf, UsdGeom, Vt
 
     pc, skin = asset.points, asset.skin
     n = pc.num_points
     verts, faces = octahedron_proxy(pc.positions, pc.radius * st.proxy_scale)
+    faces = faces.astype(np.int32).reshape(-1)
     mesh = UsdGeom.Mesh.Define(stage, path)
     mp = mesh.GetPrim()
     mp.CreateAttribute(A_ROLE, Sdf.ValueTypeNames.Token, custom=True).Set(ROLE_PROXY)
