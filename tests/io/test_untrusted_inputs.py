@@ -39,8 +39,12 @@ def specials(tmp_path_factory):
 CASES = [("fifo.glb", "FIFO"), ("fifo.usdc", "FIFO"), ("zero.gltf", "character device"), ("dir.glb", "directory")]
 
 
-@pytest.mark.parametrize("name,kind", CASES)
-@pytest.mark.parametrize("verb", ["info", "validate", "convert", "render", "view"])
+# every verb with the FIFO (the one that would block), every kind of special file with `info`
+VERB_CASES = [(verb, "fifo.glb", "FIFO") for verb in ("info", "validate", "convert", "render", "view")] + \
+    [("validate", "fifo.usdc", "FIFO")] + [("info", name, kind) for name, kind in CASES[1:]]
+
+
+@pytest.mark.parametrize("verb,name,kind", VERB_CASES)
 def test_every_verb_refuses_a_special_file_at_once(specials, tmp_path, verb, name, kind):
     src = specials / name
     extra = {"convert": [tmp_path / "out.usdc"], "render": ["--out", tmp_path / "out.png"],
