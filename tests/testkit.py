@@ -18,6 +18,11 @@ SAM = ASSETS / "Sam.glb"
 SIMPLE_SKIN = ASSETS / "SimpleSkin.gltf"
 PAPR_OFFICIAL = ROOT / "tests" / "fixtures" / "papr-official"
 SAMPLES = ROOT / "samples"
+NODE_DIR = ROOT / "tools" / "node"  # the Node scripts and packages (npm ci --prefix tools/node)
+# procedural subjects made by this project (rigpapr_fit.synth.make_subject; CC0)
+WALKER = ASSETS / "Walker.glb"
+HEXAPOD = ASSETS / "Hexapod.glb"
+SERPENT = ASSETS / "Serpent.glb"
 
 
 def load_file_module(path: Path, name: str):

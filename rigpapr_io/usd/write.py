@@ -11,6 +11,7 @@ from .._version import __version__
 from ..asset import WEIGHT_SUM_TOL, RiggedPointAsset, Skin
 from ..atomic import atomic_path, partial_dir
 from ..errors import AssetError, FormatError
+from ..proxy import octahedron_proxy
 from ..transforms import compose_trs
 from .schema import (A_ASSET_NAME, A_BINDING_FRAME, A_CAM, A_CLIP_INDEX, A_CLIP_NAME, A_FEATURE_DIM, A_FORMAT_VERSION,
                      A_FPS, A_JOINT_NAMES, A_NUM_FRAMES, A_PROVENANCE, A_R_DTYPES, A_R_NAMES, A_R_SETTINGS, A_R_WEIGHT,
@@ -18,10 +19,11 @@ from .schema import (A_ASSET_NAME, A_BINDING_FRAME, A_CAM, A_CLIP_INDEX, A_CLIP_
                      FORMAT_VERSION, HALF_MAX, PROXY, PV_FEATURES, PV_INFLUENCE, PV_POINT_INDEX, RENDERER, ROLE_POINTS,
                      ROLE_PROXY, SKEL, USD_SUFFIXES, WEIGHT_STORE, WEIGHT_TYPES, camera_lens, joint_paths, row_matrices,
                      sanitize_identifier, unique_identifiers, wxyz_to_quatf_layout)
+from ..settings_base import pick_settings
 from .settings import UsdWriteSettings, resolve_settings
 from .stage import require_pxr, tf_errors_as_format_errors
 
-__all__ = ["save", "check_asset", "octahedron_proxy"]
+__all__ = ["save", "check_asset"]
 
 
 def _json_dumps(obj, field_name: str) -> str:
@@ -68,16 +70,18 @@ def _check_skin_fast(skin) -> None:
 
 
 # ----------------------------------------------------------------------------- writer
-def save(asset: RiggedPointAsset, path, *, preset: str | UsdWriteSettings | None = None, **options) -> Path:
+def save(asset: RiggedPointAsset, path, settings: UsdWriteSettings | str | None = None, *,
+         preset: str | UsdWriteSettings | None = None, **options) -> Path:
     """Write ``asset`` to ``path`` (``.usdc``, ``.usda``, ``.usd`` = crate, or ``.usdz``), atomically.
 
-    options: fields of ``UsdWriteSettings`` (e.g. ``mesh_proxy=True``); ``preset`` picks a named base
-    ("default", "dcc", "engine"). Bad input raises AssetError before anything is written."""
+    settings: a UsdWriteSettings or a preset name (``PRESETS``: "default", "dcc", "engine"; ``preset=`` is
+    the same by another name); options override its fields (e.g. ``mesh_proxy=True``), as the glTF
+    writer's do. Bad options raise InputError, a bad asset AssetError, both before anything is written."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in USD_SUFFIXES:
         raise FormatError(path, f"not a USD suffix '{path.suffix}'; expected one of {list(USD_SUFFIXES)}")
-    settings = resolve_settings(preset, options)
+    settings = resolve_settings(pick_settings(settings, preset), **options)
     check_asset(asset)
     prov_json = _json_dumps(asset.provenance.to_dict(), "provenance")
     settings_json = _json_dumps(asset.renderer.settings, "renderer.settings") if asset.renderer is not None else None
@@ -112,7 +116,7 @@ def _package_usdz(usdc: Path, out: Path) -> None:
 
 def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov_json: str,
                  settings_json: str | None) -> None:
-    from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
+    from pxr import Kind, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
     stage = Usd.Stage.CreateNew(str(path))
     if stage is None:
@@ -126,8 +130,9 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
     UsdGeom.SetStageMetersPerUnit(stage, asset.meters_per_unit)
     stage.SetTimeCodesPerSecond(primary.fps if primary else 30.0)
     stage.SetFramesPerSecond(primary.fps if primary else 30.0)
-    stage.SetStartTimeCode(0)
-    stage.SetEndTimeCode(max(primary.num_frames - 1, 0) if primary else 0)
+    if primary is not None and primary.num_frames > 1:  # a one-frame clip is a pose, not a time range
+        stage.SetStartTimeCode(0)
+        stage.SetEndTimeCode(primary.num_frames - 1)
 
     root_path = Sdf.Path("/" + sanitize_identifier(asset.name))
     root = UsdSkel.Root.Define(stage, root_path)
@@ -137,6 +142,7 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
     rp.CreateAttribute(A_WRITER, Sdf.ValueTypeNames.String, custom=True).Set(f"rigpapr {__version__}")
     rp.CreateAttribute(A_ASSET_NAME, Sdf.ValueTypeNames.String, custom=True).Set(asset.name)
     rp.CreateAttribute(A_PROVENANCE, Sdf.ValueTypeNames.String, custom=True).Set(prov_json)
+    Usd.ModelAPI(rp).SetKind(Kind.Tokens.component)
 
     # -- skeleton
     jpaths = joint_paths(skel_.names, skel_.parents)
@@ -180,7 +186,8 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
         s_half = a.scales.astype(np.float16)
         with Sdf.ChangeBlock():
             for f in range(a.num_frames):
-                tc = Usd.TimeCode(f)
+                # a one-frame clip (a rest or bind pose) is written as default values: no zero-length range
+                tc = Usd.TimeCode(f) if a.num_frames > 1 else Usd.TimeCode.Default()
                 tr.Set(Vt.Vec3fArray.FromNumpy(a.translations[f]), tc)
                 rot.Set(Vt.QuatfArray.FromNumpy(q_layout[f]), tc)
                 sc.Set(Vt.Vec3hArray.FromNumpy(s_half[f]), tc)
@@ -214,15 +221,31 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
     if pc.colors is not None:
         pts.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex).Set(Vt.Vec3fArray.FromNumpy(pc.colors))
 
-    # -- optional mesh proxy
+    # -- optional mesh proxy: purpose proxy, paired with the Points as their render purpose
     if st.mesh_proxy:
-        _write_proxy(stage, root_path.AppendChild(PROXY), skel, asset, st)
+        mesh = _write_proxy(stage, root_path.AppendChild(PROXY), skel, asset, st)
+        if st.proxy_purpose == "proxy":
+            mesh.CreatePurposeAttr(UsdGeom.Tokens.proxy)
+            pts.CreatePurposeAttr(UsdGeom.Tokens.render)
+            pts.CreateProxyPrimRel().SetTargets([mesh.GetPath()])
 
-    # -- cameras
+    # -- bounds: extentsHint on the SkelRoot at every frame of the primary clip (UsdSkel does not
+    # skin the Points' extent, so bounds from the rest extent miss the moving points)
+    n_box = len(asset.animations) if asset.cameras else min(1, len(asset.animations))  # cameras see every clip
+    clip_boxes = [_frame_boxes(asset, ci) for ci in range(n_box)]
+    hints = skinned_extents_hint(asset, st, clip_boxes[0] if clip_boxes else None)
+    model = UsdGeom.ModelAPI(rp)
+    for f, hint in enumerate(hints):
+        tc = Usd.TimeCode(f) if len(hints) > 1 else Usd.TimeCode.Default()
+        model.SetExtentsHint(Vt.Vec3fArray.FromNumpy(hint), tc)
+
+    # -- cameras: a sibling of the SkelRoot (not part of the model), clipped to the subject
     if asset.cameras:
-        UsdGeom.Scope.Define(stage, root_path.AppendChild(CAMERAS))
-    for ci, (c, cid) in enumerate(zip(asset.cameras, unique_identifiers(c.name for c in asset.cameras))):
-        _write_camera(stage, root_path.AppendChild(CAMERAS).AppendChild(cid), c, ci, st)
+        cam_root = Sdf.Path("/" + (CAMERAS if root_path.name != CAMERAS else CAMERAS + "_"))
+        UsdGeom.Scope.Define(stage, cam_root)
+        lo, hi = _bounds_over_clips(asset, clip_boxes)
+        for ci, (c, cid) in enumerate(zip(asset.cameras, unique_identifiers(c.name for c in asset.cameras))):
+            _write_camera(stage, cam_root.AppendChild(cid), c, ci, st, clipping_range(c, lo, hi))
 
     # -- renderer
     if asset.renderer is not None:
@@ -243,27 +266,13 @@ def _bind(prim, skel, idx: np.ndarray, w: np.ndarray) -> None:
     b.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
 
 
-# octahedron: vertices +x -x +y -y +z -z; 8 outward (counter-clockwise) triangles
-_OCTA_DIRS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float64)
-_OCTA_TRIS = np.array([[0, 2, 4], [0, 5, 2], [0, 4, 3], [0, 3, 5], [1, 4, 2], [1, 2, 5], [1, 3, 4], [1, 5, 3]], np.int32)
-
-
-def octahedron_proxy(positions: np.ndarray, radius: float):
-    """Proxy geometry: (vertices [6N, 3] float32, face vertex indices [8N*3] int32).
-
-    Vertex 6i+v belongs to point i; the 6 vertices of a point are symmetric about it."""
-    p = np.asarray(positions, dtype=np.float64)
-    verts = (p[:, None, :] + radius * _OCTA_DIRS[None]).astype(np.float32).reshape(-1, 3)
-    faces = (_OCTA_TRIS[None] + 6 * np.arange(len(p), dtype=np.int32)[:, None, None]).reshape(-1)
-    return verts, faces
-
-
-def _write_proxy(stage, path, skel, asset: RiggedPointAsset, st: UsdWriteSettings) -> None:
+def _write_proxy(stage, path, skel, asset: RiggedPointAsset, st: UsdWriteSettings):
     from pxr import Sdf, UsdGeom, Vt
 
     pc, skin = asset.points, asset.skin
     n = pc.num_points
     verts, faces = octahedron_proxy(pc.positions, pc.radius * st.proxy_scale)
+    faces = faces.astype(np.int32).reshape(-1)
     mesh = UsdGeom.Mesh.Define(stage, path)
     mp = mesh.GetPrim()
     mp.CreateAttribute(A_ROLE, Sdf.ValueTypeNames.Token, custom=True).Set(ROLE_PROXY)
@@ -273,18 +282,17 @@ def _write_proxy(stage, path, skel, asset: RiggedPointAsset, st: UsdWriteSetting
     mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
     mesh.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
     mesh.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([verts.min(0), verts.max(0)])))
-    idx, w = skin.joint_indices, skin.joint_weights
-    if st.proxy_influences is not None and st.proxy_influences < skin.k:
-        s = Skin.from_topk(idx[:, :st.proxy_influences], w[:, :st.proxy_influences])
-        idx, w = s.joint_indices, s.joint_weights
+    ps = _proxy_skin(asset, st)
+    idx, w = ps.joint_indices, ps.joint_weights
     _bind(mp, skel, np.repeat(idx, 6, axis=0), np.repeat(w, 6, axis=0))
     col = pc.colors if pc.colors is not None else np.full((n, 3), 0.6, np.float32)
     mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex).Set(Vt.Vec3fArray.FromNumpy(np.repeat(col, 6, axis=0)))
     UsdGeom.PrimvarsAPI(mp).CreatePrimvar(PV_POINT_INDEX, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex).Set(
         Vt.IntArray.FromNumpy(np.repeat(np.arange(n, dtype=np.int32), 6)))
+    return mesh
 
 
-def _write_camera(stage, path, c, index: int, st: UsdWriteSettings) -> None:
+def _write_camera(stage, path, c, index: int, st: UsdWriteSettings, clip_range: tuple[float, float]) -> None:
     from pxr import Gf, Sdf, UsdGeom
 
     cam = UsdGeom.Camera.Define(stage, path)
@@ -296,7 +304,7 @@ def _write_camera(stage, path, c, index: int, st: UsdWriteSettings) -> None:
     cam.CreateVerticalApertureAttr(lens["verticalAperture"])
     cam.CreateHorizontalApertureOffsetAttr(lens["horizontalApertureOffset"])
     cam.CreateVerticalApertureOffsetAttr(lens["verticalApertureOffset"])
-    cam.CreateClippingRangeAttr(Gf.Vec2f(c.near, c.far))
+    cam.CreateClippingRangeAttr(Gf.Vec2f(*clip_range))
     p = cam.GetPrim()
     p.CreateAttribute(A_CAM["name"], Sdf.ValueTypeNames.String, custom=True).Set(c.name)
     p.CreateAttribute(A_CAM["index"], Sdf.ValueTypeNames.Int, custom=True).Set(index)
@@ -305,6 +313,99 @@ def _write_camera(stage, path, c, index: int, st: UsdWriteSettings) -> None:
     if st.exact_copies:
         for k in ("fx", "fy", "cx", "cy", "near", "far"):
             p.CreateAttribute(A_CAM[k], Sdf.ValueTypeNames.Double, custom=True).Set(float(getattr(c, k)))
+
+
+def _frame_boxes(asset: RiggedPointAsset, clip: int, skin: Skin | None = None) -> np.ndarray:
+    """[T, 3, 3] float64 per frame of clip ``clip``: min, max of the skinned points (with ``skin``,
+    default the asset's) and, in row 2, the largest singular value of any joint's skinning matrix
+    (a bound on how much LBS stretches an offset from a point: LBS blends the matrices convexly)."""
+    from ..lbs_numba import lbs_numpy
+
+    skin = skin or asset.skin
+    a = asset.animations[clip]
+    out = np.empty((a.num_frames, 3, 3))
+    for f in range(a.num_frames):
+        mats = asset.skinning_matrices(f, clip)
+        p = lbs_numpy(asset.points.positions, skin.joint_indices, skin.joint_weights, mats)
+        out[f, 0], out[f, 1] = p.min(0), p.max(0)
+        out[f, 2] = np.linalg.svd(mats[:, :3, :3], compute_uv=False).max()
+    return out
+
+
+def _grow(lo, hi, r) -> np.ndarray:
+    """[2, 3] float32 box (lo - r, hi + r) rounded outward to float32."""
+    lo, hi = np.asarray(lo, np.float64) - r, np.asarray(hi, np.float64) + r
+    lo32, hi32 = lo.astype(np.float32), hi.astype(np.float32)
+    lo32 = np.where(lo32 > lo, np.nextafter(lo32, np.float32(-np.inf)), lo32)
+    hi32 = np.where(hi32 < hi, np.nextafter(hi32, np.float32(np.inf)), hi32)
+    return np.stack([lo32, hi32])
+
+
+def _proxy_skin(asset: RiggedPointAsset, st: UsdWriteSettings) -> Skin:
+    """The skin of the mesh proxy's vertices (all K, or the top ``proxy_influences`` renormalized)."""
+    skin = asset.skin
+    if st.proxy_influences is not None and st.proxy_influences < skin.k:
+        return Skin.from_topk(skin.joint_indices[:, :st.proxy_influences], skin.joint_weights[:, :st.proxy_influences])
+    return skin
+
+
+def skinned_extents_hint(asset: RiggedPointAsset, st: UsdWriteSettings, boxes: np.ndarray | None = None
+                         ) -> list[np.ndarray]:
+    """The SkelRoot's ``extentsHint`` at each frame of the primary clip (one entry when the asset has
+    no clip or a one-frame one): float32 [2 * P, 3] min/max pairs in UsdGeom's purpose order
+    (default, render, proxy; an empty purpose is the box (+inf, -inf)). The Points' box is the skinned
+    points grown by the point radius (their widths); the mesh proxy's is its skinned vertex centres
+    grown by the octahedron half-size times the largest stretch of any skinning matrix (``boxes``: the
+    primary clip's ``_frame_boxes`` when already computed). The Points
+    are the default purpose, or render when the mesh proxy is written with purpose proxy (with
+    purpose default, one pair holds both)."""
+    pc = asset.points
+    if asset.animations:
+        boxes = _frame_boxes(asset, 0) if boxes is None else boxes
+        pskin = _proxy_skin(asset, st)
+        pboxes = _frame_boxes(asset, 0, pskin) if st.mesh_proxy and pskin is not asset.skin else boxes
+    else:
+        boxes = pboxes = np.stack([pc.positions.min(0), pc.positions.max(0), np.ones(3)])[None].astype(np.float64)
+    empty = np.array([[np.inf] * 3, [-np.inf] * 3], np.float32)
+    hints = []
+    for box, pbox in zip(boxes, pboxes):
+        pts = _grow(box[0], box[1], pc.radius)
+        if st.mesh_proxy:
+            prx = _grow(pbox[0], pbox[1], pc.radius * st.proxy_scale * pbox[2, 0])
+            hints.append(np.concatenate([empty, pts, prx]) if st.proxy_purpose == "proxy" else
+                         np.stack([np.minimum(pts[0], prx[0]), np.maximum(pts[1], prx[1])]))
+        else:
+            hints.append(pts)
+    return hints
+
+
+def _bounds_over_clips(asset: RiggedPointAsset, clip_boxes: list) -> tuple[np.ndarray, np.ndarray]:
+    """(min [3], max [3]) float64 of the skinned points over every frame of every clip (``clip_boxes``:
+    ``_frame_boxes`` of each clip), with the bind positions, grown by the point radius."""
+    pos = asset.points.positions
+    lo, hi = pos.min(0).astype(np.float64), pos.max(0).astype(np.float64)
+    for b in clip_boxes:
+        lo, hi = np.minimum(lo, b[:, 0].min(0)), np.maximum(hi, b[:, 1].max(0))
+    r = asset.points.radius
+    return lo - r, hi + r
+
+
+CLIP_MARGIN = 2.0
+"""Cameras' USD clipping range: the subject's bounding sphere (over every frame of every clip) seen
+from the camera, widened by this factor (near / 2, far * 2)."""
+
+
+def clipping_range(c, lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
+    """(near, far) for camera ``c``'s USD clippingRange: the camera's own range narrowed to the
+    subject's bounding sphere widened by CLIP_MARGIN, so depth precision is spent on the subject (the
+    asset's cameras default to 1e-3..1e6). The camera's own near/far stay in the exact copies."""
+    centre, radius = 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo))
+    d = float(np.linalg.norm(c.position - centre))
+    near = max(c.near, (d - radius) / CLIP_MARGIN) if d > radius else c.near
+    far = min(c.far, (d + radius) * CLIP_MARGIN)
+    if not far > near:
+        near, far = c.near, c.far
+    return float(near), float(far)
 
 
 def _write_renderer(stage, path, r, settings_json: str) -> None:
