@@ -1,8 +1,6 @@
 """Per-point colours baked from the renderer (rigpapr_io.render.bake), checked against colours known
 in closed form: a renderer whose value network ignores the ray and maps each feature vector to a
 fixed colour."""
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,10 +12,7 @@ from rigpapr_io.colorspace import linear_to_srgb, srgb_to_linear
 from rigpapr_io.errors import InputError
 from rigpapr_io.render.bake import BakeSettings, bake_colors, fibonacci_directions, with_baked_colors
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "fit"))
-from test_fit_fixtures import chain_points, tiny_renderer  # noqa: E402
-
-sys.path.pop(0)
+from fitkit import chain_points, tiny_renderer  # noqa: E402
 SMALL = BakeSettings(views=8, size=32)
 
 
