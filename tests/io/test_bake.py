@@ -12,7 +12,8 @@ from rigpapr_io.colorspace import linear_to_srgb, srgb_to_linear
 from rigpapr_io.errors import InputError
 from rigpapr_io.render.bake import BakeSettings, bake_colors, fibonacci_directions, with_baked_colors
 
-from fitkit import chain_points, tiny_renderer  # noqa: E402
+from fitkit import chain_points, tiny_renderer
+
 SMALL = BakeSettings(views=8, size=32)
 
 
