@@ -5,7 +5,6 @@ numbers, the artist's own weights)."""
 from __future__ import annotations
 
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -22,14 +21,15 @@ from rigpapr_fit.rig.metrics import (bone_outside, limb_chains, match_limbs, ray
 from rigpapr_fit.synth import SynthSettings, cast_rays_reference, load_depth_exr, pose_gltf, read_manifest, synthesize
 from rigpapr_fit.synth import make_subject as ms
 
-from testkit import FOX, HEXAPOD, SAM, SERPENT, WALKER, ROOT
+from testkit import FOX, HEXAPOD, SAM, SERPENT, WALKER
 
 SUBJECT_FILES = {"walker": WALKER, "hexapod": HEXAPOD, "serpent": SERPENT}
 
 
 def _khronos(path) -> dict:
-    assert shutil.which("node"), "Node.js ('node') is required for the Khronos validator"
-    assert (ROOT / "tests" / "js" / "node_modules" / "gltf-validator").is_dir(), "run `npm ci --prefix tests/js`"
+    """The Khronos validator's issues (fails, not skips, when it cannot run)."""
+    why = gltf.khronos_available()
+    assert not why, f"the Khronos glTF validator is required: {why}"
     return gltf.run_khronos_validator(path)["issues"]
 
 
