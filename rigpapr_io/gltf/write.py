@@ -21,9 +21,11 @@ from .._version import __version__
 from ..asset import RiggedPointAsset, normalize_float32
 from ..atomic import atomic_path
 from ..errors import AssetError, FormatError
+from ..proxy import OCTA_OFFSETS, octahedron_proxy
 from .schema import (ARRAY_BUFFER, CHUNK_BIN, CHUNK_JSON, ELEMENT_ARRAY_BUFFER, EXTRAS_KEY, FLOAT, GLB_MAGIC,
-                     INFLUENCE_ATTR, MAX_VERTEX_STRIDE, OCTA_FACES, OCTA_OFFSETS, POINT_INDEX_ATTR, POINT_INDEX_BASE,
+                     INFLUENCE_ATTR, MAX_VERTEX_STRIDE, POINT_INDEX_ATTR, POINT_INDEX_BASE,
                      SCHEMA_ID, UBYTE, UINT, USHORT, proxy_subset, proxy_weights)
+from ..settings_base import pick_settings
 from .settings import GltfSettings, resolve_settings
 
 
@@ -284,7 +286,7 @@ def _build_proxy(b: _Builder, asset: RiggedPointAsset, settings) -> dict:
     idx = proxy_subset(pts.num_points, settings.proxy_max_points)
     m = len(idx)
     r = np.float32(settings.proxy_scale * pts.radius)
-    pos = (pts.positions[idx, None, :] + r * OCTA_OFFSETS[None]).reshape(-1, 3).astype(np.float32)
+    pos, faces = octahedron_proxy(pts.positions[idx], r)
     j4, w4 = proxy_weights(asset, idx)
     jt = np.uint8 if asset.num_joints <= 256 else np.uint16
     attrs = {"POSITION": b.array(pos, "VEC3", ARRAY_BUFFER, minmax=True),
@@ -297,7 +299,7 @@ def _build_proxy(b: _Builder, asset: RiggedPointAsset, settings) -> dict:
     attrs[POINT_INDEX_ATTR] = b.array(np.repeat(link, 6, axis=0), "VEC4", ARRAY_BUFFER)
     if pts.colors is not None:
         attrs["COLOR_0"] = b.array(np.repeat(pts.colors[idx], 6, axis=0), "VEC3", ARRAY_BUFFER)
-    faces = (np.arange(m, dtype=np.int64)[:, None, None] * 6 + OCTA_FACES[None]).reshape(-1, 1)
+    faces = faces.reshape(-1, 1)
     it = np.uint16 if 6 * m <= 65535 else np.uint32
     indices = b.array(faces.astype(it), "SCALAR", ELEMENT_ARRAY_BUFFER)
     mat = b.add("materials", {"name": f"{asset.name}_proxy", "doubleSided": False,
@@ -371,6 +373,12 @@ def write_glb(path: Path, doc: dict, b: _Builder) -> None:
         f.write(b"\0" * binpad)
 
 
+def glob_escape(text: str) -> str:
+    import glob
+
+    return glob.escape(text)
+
+
 def sidecar_pattern(stem: str) -> re.Pattern:
     return re.compile(re.escape(stem) + r"\.[0-9a-f]{16}\.bin")
 
@@ -380,7 +388,9 @@ def write_gltf(path: Path, doc: dict, b: _Builder, embed: bool) -> None:
 
     The sidecar is named by its content hash and written (atomically) before the ``.gltf`` is
     renamed into place, so the ``.gltf`` on disk always refers to a complete, matching ``.bin``;
-    a sidecar of ours that the replaced ``.gltf`` referred to is removed afterwards."""
+    a sidecar of ours that the replaced ``.gltf`` referred to is removed afterwards. Writers of the
+    same folder take turns (an advisory lock on the folder), so one never removes the sidecar
+    another's ``.gltf`` is about to refer to; a reader that finds the sidecar gone reads again."""
     if embed:
         data = b"".join(bytes(c) for c in b.chunks)
         doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(data).decode("ascii")
@@ -392,9 +402,35 @@ def write_gltf(path: Path, doc: dict, b: _Builder, embed: bool) -> None:
         h.update(c)
     bin_name = f"{path.stem}.{h.hexdigest()}.bin"
     bin_path = path.parent / bin_name
+    doc["buffers"][0]["uri"] = bin_name
+    with _folder_lock(path):
+        _write_pair(path, doc, b, bin_path)
+
+
+@contextlib.contextmanager
+def _folder_lock(path: Path):
+    """An exclusive advisory lock (flock) on ``path``'s folder, where the platform has one."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path.parent, os.O_RDONLY)
+    except OSError:  # the write itself reports the folder's problem, naming the file
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _write_pair(path: Path, doc: dict, b: "_Builder", bin_path: Path) -> None:
     old_bin = _our_sidecar(path)
     existed = bin_path.exists()
-    doc["buffers"][0]["uri"] = bin_name
     with atomic_path(bin_path) as tmp, open(tmp, "wb") as f:
         for c in b.chunks:
             f.write(c)
@@ -409,6 +445,13 @@ def write_gltf(path: Path, doc: dict, b: _Builder, embed: bool) -> None:
     if old_bin is not None and old_bin != bin_path:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(old_bin)
+    # sidecars of this target left by a writer killed between its .bin and its .gltf: every writer of the
+    # folder holds the folder lock, so a sidecar of ours that the .gltf does not name belongs to no one
+    pat = sidecar_pattern(path.stem)
+    for other in path.parent.glob(f"{glob_escape(path.stem)}.*.bin"):
+        if other != bin_path and pat.fullmatch(other.name):
+            with contextlib.suppress(OSError):
+                os.unlink(other)
 
 
 def _our_sidecar(path: Path) -> Path | None:
@@ -426,14 +469,16 @@ def _our_sidecar(path: Path) -> Path | None:
     return None
 
 
-def save(asset: RiggedPointAsset, path, settings: GltfSettings | str | None = None, **options) -> Path:
+def save(asset: RiggedPointAsset, path, settings: GltfSettings | str | None = None, *,
+         preset: str | GltfSettings | None = None, **options) -> Path:
     """Write ``asset`` as ``.glb`` or ``.gltf`` (atomically). ``settings``: a GltfSettings or a preset
-    name (``PRESETS``); ``options`` override its fields, e.g. ``save(asset, "a.glb", proxy=False)``."""
+    name (``PRESETS``; ``preset=`` is the same by another name); ``options`` override its fields, e.g.
+    ``save(asset, "a.glb", proxy=False)``, as the USD writer's do. Bad options raise InputError."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".glb", ".gltf"):
         raise FormatError(path, f"glTF writer expects a .glb or .gltf path, got '{suffix}'")
-    settings = resolve_settings(settings, **options)
+    settings = resolve_settings(pick_settings(settings, preset), **options)
     doc, b = build(asset, settings)
     if suffix == ".glb":
         write_glb(path, doc, b)
