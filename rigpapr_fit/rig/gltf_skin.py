@@ -114,7 +114,9 @@ def _blob(g, path: Path) -> bytes:
 
             data = base64.b64decode(uri.split(",", 1)[1])
         else:
-            data = (path.parent / uri).read_bytes()
+            from rigpapr_io.untrusted import resolve_uri
+
+            data = resolve_uri(path, uri, "buffers/0/uri").read_bytes()
     return data
 
 

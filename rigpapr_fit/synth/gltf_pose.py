@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rigpapr_io.untrusted import resolve_uri
 from rigpapr_io.errors import FormatError
 from rigpapr_io.gltf.animation import sample_channel
 from rigpapr_io.transforms import compose_trs as trs_matrix
@@ -150,12 +151,8 @@ class _Reader:
                 except Exception:
                     raise FormatError(self.path, "bad base64 data URI", field=f"buffers/{i}/uri") from None
             else:
-                from urllib.parse import unquote
-
-                f = self.path.parent / unquote(b.uri)
-                if not f.exists():
-                    raise FormatError(self.path, f"external buffer {f} does not exist", field=f"buffers/{i}/uri")
-                data = f.read_bytes()
+                # inside the asset's folder, a regular file of bounded size (rigpapr_io's rule for untrusted files)
+                data = resolve_uri(self.path, b.uri, f"buffers/{i}/uri").read_bytes()
             if len(data) < b.byteLength:
                 raise FormatError(self.path, f"buffer holds {len(data)} bytes, byteLength says {b.byteLength}",
                                   field=f"buffers/{i}")
@@ -226,12 +223,7 @@ class _Reader:
         elif im.uri and im.uri.startswith("data:"):
             data = base64.b64decode(im.uri.split(",", 1)[1])
         elif im.uri:
-            from urllib.parse import unquote
-
-            f = self.path.parent / unquote(im.uri)
-            if not f.exists():
-                raise FormatError(self.path, f"image file {f} does not exist", field=field_name)
-            data = f.read_bytes()
+            data = resolve_uri(self.path, im.uri, field_name, what="image").read_bytes()
         else:
             raise FormatError(self.path, "image has neither bufferView nor uri", field=field_name)
         try:

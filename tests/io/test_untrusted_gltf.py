@@ -69,6 +69,34 @@ def test_buffer_uris_stay_inside_the_folder(seed, tmp_path, uri):
     assert not isinstance(e.value, ReaderBug)
 
 
+@pytest.mark.parametrize("uri", ["../secret.bin", "%2e%2e/secret.bin", "/etc/passwd"])
+def test_synth_and_the_rig_reference_follow_the_same_uri_rule(seed, tmp_path, uri):
+    """rigpapr_fit's own glTF readers (synth's poser, the rig scoring's skin reader) are held to it too."""
+    from rigpapr_fit.rig.gltf_skin import read_gltf_skin
+    from rigpapr_fit.synth import pose_gltf
+
+    inner = tmp_path / "inner"
+    inner.mkdir()
+    doc = _simple_with_bin(inner, seed)
+    assert pose_gltf(_write(inner, doc, "ok.gltf")) is not None  # the same file inside the folder reads
+    (tmp_path / "secret.bin").write_bytes((inner / "simple.bin").read_bytes())
+    doc["buffers"][0]["uri"] = uri
+    p = _write(inner, doc)
+    with pytest.raises(FormatError) as e:
+        pose_gltf(p)
+    assert "buffers/0/uri" in str(e.value) and repr(uri) in str(e.value), str(e.value)
+    # the rig reference reads one-buffer files: the project's own .gltf with its .bin beside it
+    rigpapr_io.save(seed["asset"], inner / "own.gltf", proxy=False)
+    own = json.loads((inner / "own.gltf").read_text())
+    assert len(own["buffers"]) == 1 and not own["buffers"][0]["uri"].startswith("data:")
+    assert read_gltf_skin(inner / "own.gltf") is not None
+    (tmp_path / "secret.bin").write_bytes((inner / own["buffers"][0]["uri"]).read_bytes())
+    own["buffers"][0]["uri"] = uri
+    with pytest.raises(FormatError) as e:
+        read_gltf_skin(_write(inner, own, "own_out.gltf"))
+    assert "buffers/0/uri" in str(e.value) and repr(uri) in str(e.value), str(e.value)
+
+
 def test_a_symlink_out_of_the_folder_and_the_opt_in(seed, tmp_path, monkeypatch):
     inner = tmp_path / "inner"
     inner.mkdir()
