@@ -6,6 +6,7 @@ Renders the sample's static cloud (trained with the default cut-off) at the driv
 frame 0 and at the 8 held-out ring views, with the cut-off it was trained with and without any
 cut-off, and reports PSNR against the ground truth for both and between them, plus the time.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -49,10 +50,18 @@ def main():
             im = im[..., :3] * im[..., 3:] + bg * (1 - im[..., 3:])
         return im[..., :3]
 
-    views = [("driving frame 0", load_camera(sample / "video" / "camera.json"), gt(sample / "video" / "frames" / "0000.png"))]
+    views = [
+        (
+            "driving frame 0",
+            load_camera(sample / "video" / "camera.json"),
+            gt(sample / "video" / "frames" / "0000.png"),
+        )
+    ]
     for cam, img in load_nerf_transforms(sample / "static" / "transforms_test.json"):
         views.append((f"ring test {cam.name}", cam, gt(img)))
-    P, F, T = (torch.as_tensor(x) for x in (a.points.positions, a.points.features, a.points.influence))
+    P, F, T = (
+        torch.as_tensor(x) for x in (a.points.positions, a.points.features, a.points.influence)
+    )
     rows = []
     for cut in (s.max_ray_distance, None):
         settings = replace(s, max_ray_distance=cut)
@@ -64,13 +73,15 @@ def main():
         rows.append((cut, imgs, time.perf_counter() - t0))
     lines = []
     for i, (name, _, g) in enumerate(views):
-        lines.append(f"| {name} | {psnr(rows[0][1][i], g):.2f} | {psnr(rows[1][1][i], g):.2f} | "
-                     f"{psnr(rows[0][1][i], rows[1][1][i]):.2f} |")
+        lines.append(
+            f"| {name} | {psnr(rows[0][1][i], g):.2f} | {psnr(rows[1][1][i], g):.2f} | "
+            f"{psnr(rows[0][1][i], rows[1][1][i]):.2f} |"
+        )
     mean = lambda k: np.mean([psnr(rows[k][1][i], v[2]) for i, v in enumerate(views)])  # noqa: E731
     text = f"""# Cost of the ray cut-off on a trained cloud
 
 Command: `python benchmarks/cutoff_bench.py` — {datetime.date.today().isoformat()}, {platform.machine()},
-{os.cpu_count()} cores. Cloud: `{sample / 'cloud.usdc'}` ({a.num_points} points, K = {s.K}, trained with
+{os.cpu_count()} cores. Cloud: `{sample / "cloud.usdc"}` ({a.num_points} points, K = {s.K}, trained with
 `max_ray_distance` = {s.max_ray_distance} network units, `coord_scale` {s.coord_scale}).
 
 | view | PSNR vs GT, cut-off {s.max_ray_distance} (dB) | PSNR vs GT, no cut-off (dB) | cut-off vs no cut-off (dB) |

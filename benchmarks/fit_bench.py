@@ -28,6 +28,7 @@ renderer), optional SAMPLE/rig.usdc, SAMPLE/video/{frames,masks,depth}/, SAMPLE/
 SAMPLE/gt/tracks.npz, SAMPLE/gt/novel/ (for novel-view PSNR and Chamfer via rigpapr_fit.evaluate).
 Targets: training-view PSNR >= 29 dB, novel-view PSNR >= 24 dB, wall <= 20 min, peak memory <= 4 GiB.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,8 +43,17 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIGS = ["full", "corrupt_depth", "no_priors", "builtin_tracks", "phase1_only", "no_depth", "no_tracks", "with_correction_mlp",
-           "mlp_only"]
+CONFIGS = [
+    "full",
+    "corrupt_depth",
+    "no_priors",
+    "builtin_tracks",
+    "phase1_only",
+    "no_depth",
+    "no_tracks",
+    "with_correction_mlp",
+    "mlp_only",
+]
 
 
 def _find(sample: Path, *names):
@@ -54,7 +64,9 @@ def _find(sample: Path, *names):
     return None
 
 
-def config_settings(config: str, frames: int, threads: int | None, overrides=(), preset: str = "quick"):
+def config_settings(
+    config: str, frames: int, threads: int | None, overrides=(), preset: str = "quick"
+):
     """The fit settings of one configuration: the preset (quick unless said), the overrides, then the
     configuration's ablation."""
     from rigpapr_fit.fit import FitSettings, ablation
@@ -62,15 +74,30 @@ def config_settings(config: str, frames: int, threads: int | None, overrides=(),
     s = FitSettings.preset_named(preset)
     s.max_frames = frames
     s.num_threads = threads
-    abl = {"full": "full", "corrupt_depth": "full", "builtin_tracks": "full", "with_correction_mlp": "full",
-           "mlp_only": "no_weight_refinement", "no_priors": "no_priors"}.get(config, config)
+    abl = {
+        "full": "full",
+        "corrupt_depth": "full",
+        "builtin_tracks": "full",
+        "with_correction_mlp": "full",
+        "mlp_only": "no_weight_refinement",
+        "no_priors": "no_priors",
+    }.get(config, config)
     if config in ("with_correction_mlp", "mlp_only"):
         overrides = list(overrides) + ["phase2.correction_mlp=true"]
     return ablation(s.with_overrides(list(overrides)), abl)
 
 
-def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | None, rig_arg: str | None = None,
-            overrides=(), preset: str = "quick", resume: bool = False) -> dict:
+def run_one(
+    sample: Path,
+    config: str,
+    frames: int,
+    out: Path,
+    threads: int | None,
+    rig_arg: str | None = None,
+    overrides=(),
+    preset: str = "quick",
+    resume: bool = False,
+) -> dict:
     """One fit in this process (called in a subprocess by main). rig_arg: a rig asset (e.g. the oracle rig made
     from the true skeleton), else SAMPLE/rig.{usdc,glb}, else the fit auto-rigs."""
     from rigpapr_io import load
@@ -87,9 +114,15 @@ def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | No
     tracks = _find(sample, "gt/tracks.npz")
     s = config_settings(config, frames, threads, overrides, preset)
     bg = cloud.renderer.settings.get("bkg_colour", (1, 1, 1))
-    video = load_video_inputs(sample / "video/frames", sample / "video/camera.json", masks=_find(sample, "video/masks"),
-                              depth=None if config == "no_priors" else depth,
-                              tracks=None if config in ("no_priors", "builtin_tracks") else tracks, max_frames=frames, background=bg)
+    video = load_video_inputs(
+        sample / "video/frames",
+        sample / "video/camera.json",
+        masks=_find(sample, "video/masks"),
+        depth=None if config == "no_priors" else depth,
+        tracks=None if config in ("no_priors", "builtin_tracks") else tracks,
+        max_frames=frames,
+        background=bg,
+    )
     import torch
 
     t0 = time.perf_counter()
@@ -97,25 +130,41 @@ def run_one(sample: Path, config: str, frames: int, out: Path, threads: int | No
     res = fit(cloud, rig, video, s, out, progress=True, resume=resumed)
     wall = time.perf_counter() - t0
     dev = res.metrics.get("device", "cpu")
-    row = {"config": config, "preset": preset, "device": dev, "wall_s": wall, "resumed": resumed,
-           "train_psnr": res.metrics["final"]["psnr_mean"],
-           "train_ssim": res.metrics["final"]["ssim_mean"], "phase1_psnr": res.metrics["phase1"]["psnr_mean"],
-           "phase1_s": res.metrics["phase1"]["seconds"], "phase2_s": res.metrics.get("phase2", {}).get("seconds"),
-           "priors": res.priors, "rig": str(rig_path) if rig_path else "autorig"}
+    row = {
+        "config": config,
+        "preset": preset,
+        "device": dev,
+        "wall_s": wall,
+        "resumed": resumed,
+        "train_psnr": res.metrics["final"]["psnr_mean"],
+        "train_ssim": res.metrics["final"]["ssim_mean"],
+        "phase1_psnr": res.metrics["phase1"]["psnr_mean"],
+        "phase1_s": res.metrics["phase1"]["seconds"],
+        "phase2_s": res.metrics.get("phase2", {}).get("seconds"),
+        "priors": res.priors,
+        "rig": str(rig_path) if rig_path else "autorig",
+    }
     try:  # novel views and Chamfer, scored by rigpapr_fit.evaluate on the reloaded asset
         import rigpapr_io
         from rigpapr_fit.evaluate import evaluate
 
-        ev = evaluate(rigpapr_io.load(out / "asset.usdc"), sample, out_dir=out / "eval", max_frames=frames)
+        ev = evaluate(
+            rigpapr_io.load(out / "asset.usdc"), sample, out_dir=out / "eval", max_frames=frames
+        )
         rows = {r["set"]: r for r in ev.summary()}
-        row.update(novel_psnr=rows.get("novel views", {}).get("psnr"), eval_train_psnr=rows.get("training view", {}).get("psnr"),
-                   chamfer=ev.chamfer_mean)
+        row.update(
+            novel_psnr=rows.get("novel views", {}).get("psnr"),
+            eval_train_psnr=rows.get("training view", {}).get("psnr"),
+            chamfer=ev.chamfer_mean,
+        )
     except Exception as exc:  # noqa: BLE001 - reported in the table, never invented
         row.update(novel_psnr=None, chamfer=None, eval_note=f"{type(exc).__name__}: {exc}")
-    row["peak_rss_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20
+    row["peak_rss_gib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     if dev.startswith("cuda"):
-        row.update(gpu=torch.cuda.get_device_name(torch.device(dev)),
-                   peak_cuda_gib=torch.cuda.max_memory_allocated(torch.device(dev)) / 2 ** 30)
+        row.update(
+            gpu=torch.cuda.get_device_name(torch.device(dev)),
+            peak_cuda_gib=torch.cuda.max_memory_allocated(torch.device(dev)) / 2**30,
+        )
     return row
 
 
@@ -164,39 +213,83 @@ def profile(threads: int, device: str = "cpu") -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--sample", default=str(ROOT / "samples/fox"))
     ap.add_argument("--frames", type=int, default=16)
     ap.add_argument("--configs", default=",".join(CONFIGS))
     ap.add_argument("--threads", type=int, default=None)
-    ap.add_argument("--rig", default=None, help="rig asset to fit (default: SAMPLE/rig.*, else the auto-rig)")
+    ap.add_argument(
+        "--rig", default=None, help="rig asset to fit (default: SAMPLE/rig.*, else the auto-rig)"
+    )
     ap.add_argument("--out", default="runs/fit_bench")
-    ap.add_argument("--write-md", default=None, help="write the results table to this Markdown file")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
-                    help="override a quick-preset setting before the configuration's ablation (repeatable)")
+    ap.add_argument(
+        "--write-md", default=None, help="write the results table to this Markdown file"
+    )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=JSON",
+        help="override a quick-preset setting before the configuration's ablation (repeatable)",
+    )
     ap.add_argument("--preset", default="quick", choices=["quick", "paper"])
-    ap.add_argument("--resume", action="store_true",
-                    help="continue each configuration's fit from OUT/CONFIG/checkpoint.pt where there is one")
+    ap.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue each configuration's fit from OUT/CONFIG/checkpoint.pt where there is one",
+    )
     ap.add_argument("--profile", action="store_true", help="only profile the renderer per fit step")
-    ap.add_argument("--device", default="cpu", help="--profile's device (the fit's: --set 'device=\"cuda\"')")
+    ap.add_argument(
+        "--device", default="cpu", help="--profile's device (the fit's: --set 'device=\"cuda\"')"
+    )
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.profile:
-        for t in ((1, 2) if a.device == "cpu" else (1,)):
+        for t in (1, 2) if a.device == "cpu" else (1,):
             profile(t, a.device)
         return 0
     sample = Path(a.sample)
     if a.one:
-        print("RESULT " + json.dumps(run_one(sample, a.one, a.frames, Path(a.out) / a.one, a.threads, a.rig, a.set,
-                                             a.preset, a.resume)))
+        print(
+            "RESULT "
+            + json.dumps(
+                run_one(
+                    sample,
+                    a.one,
+                    a.frames,
+                    Path(a.out) / a.one,
+                    a.threads,
+                    a.rig,
+                    a.set,
+                    a.preset,
+                    a.resume,
+                )
+            )
+        )
         return 0
     if not (sample / "video/frames").exists():
-        print(f"fit_bench: no sample at {sample} (expected {sample}/video/frames); run rigpapr synth + pretrain first")
+        print(
+            f"fit_bench: no sample at {sample} (expected {sample}/video/frames); run rigpapr synth + pretrain first"
+        )
         return 2
     rows = []
     for c in a.configs.split(","):
-        cmd = [sys.executable, __file__, "--sample", str(sample), "--frames", str(a.frames), "--out", a.out, "--one", c,
-               "--preset", a.preset] + (["--resume"] if a.resume else [])
+        cmd = [
+            sys.executable,
+            __file__,
+            "--sample",
+            str(sample),
+            "--frames",
+            str(a.frames),
+            "--out",
+            a.out,
+            "--one",
+            c,
+            "--preset",
+            a.preset,
+        ] + (["--resume"] if a.resume else [])
         if a.threads:
             cmd += ["--threads", str(a.threads)]
         if a.rig:
@@ -219,24 +312,37 @@ def write_md(path: Path, rows, a) -> None:
     def f(v, fmt):
         return "—" if v is None else format(v, fmt)
 
-    lines = [f"| config | train PSNR (dB) | train SSIM | Phase 1 PSNR | novel PSNR | Chamfer | wall (min) | peak RSS (GiB) |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| config | train PSNR (dB) | train SSIM | Phase 1 PSNR | novel PSNR | Chamfer | wall (min) | peak RSS (GiB) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         if "error" in r:
             lines.append(f"| {r['config']} | error: {r['error']} | | | | | | |")
             continue
-        lines.append(f"| {r['config']} | {f(r['train_psnr'], '.2f')} | {f(r['train_ssim'], '.4f')} | "
-                     f"{f(r['phase1_psnr'], '.2f')} | {f(r.get('novel_psnr'), '.2f')} | {f(r.get('chamfer'), '.3g')} | "
-                     f"{r['wall_s'] / 60:.1f} | {r['peak_rss_gib']:.2f} |")
+        lines.append(
+            f"| {r['config']} | {f(r['train_psnr'], '.2f')} | {f(r['train_ssim'], '.4f')} | "
+            f"{f(r['phase1_psnr'], '.2f')} | {f(r.get('novel_psnr'), '.2f')} | {f(r.get('chamfer'), '.3g')} | "
+            f"{r['wall_s'] / 60:.1f} | {r['peak_rss_gib']:.2f} |"
+        )
     gpus = sorted({r["gpu"] for r in rows if r.get("gpu")})
-    head = (f"Machine: {platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}"
-            f"{', ' + ', '.join(gpus) if gpus else ''}; "
-            f"date {datetime.date.today()}; command: `python benchmarks/fit_bench.py --sample {a.sample} "
-            f"--frames {a.frames}{' --preset ' + a.preset if a.preset != 'quick' else ''}"
-            f"{' --threads ' + str(a.threads) if a.threads else ''}"
-            f"{' --rig ' + a.rig if a.rig else ''}{''.join(f' --set {kv!r}' for kv in a.set)}`\n\n")
-    path.write_text(path.read_text().split("<!-- results -->")[0] + "<!-- results -->\n\n" + head + "\n".join(lines) + "\n"
-                    if path.exists() else head + "\n".join(lines) + "\n")
+    head = (
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}"
+        f"{', ' + ', '.join(gpus) if gpus else ''}; "
+        f"date {datetime.date.today()}; command: `python benchmarks/fit_bench.py --sample {a.sample} "
+        f"--frames {a.frames}{' --preset ' + a.preset if a.preset != 'quick' else ''}"
+        f"{' --threads ' + str(a.threads) if a.threads else ''}"
+        f"{' --rig ' + a.rig if a.rig else ''}{''.join(f' --set {kv!r}' for kv in a.set)}`\n\n"
+    )
+    path.write_text(
+        path.read_text().split("<!-- results -->")[0]
+        + "<!-- results -->\n\n"
+        + head
+        + "\n".join(lines)
+        + "\n"
+        if path.exists()
+        else head + "\n".join(lines) + "\n"
+    )
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ preset with Phase 2 off (``--phase2`` turns it on) and take ``--set key.path=JSO
 
 Results: benchmarks/fit_results.md ("Depth term and Phase 2 probes").
 """
+
 from __future__ import annotations
 
 import argparse
@@ -60,7 +61,9 @@ def novel_psnr(ren, feats, infl, gt, x, f: int) -> float:
     ps = []
     for k, (_, cam, _) in enumerate(gt.novel):
         with torch.no_grad():
-            img = ren.render_image(torch.as_tensor(x, dtype=torch.float32), feats, infl, cam).rgb.clamp(0, 1)
+            img = ren.render_image(
+                torch.as_tensor(x, dtype=torch.float32), feats, infl, cam
+            ).rgb.clamp(0, 1)
         ps.append(image_metrics(img, torch.as_tensor(gt.novel_frame(k, f))).psnr)
     return float(np.mean(ps))
 
@@ -88,10 +91,14 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sample", default=str(ROOT / "samples/fox"))
-    ap.add_argument("--rig", default=None, help="rig asset of the sample's cloud (default: auto-rig in the fit)")
+    ap.add_argument(
+        "--rig", default=None, help="rig asset of the sample's cloud (default: auto-rig in the fit)"
+    )
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--phase2", action="store_true", help="run Phase 2 too")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON", help="override a fit setting")
+    ap.add_argument(
+        "--set", action="append", default=[], metavar="KEY=JSON", help="override a fit setting"
+    )
     ap.add_argument("--tracks", choices=["builtin", "gt"], default="builtin")
     ap.add_argument("--no-depth", action="store_true")
     ap.add_argument("--threads", type=int, default=None)
@@ -99,13 +106,24 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     sample = Path(a.sample)
     s = FitSettings.preset_named("quick").with_overrides(
-        [f"phase2.enabled={json.dumps(a.phase2)}", f"max_frames={a.frames}", "write_preview=false",
-         f"num_threads={json.dumps(a.threads)}", *a.set])
+        [
+            f"phase2.enabled={json.dumps(a.phase2)}",
+            f"max_frames={a.frames}",
+            "write_preview=false",
+            f"num_threads={json.dumps(a.threads)}",
+            *a.set,
+        ]
+    )
     cloud = load(sample / "cloud.usdc")
     rig = load(a.rig) if a.rig else None
-    video = load_video_inputs(sample / "video/frames", sample / "video/camera.json", masks=sample / "video/masks",
-                              depth=None if a.no_depth else sample / "video/depth",
-                              tracks=sample / "gt/tracks.npz" if a.tracks == "gt" else None, max_frames=a.frames)
+    video = load_video_inputs(
+        sample / "video/frames",
+        sample / "video/camera.json",
+        masks=sample / "video/masks",
+        depth=None if a.no_depth else sample / "video/depth",
+        tracks=sample / "gt/tracks.npz" if a.tracks == "gt" else None,
+        max_frames=a.frames,
+    )
     t0 = time.time()
     res = fit(cloud, rig, video, s, a.out, progress=False)
     wall = time.time() - t0
@@ -114,17 +132,30 @@ def main(argv=None) -> int:
     truth = exact_motion(sample, cloud, gt)
     rows = []
     for err, novel in frame_errors(asset, truth, gt, a.frames):
-        rows.append([np.linalg.norm(err, axis=1).mean(), *np.sqrt((err ** 2).mean(0)), novel, *err.mean(0)])
+        rows.append(
+            [np.linalg.norm(err, axis=1).mean(), *np.sqrt((err**2).mean(0)), novel, *err.mean(0)]
+        )
     r = np.array(rows)
     m = res.metrics["final"] if "final" in res.metrics else res.metrics["phase1"]
-    print(json.dumps({"set": a.set, "rig": a.rig or "auto", "phase2": a.phase2, "tracks": a.tracks,
-                      "depth": not a.no_depth, "train_psnr": round(m["psnr_mean"], 3),
-                      "point_error": round(float(r[:, 0].mean()), 3),
-                      "rms_xyz_camera": [round(float(v), 3) for v in r[:, 1:4].mean(0)],
-                      "novel_psnr": round(float(r[:, 4].mean()), 3),
-                      "per_frame_error": [round(float(v), 2) for v in r[:, 0]],
-                      "per_frame_novel": [round(float(v), 2) for v in r[:, 4]],
-                      "per_frame_offset_z": [round(float(v), 2) for v in r[:, 7]], "wall_s": round(wall, 1)}))
+    print(
+        json.dumps(
+            {
+                "set": a.set,
+                "rig": a.rig or "auto",
+                "phase2": a.phase2,
+                "tracks": a.tracks,
+                "depth": not a.no_depth,
+                "train_psnr": round(m["psnr_mean"], 3),
+                "point_error": round(float(r[:, 0].mean()), 3),
+                "rms_xyz_camera": [round(float(v), 3) for v in r[:, 1:4].mean(0)],
+                "novel_psnr": round(float(r[:, 4].mean()), 3),
+                "per_frame_error": [round(float(v), 2) for v in r[:, 0]],
+                "per_frame_novel": [round(float(v), 2) for v in r[:, 4]],
+                "per_frame_offset_z": [round(float(v), 2) for v in r[:, 7]],
+                "wall_s": round(wall, 1),
+            }
+        )
+    )
     return 0
 
 

@@ -8,6 +8,7 @@ ok, refused cleanly (a RigPaprError naming the file), crashed (anything else), h
 construction: only regular files of bounded size are read and declared sizes are checked before
 allocating; the slowest case is reported instead). Memory: the process's peak resident size.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,23 +29,39 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cases", type=int, default=4000, help="number of mutations (default 4000)")
     p.add_argument("--seed", type=int, default=20261220, help="random seed (default 20261220)")
-    p.add_argument("--out", default=str(ROOT / "benchmarks" / "fuzz_results.md"), help="the table's file")
-    p.add_argument("--machine", default=f"{platform.machine()}, {platform.system()}", help="machine description")
+    p.add_argument(
+        "--out", default=str(ROOT / "benchmarks" / "fuzz_results.md"), help="the table's file"
+    )
+    p.add_argument(
+        "--machine",
+        default=f"{platform.machine()}, {platform.system()}",
+        help="machine description",
+    )
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         res = fuzz(args.cases, args.seed, Path(tmp))
         wall = time.perf_counter() - t0
     crashed = res.crashed()
-    text = [f"# Reader fuzzing", "",
-            f"`PYTHONPATH=. python benchmarks/fuzz_bench.py --cases {args.cases} --seed {args.seed}` "
-            f"({date.today().isoformat()}, {args.machine}; {wall:.0f} s in all).", "",
-            "One mutation per case of a seed file written by the project (tests/fuzzkit.py), read with "
-            "`rigpapr_io.load` and checked with the format's validation (its own checks, external validators "
-            "off). The default test suite runs 1,000 such cases (tests/io/test_fuzz_readers.py).", "",
-            res.table(), ""]
+    text = [
+        "# Reader fuzzing",
+        "",
+        f"`PYTHONPATH=. python benchmarks/fuzz_bench.py --cases {args.cases} --seed {args.seed}` "
+        f"({date.today().isoformat()}, {args.machine}; {wall:.0f} s in all).",
+        "",
+        "One mutation per case of a seed file written by the project (tests/fuzzkit.py), read with "
+        "`rigpapr_io.load` and checked with the format's validation (its own checks, external validators "
+        "off). The default test suite runs 1,000 such cases (tests/io/test_fuzz_readers.py).",
+        "",
+        res.table(),
+        "",
+    ]
     if crashed:
-        text += ["## Crashes", ""] + [f"- {c.kind}: `{c.description}`: {c.error}" for c in crashed[:50]] + [""]
+        text += (
+            ["## Crashes", ""]
+            + [f"- {c.kind}: `{c.description}`: {c.error}" for c in crashed[:50]]
+            + [""]
+        )
     Path(args.out).write_text("\n".join(text))
     print("\n".join(text))
     return 1 if crashed else 0

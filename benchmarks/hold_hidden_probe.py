@@ -9,6 +9,7 @@ frame in the training view, then the same two numbers with every joint visible l
 subtree) held at the binding frame's local rotation. Results: benchmarks/fit_results.md ("Holding what the
 camera cannot see").
 """
+
 from __future__ import annotations
 
 import sys
@@ -28,7 +29,9 @@ from fit_probe import exact_motion, frame_errors  # noqa: E402
 def score(asset, truth, gt, frames: int):
     """(point error [frames-1, N] in scene units, mean novel-view PSNR) of ``asset`` against the exact motion."""
     rows = list(frame_errors(asset, truth, gt, frames))
-    return np.stack([np.linalg.norm(e, axis=1) for e, _ in rows]), float(np.mean([p for _, p in rows]))
+    return np.stack([np.linalg.norm(e, axis=1) for e, _ in rows]), float(
+        np.mean([p for _, p in rows])
+    )
 
 
 def main(argv=None) -> int:
@@ -69,10 +72,14 @@ def main(argv=None) -> int:
             if parents[b] >= 0 and hidden[parents[b]]:
                 hidden[b] = True
         rot = anim.rotations.copy()
-        rot[:, hidden] = rot[bf:bf + 1, hidden]
-        e2, ps2 = score(replace(asset, animations=[replace(anim, rotations=rot)]), truth, gt, frames)
-        print(f"hold joints with visible < {thr}: {[names[b] for b in np.flatnonzero(hidden)]}\n"
-              f"  point error {e2.mean():.3f} novel {ps2:.3f}")
+        rot[:, hidden] = rot[bf : bf + 1, hidden]
+        e2, ps2 = score(
+            replace(asset, animations=[replace(anim, rotations=rot)]), truth, gt, frames
+        )
+        print(
+            f"hold joints with visible < {thr}: {[names[b] for b in np.flatnonzero(hidden)]}\n"
+            f"  point error {e2.mean():.3f} novel {ps2:.3f}"
+        )
     return 0
 
 

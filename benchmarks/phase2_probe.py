@@ -9,13 +9,16 @@ a whole ~17 min fit on 2 CPU cores).
 The checkpoint's Phase 1 (trajectories and the tracks it bound) is loaded in place of ``OUT/CONFIG``'s
 checkpoint and fit_bench's configuration ``--config`` (any but ``phase1_only``: ``full``, ground-truth depth
 and tracks, the default; ``builtin_tracks``, the built-in tracker's; ``corrupt_depth``, ``no_priors``, ...; the
-quick preset plus the given ``--set``, then the configuration's ablation) is resumed from it: Phase 1 is taken as it is, Phase 2 runs with the settings given here,
+quick preset plus the given ``--set``, then the configuration's ablation) is resumed from it: Phase
+1 is taken as it is, Phase 2 runs with the settings given here,
 and the result is scored as fit_bench scores it (training and novel-view PSNR, Chamfer). Phase 1 does not
 read any Phase 2 setting, so the Phase 1 of ``phase1_only`` is the Phase 1 that ``full`` would have run
 with the same seed and Phase 1 settings (that the two agree is checked: every setting the fit's checkpoint
-fingerprint covers, Phase 2's apart, must be the same as the checkpoint's, or the probe refuses). This bypasses the fit's own guard against
+fingerprint covers, Phase 2's apart, must be the same as the checkpoint's, or the probe refuses).
+This bypasses the fit's own guard against
 resuming under other settings, which is why it is a benchmark script and not a CLI option.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,19 +35,28 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 def main(argv=None) -> int:
     import fit_bench
 
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--phase1", required=True, help="checkpoint.pt of a fit whose Phase 1 is done")
     ap.add_argument("--out", required=True)
     ap.add_argument("--sample", default=str(ROOT / "samples/fox"))
     ap.add_argument("--frames", type=int, default=16)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--config", default="full", choices=[c for c in fit_bench.CONFIGS if c != "phase1_only"],
-                    help="fit_bench configuration to resume (its Phase 1 must be the checkpoint's)")
+    ap.add_argument(
+        "--config",
+        default="full",
+        choices=[c for c in fit_bench.CONFIGS if c != "phase1_only"],
+        help="fit_bench configuration to resume (its Phase 1 must be the checkpoint's)",
+    )
     ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON")
-    ap.add_argument("--resweep", action="store_true",
-                    help="drop the checkpoint's second Phase 1 pass (if any) and run the one the settings ask for: "
-                         "the first pass reads no sweep setting, so a checkpoint made without the sweep (or with "
-                         "another) is finished as a fit with these settings would be")
+    ap.add_argument(
+        "--resweep",
+        action="store_true",
+        help="drop the checkpoint's second Phase 1 pass (if any) and run the one the settings ask for: "
+        "the first pass reads no sweep setting, so a checkpoint made without the sweep (or with "
+        "another) is finished as a fit with these settings would be",
+    )
     a = ap.parse_args(argv)
 
     import rigpapr_fit.fit as fitpkg
@@ -59,7 +71,9 @@ def main(argv=None) -> int:
     if not settings_src.exists():
         raise SystemExit(f"{settings_src}: missing (the probe compares Phase 1 settings with it)")
     old = FitSettings.from_json(settings_src.read_text())
-    new = fit_bench.config_settings(a.config, a.frames, a.threads, a.set)  # what fit_bench.run_one will fit
+    new = fit_bench.config_settings(
+        a.config, a.frames, a.threads, a.set
+    )  # what fit_bench.run_one will fit
 
     def before_phase2(s):  # what the checkpoint's fingerprint covers, Phase 2's settings left out
         d = json.loads(_settings_for_fingerprint(s))
@@ -70,8 +84,10 @@ def main(argv=None) -> int:
         return d
 
     if before_phase2(old) != before_phase2(new):
-        raise SystemExit("the settings given here differ from the checkpoint's outside Phase 2 (Phase 1, seed, "
-                         "priors or frames)")
+        raise SystemExit(
+            "the settings given here differ from the checkpoint's outside Phase 2 (Phase 1, seed, "
+            "priors or frames)"
+        )
     out = Path(a.out)
     (out / a.config).mkdir(parents=True, exist_ok=True)
     state = {k: v for k, v in src.items() if k != "phase2"}
@@ -80,7 +96,9 @@ def main(argv=None) -> int:
 
     real_load = Checkpointer.load
 
-    def load(self):  # take Phase 1 (and its bound tracks) from the source, under this fit's fingerprint
+    def load(
+        self,
+    ):  # take Phase 1 (and its bound tracks) from the source, under this fit's fingerprint
         state["fingerprint"] = self.fingerprint
         self.state = dict(state)
         return True
@@ -94,7 +112,9 @@ def main(argv=None) -> int:
     Checkpointer.load = load
     fitpkg.fit = fit
     try:
-        row = fit_bench.run_one(Path(a.sample), a.config, a.frames, out / a.config, a.threads, None, a.set)
+        row = fit_bench.run_one(
+            Path(a.sample), a.config, a.frames, out / a.config, a.threads, None, a.set
+        )
     finally:
         Checkpointer.load = real_load
         fitpkg.fit = real_fit

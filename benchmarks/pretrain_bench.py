@@ -12,6 +12,7 @@ Training time excludes the periodic evaluations (each renders the held-out views
 result is appended as one row to ``--results`` (Markdown) with the machine, date, command,
 and a PSNR-vs-minutes curve is written beside it as PNG.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -58,13 +59,22 @@ def parse_value(v: str):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--data", default=None, help="NeRF-synthetic folder (default: synthesize the Fox into --work)")
+    ap.add_argument(
+        "--data",
+        default=None,
+        help="NeRF-synthetic folder (default: synthesize the Fox into --work)",
+    )
     ap.add_argument("--work", default="runs/pretrain_bench", help="scratch folder")
     ap.add_argument("--preset", default="quick")
     ap.add_argument("--iters", type=int, default=None)
     ap.add_argument("--eval-every", type=int, default=500)
-    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="override a PretrainSettings field (JSON value); renderer.X=V for a renderer setting")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a PretrainSettings field (JSON value); renderer.X=V for a renderer setting",
+    )
     ap.add_argument("--label", default="")
     ap.add_argument("--results", default=str(HERE / "pretrain_results.md"))
     ap.add_argument("--device", default=None)
@@ -78,8 +88,23 @@ def main(argv=None) -> int:
     if not (data / "transforms_train.json").exists():
         if args.data:
             raise SystemExit(f"{data}: no transforms_train.json")
-        cmd = [sys.executable, "-m", "rigpapr_fit.cli", "synth", str(FOX), "--clip", "Walk", "--frames", "16",
-               "--size", "128", "--out", str(work / "fox_walk"), "--overwrite", "--quiet"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "rigpapr_fit.cli",
+            "synth",
+            str(FOX),
+            "--clip",
+            "Walk",
+            "--frames",
+            "16",
+            "--size",
+            "128",
+            "--out",
+            str(work / "fox_walk"),
+            "--overwrite",
+            "--quiet",
+        ]
         print(" ".join(cmd))
         subprocess.run(cmd, check=True)
     over: dict = {"eval_every": args.eval_every}
@@ -87,7 +112,7 @@ def main(argv=None) -> int:
     for kv in args.set:
         k, _, v = kv.partition("=")
         if k.startswith("renderer."):
-            rover[k[len("renderer."):]] = parse_value(v)
+            rover[k[len("renderer.") :]] = parse_value(v)
         else:
             over[k] = parse_value(v)
     if args.iters is not None:
@@ -109,20 +134,37 @@ def main(argv=None) -> int:
     # PSNR vs minutes curve
     from rigpapr_fit.pretrain.preview import write_curve_png
 
-    curve = Path(args.results).with_suffix("").as_posix() + (f"_{args.label}" if args.label else "") + "_curve.png"
-    write_curve_png(curve, [e[1] / 60 for e in evals], [e[2] for e in evals], points=[(e[1] / 60, e[2]) for e in evals],
-                    title=f"Fox 128x128, preset {args.preset} {args.label}: held-out PSNR vs training minutes",
-                    xlabel="minutes", ylabel="dB")
-    cmd = "python benchmarks/pretrain_bench.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    curve = (
+        Path(args.results).with_suffix("").as_posix()
+        + (f"_{args.label}" if args.label else "")
+        + "_curve.png"
+    )
+    write_curve_png(
+        curve,
+        [e[1] / 60 for e in evals],
+        [e[2] for e in evals],
+        points=[(e[1] / 60, e[2]) for e in evals],
+        title=f"Fox 128x128, preset {args.preset} {args.label}: held-out PSNR vs training minutes",
+        xlabel="minutes",
+        ylabel="dB",
+    )
+    cmd = "python benchmarks/pretrain_bench.py " + " ".join(
+        argv if argv is not None else sys.argv[1:]
+    )
     m = res.metrics
     reached = next((e for e in evals if e[2] >= 30.0), None)
-    row = (f"| {dt.date.today().isoformat()} | {args.preset} {args.label} | {m['steps']} | {m['num_points']} | "
-           f"{m['train_seconds'] / 60:.1f} | {m['test_psnr']:.2f} | {m['test_ssim']:.4f} | "
-           f"{'%.1f min' % (reached[1] / 60) if reached else 'no'} | "
-           + ", ".join(f"{e[1] / 60:.1f}m:{e[2]:.1f}" for e in evals) + f" | load {load0} -> {load_avg()} | `{cmd}` |")
+    row = (
+        f"| {dt.date.today().isoformat()} | {args.preset} {args.label} | {m['steps']} | {m['num_points']} | "
+        f"{m['train_seconds'] / 60:.1f} | {m['test_psnr']:.2f} | {m['test_ssim']:.4f} | "
+        f"{'%.1f min' % (reached[1] / 60) if reached else 'no'} | "
+        + ", ".join(f"{e[1] / 60:.1f}m:{e[2]:.1f}" for e in evals)
+        + f" | load {load0} -> {load_avg()} | `{cmd}` |"
+    )
     path = Path(args.results)
-    header = ("| date | preset | steps | points | train min | held-out PSNR dB | SSIM | >= 30 dB at | "
-              "PSNR over time (min:dB) | load avg | command |\n|---|---|---|---|---|---|---|---|---|---|---|\n")
+    header = (
+        "| date | preset | steps | points | train min | held-out PSNR dB | SSIM | >= 30 dB at | "
+        "PSNR over time (min:dB) | load avg | command |\n|---|---|---|---|---|---|---|---|---|---|---|\n"
+    )
     if not path.exists():
         path.write_text(f"# pretrain benchmark\n\nMachine: {machine()}\n\n" + header)
     with open(path, "a") as f:

@@ -18,6 +18,7 @@ under --out. Networks are randomly initialised (no trained PAPR model is availab
 timings do not depend on the weights; the PSNR of section 5 is a pessimistic bound (see
 the results page).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,7 +39,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from rigpapr_io.camera import Camera  # noqa: E402
-from rigpapr_io.render import PAPRRenderer, RendererSettings, select_topk_bruteforce, select_topk_numba  # noqa: E402
+from rigpapr_io.render import (  # noqa: E402
+    PAPRRenderer,
+    RendererSettings,
+    select_topk_bruteforce,
+    select_topk_numba,
+)  # noqa: E402
 
 FOX = ROOT / "assets" / "Fox.glb"
 
@@ -62,7 +68,9 @@ def cloud(n: int, D: int, seed: int = 0):
 
 def fox_camera(size: int) -> Camera:
     # the Fox is long along z (nose to tail ~2), 1 tall, 0.3 wide: a 3/4 view
-    return Camera.from_fov(Camera.look_at([2.2, 0.6, 1.6], [0.0, 0.0, 0.0]), size, size, 0.75, name=f"fox{size}")
+    return Camera.from_fov(
+        Camera.look_at([2.2, 0.6, 1.6], [0.0, 0.0, 0.0]), size, size, 0.75, name=f"fox{size}"
+    )
 
 
 def timed(fn, repeat=1):
@@ -122,15 +130,30 @@ def memory_child(cloud_npz: str, size: int, preset: str, batch: int) -> None:
         img = r.render_image(P, F, T, cam, batch_rays=batch)
         dt = time.perf_counter() - t
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    print(json.dumps({"base_mib": base / 1024, "peak_mib": peak / 1024, "seconds": dt,
-                      "fg": float((img.alpha > 0).float().mean())}))
+    print(
+        json.dumps(
+            {
+                "base_mib": base / 1024,
+                "peak_mib": peak / 1024,
+                "seconds": dt,
+                "fg": float((img.alpha > 0).float().mean()),
+            }
+        )
+    )
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "runs" / "render_bench"), help="folder for images")
-    ap.add_argument("--quick", action="store_true", help="skip the slow brute-force forward+backward")
-    ap.add_argument("--memory-child", nargs=4, metavar=("NPZ", "SIZE", "PRESET", "BATCH"), help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--quick", action="store_true", help="skip the slow brute-force forward+backward"
+    )
+    ap.add_argument(
+        "--memory-child",
+        nargs=4,
+        metavar=("NPZ", "SIZE", "PRESET", "BATCH"),
+        help=argparse.SUPPRESS,
+    )
     args = ap.parse_args()
     if args.memory_child:
         n, size, preset, batch = args.memory_child
@@ -158,54 +181,110 @@ def main() -> int:
     t_fast, sel = timed(lambda: select_topk_numba(P, o, d, K, cut), repeat=5)
     t_brute, sel_b = timed(lambda: select_topk_bruteforce(P, o, d, K, cut))
     same = float((sel.indices == sel_b.indices).all(1).float().mean())
-    row("selection 128x128, 20k pts, K=20, cut-off 1.0 (net units): numba", f"{t_fast * 1e3:.0f} ms",
-        f"brute force {t_brute:.2f} s = {t_brute / t_fast:.0f}x; identical index lists for {same * 100:.2f} % of rays")
+    row(
+        "selection 128x128, 20k pts, K=20, cut-off 1.0 (net units): numba",
+        f"{t_fast * 1e3:.0f} ms",
+        f"brute force {t_brute:.2f} s = {t_brute / t_fast:.0f}x; identical index lists for {same * 100:.2f} % of rays",
+    )
     t_fast_n, sel_n = timed(lambda: select_topk_numba(P, o, d, K, None), repeat=3)
-    row("selection, no cut-off: numba (growing radius + compiled brute force for unsettled rays)",
-        f"{t_fast_n * 1e3:.0f} ms", f"{t_brute / t_fast_n:.0f}x the brute force with cut-off")
+    row(
+        "selection, no cut-off: numba (growing radius + compiled brute force for unsettled rays)",
+        f"{t_fast_n * 1e3:.0f} ms",
+        f"{t_brute / t_fast_n:.0f}x the brute force with cut-off",
+    )
     full = sel.indices >= 0
     kth = sel_n.distances[:, -1] * settings.coord_scale
     fg_rays = full.any(1)
-    row("rays with >= 1 point within the cut-off", f"{fg_rays.float().mean() * 100:.1f} %",
-        f"median distance of the 20th nearest point on those rays: {kth[fg_rays].median():.3f} net units")
+    row(
+        "rays with >= 1 point within the cut-off",
+        f"{fg_rays.float().mean() * 100:.1f} %",
+        f"median distance of the 20th nearest point on those rays: {kth[fg_rays].median():.3f} net units",
+    )
 
     # 2. forward + backward
     t_fb, (res, pairs) = timed(lambda: fwd_bwd(r, P, F, T, o, d), repeat=3)
-    row("forward+backward 128x128 (16,384 rays), cpu preset", f"{t_fb:.2f} s", f"{pairs} (ray, point) pairs")
+    row(
+        "forward+backward 128x128 (16,384 rays), cpu preset",
+        f"{t_fb:.2f} s",
+        f"{pairs} (ray, point) pairs",
+    )
     g = torch.Generator().manual_seed(0)
     pick = torch.randperm(128 * 128, generator=g)[:4096]
     t_step, (_, pairs_s) = timed(lambda: fwd_bwd(r, P, F, T, o[pick], d[pick]), repeat=3)
-    row("fit step: forward+backward of 4096 random rays of the image", f"{t_step:.2f} s", f"{pairs_s} pairs")
+    row(
+        "fit step: forward+backward of 4096 random rays of the image",
+        f"{t_step:.2f} s",
+        f"{pairs_s} pairs",
+    )
     if not args.quick:
         t_twin, _ = timed(lambda: fwd_bwd(twin, P, F, T, o, d))
-        row("brute-force twin forward+backward 128x128 (same cut-off)", f"{t_twin:.2f} s",
-            f"fast path is {t_twin / t_fb:.1f}x faster")
-        official = PAPRRenderer(RendererSettings(**{**settings.to_dict(), "pe_key": (6, 6, 6), "pe_value": (6, 6),
-                                                    "bkg_colour": (1, 1, 1), "max_ray_distance": None}),
-                                selection="bruteforce").requires_grad_(False)
+        row(
+            "brute-force twin forward+backward 128x128 (same cut-off)",
+            f"{t_twin:.2f} s",
+            f"fast path is {t_twin / t_fb:.1f}x faster",
+        )
+        official = PAPRRenderer(
+            RendererSettings(
+                **{
+                    **settings.to_dict(),
+                    "pe_key": (6, 6, 6),
+                    "pe_value": (6, 6),
+                    "bkg_colour": (1, 1, 1),
+                    "max_ray_distance": None,
+                }
+            ),
+            selection="bruteforce",
+        ).requires_grad_(False)
         official.load_state_dict(r.state_dict())
         t_off, _ = timed(lambda: fwd_bwd(official, P, F, T, o, d))
-        row("official-style twin (brute force, no cut-off, all K slots) forward+backward", f"{t_off:.2f} s",
-            f"fast path is {t_off / t_fb:.1f}x faster")
+        row(
+            "official-style twin (brute force, no cut-off, all K slots) forward+backward",
+            f"{t_off:.2f} s",
+            f"fast path is {t_off / t_fb:.1f}x faster",
+        )
 
     # 3. FLOP floor
     per_pair, per_ray = r.nets.flops_per_pair()
     rate = matmul_rate(max(pairs, 4096), settings.key_in_dim, settings.kq_width)
-    flops = 2 * (2 * per_pair * pairs + 2 * per_ray * 128 * 128)  # fwd + input-grad bwd, weights frozen
+    flops = 2 * (
+        2 * per_pair * pairs + 2 * per_ray * 128 * 128
+    )  # fwd + input-grad bwd, weights frozen
     row("matmul rate (torch, [pairs x 117] @ [117 x 64], float32)", f"{rate / 1e9:.1f} GFLOP/s")
-    row("network FLOP floor of the 128x128 forward+backward", f"{flops / rate:.3f} s",
-        f"measured / floor = {t_fb / (flops / rate):.1f}")
+    row(
+        "network FLOP floor of the 128x128 forward+backward",
+        f"{flops / rate:.3f} s",
+        f"measured / floor = {t_fb / (flops / rate):.1f}",
+    )
     paper = RendererSettings.preset("paper")
     pp, pr = PAPRRenderer(paper).nets.flops_per_pair()
-    row("paper preset: MACs per (ray, point) pair", f"{pp:,}", f"cpu preset {per_pair:,} ({pp / per_pair:.0f}x fewer)")
+    row(
+        "paper preset: MACs per (ray, point) pair",
+        f"{pp:,}",
+        f"cpu preset {per_pair:,} ({pp / per_pair:.0f}x fewer)",
+    )
 
     # 4. memory
     P30, F30, T30 = cloud(30000, settings.feature_dim, seed=1)
     np.savez(out / "cloud30k.npz", P=P30.numpy(), F=F30.numpy(), T=T30.numpy())
-    cmd = [sys.executable, __file__, "--memory-child", str(out / "cloud30k.npz"), "512", "cpu", "16384"]
-    mem = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1])
-    row("peak RSS rendering 512x512, 30k points, cpu preset, no_grad, 16,384-ray batches",
-        f"{mem['peak_mib']:.0f} MiB", f"RSS {mem['base_mib']:.0f} MiB just before the render; render took {mem['seconds']:.1f} s")
+    cmd = [
+        sys.executable,
+        __file__,
+        "--memory-child",
+        str(out / "cloud30k.npz"),
+        "512",
+        "cpu",
+        "16384",
+    ]
+    mem = json.loads(
+        subprocess.run(cmd, capture_output=True, text=True, check=True)
+        .stdout.strip()
+        .splitlines()[-1]
+    )
+    row(
+        "peak RSS rendering 512x512, 30k points, cpu preset, no_grad, 16,384-ray batches",
+        f"{mem['peak_mib']:.0f} MiB",
+        f"RSS {mem['base_mib']:.0f} MiB just before the render; render took {mem['seconds']:.1f} s",
+    )
 
     # 5. cut-off vs none
     with torch.no_grad():
@@ -230,20 +309,29 @@ def main() -> int:
             img_c = rc.render_image(P, F, T, cam)
             a, b = img_c.rgb.numpy(), img_n.rgb.numpy()
             fm = full_c.numpy()
-            row(f"PSNR cut-off {c} vs none (random net)", f"{psnr(a, b):.1f} dB",
+            row(
+                f"PSNR cut-off {c} vs none (random net)",
+                f"{psnr(a, b):.1f} dB",
                 f"rays with all K slots inside the cut-off: {fm.mean() * 100:.1f} %, PSNR on them "
-                f"{psnr(a[fm], b[fm]) if fm.any() else float('nan'):.1f} dB")
+                f"{psnr(a[fm], b[fm]) if fm.any() else float('nan'):.1f} dB",
+            )
         save_png(out / "fox128_cutoff_vs_none_absdiff_x4.png", (ref.rgb - img_n.rgb).abs() * 4)
 
     # table
     cpu = "unknown"
     try:
-        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+        cpu = next(
+            line.split(":", 1)[1].strip()
+            for line in open("/proc/cpuinfo")
+            if line.startswith("model name")
+        )
     except (OSError, StopIteration):
         pass
-    print(f"\nmachine: {cpu}, {torch.get_num_threads()} torch threads, torch {torch.__version__}, "
-          f"python {platform.python_version()}; date {datetime.date.today()}; "
-          f"command: python benchmarks/render_bench.py{' --quick' if args.quick else ''}\n")
+    print(
+        f"\nmachine: {cpu}, {torch.get_num_threads()} torch threads, torch {torch.__version__}, "
+        f"python {platform.python_version()}; date {datetime.date.today()}; "
+        f"command: python benchmarks/render_bench.py{' --quick' if args.quick else ''}\n"
+    )
     print("| measurement | value | note |\n|---|---|---|")
     for w, v, n in rows:
         print(f"| {w} | {v} | {n} |")

@@ -9,6 +9,7 @@ leaves (limbs) found and matched to the artist's, skinning precision / recall / 
 artist weights after matching joints by weight overlap, and the mean displacement (unit cube)
 under the Fox's own 'Run' clip, each found joint driven by the artist joint it matches.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,8 +27,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rigpapr_fit.rig import RigSettings, autorig, skin_skeleton  # noqa: E402
 from rigpapr_fit.rig.draw import save_rig_image  # noqa: E402
-from rigpapr_fit.rig.metrics import (displacement, map_weights, match_joints, reference_from_gltf,  # noqa: E402
-                                     score_skeleton, score_skinning, unit_cube)
+from rigpapr_fit.rig.metrics import (
+    displacement,
+    map_weights,
+    match_joints,
+    reference_from_gltf,  # noqa: E402
+    score_skeleton,
+    score_skinning,
+    unit_cube,
+)
 
 FOX = str(Path(__file__).resolve().parents[1] / "assets" / "Fox.glb")
 
@@ -39,11 +47,28 @@ def run_case(ref, settings, run_mats, scale, label):
     sk = score_skeleton(r.joint_positions, r.parents, ref.joints, ref.parents, ref.vertices)
     m = match_joints(r.weights_dense, ref.weights)
     sw = score_skinning(r.weights_dense, ref.weights, matching=m)
-    dm, _ = displacement(ref.points, map_weights(r.weights_dense, m, ref.weights.shape[1]), ref.weights, run_mats, scale)
-    return r, dict(case=label, n=len(ref.points), joints=r.num_joints, leaves=f"{sk.num_leaves} ({sk.leaves_matched}/6 matched)",
-                   j2j=sk.cd_j2j * 100, j2b=sk.cd_j2b * 100, b2b=sk.cd_b2b * 100, prec=sw.precision, rec=sw.recall,
-                   l1=sw.l1, disp=dm * 100, secs=secs,
-                   stages=" / ".join(f"{r.timings[k]:.1f}" for k in ("proxy", "skeleton", "weights")))
+    dm, _ = displacement(
+        ref.points,
+        map_weights(r.weights_dense, m, ref.weights.shape[1]),
+        ref.weights,
+        run_mats,
+        scale,
+    )
+    return r, dict(
+        case=label,
+        n=len(ref.points),
+        joints=r.num_joints,
+        leaves=f"{sk.num_leaves} ({sk.leaves_matched}/6 matched)",
+        j2j=sk.cd_j2j * 100,
+        j2b=sk.cd_j2b * 100,
+        b2b=sk.cd_b2b * 100,
+        prec=sw.precision,
+        rec=sw.recall,
+        l1=sw.l1,
+        disp=dm * 100,
+        secs=secs,
+        stages=" / ".join(f"{r.timings[k]:.1f}" for k in ("proxy", "skeleton", "weights")),
+    )
 
 
 def main(argv=None):
@@ -53,9 +78,11 @@ def main(argv=None):
     ap.add_argument("--image", default=str(Path(__file__).with_name("rig_fox.png")))
     args = ap.parse_args(argv)
     rows = []
-    cases = [("default (heat on points)", RigSettings()),
-             ("heat on proxy + k=6 IDW", RigSettings(weights_method="proxy")),
-             ("default, --bones 23 (24 joints)", RigSettings(num_bones=23))]
+    cases = [
+        ("default (heat on points)", RigSettings()),
+        ("heat on proxy + k=6 IDW", RigSettings(weights_method="proxy")),
+        ("default, --bones 23 (24 joints)", RigSettings(num_bones=23)),
+    ]
     jobs = [(n, c) for n in args.sizes for c in cases]
     refs = {}
     for n, (label, s) in tqdm(jobs, desc="rig bench", unit="case"):
@@ -95,17 +122,27 @@ def main(argv=None):
         "L1 = mean over points of sum |dw| (0..2); displacement = mean point error (x10^-2 unit cube) under "
         "the Fox's 'Run' clip (30 fps), each found joint driven by its matched artist joint.",
         "",
-        "| case | N | joints | leaves | CD-J2J | CD-J2B | CD-B2B | skin P | skin R | skin L1 | Run disp. | time s (proxy / skel / weights) |",
+        "| case | N | joints | leaves | CD-J2J | CD-J2B | CD-B2B |"
+        " skin P | skin R | skin L1 | Run disp. | time s (proxy / skel / weights) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        lines.append(f"| {r['case']} | {r['n']} | {r['joints']} | {r['leaves']} | {r['j2j']:.2f} | {r['j2b']:.2f} | "
-                     f"{r['b2b']:.2f} | {r['prec']:.3f} | {r['rec']:.3f} | {r['l1']:.3f} | {r['disp']:.2f} | "
-                     f"{r['secs']:.1f} ({r['stages']}) |")
-    lines += ["", "Bone heat with the artist's own skeleton (bring-your-own skeleton, same joints, no matching):", "",
-              "| N | skin P | skin R | skin L1 | Run disp. |", "|---|---|---|---|---|",
-              f"| {byo['n']} | {byo['prec']:.3f} | {byo['rec']:.3f} | {byo['l1']:.3f} | {byo['disp']:.2f} |", "",
-              "Picture: `benchmarks/rig_fox.png` (default settings, first size; points coloured by dominant joint).", ""]
+        lines.append(
+            f"| {r['case']} | {r['n']} | {r['joints']} | {r['leaves']} | {r['j2j']:.2f} | {r['j2b']:.2f} | "
+            f"{r['b2b']:.2f} | {r['prec']:.3f} | {r['rec']:.3f} | {r['l1']:.3f} | {r['disp']:.2f} | "
+            f"{r['secs']:.1f} ({r['stages']}) |"
+        )
+    lines += [
+        "",
+        "Bone heat with the artist's own skeleton (bring-your-own skeleton, same joints, no matching):",
+        "",
+        "| N | skin P | skin R | skin L1 | Run disp. |",
+        "|---|---|---|---|---|",
+        f"| {byo['n']} | {byo['prec']:.3f} | {byo['rec']:.3f} | {byo['l1']:.3f} | {byo['disp']:.2f} |",
+        "",
+        "Picture: `benchmarks/rig_fox.png` (default settings, first size; points coloured by dominant joint).",
+        "",
+    ]
     Path(args.out).write_text("\n".join(lines))
     print("\n".join(lines))
 
@@ -113,5 +150,7 @@ def main(argv=None):
 if __name__ == "__main__":
     from rigpapr_io.process import tune_process
 
-    tune_process(allocator=False)  # numba's threading layer as the CLI has it; memory figures of an untuned allocator
+    tune_process(
+        allocator=False
+    )  # numba's threading layer as the CLI has it; memory figures of an untuned allocator
     main()

@@ -17,6 +17,7 @@ Rig: the auto-rig of the sample's cloud (default settings, or ``--rig-set`` over
 rig code's weights (``fit_probe.exact_motion``), so for the auto-rig the pose-only gap is its skeleton's
 (joint placement and count), not its weighting method's. Results: benchmarks/fit_results.md.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -48,9 +49,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sample", default=str(ROOT / "samples/fox"))
     ap.add_argument("--frames", default="1,3,5,7,9,11,13,15")
-    ap.add_argument("--rig", default=None, help="a rigged asset of the sample's cloud (default: the auto-rig)")
-    ap.add_argument("--rig-set", action="append", default=[], metavar="KEY=JSON",
-                    help="override an auto-rig setting (RigSettings field), repeatable")
+    ap.add_argument(
+        "--rig", default=None, help="a rigged asset of the sample's cloud (default: the auto-rig)"
+    )
+    ap.add_argument(
+        "--rig-set",
+        action="append",
+        default=[],
+        metavar="KEY=JSON",
+        help="override an auto-rig setting (RigSettings field), repeatable",
+    )
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", default=None, help="also write the results here")
     a = ap.parse_args(argv)
@@ -72,8 +80,10 @@ def main(argv=None) -> int:
         rigged = rig_asset(cloud, replace(RigSettings(), **over)) if over else rig_asset(cloud)
         rig_name = "auto-rig" + (f" {over}" if over else "")
     if rigged.points.positions.shape != cloud.points.positions.shape:
-        raise SystemExit(f"{a.rig}: {rigged.points.positions.shape[0]} points, the cloud has "
-                         f"{cloud.points.positions.shape[0]}")
+        raise SystemExit(
+            f"{a.rig}: {rigged.points.positions.shape[0]} points, the cloud has "
+            f"{cloud.points.positions.shape[0]}"
+        )
     rig = TorchRig.from_skeleton(rigged.skeleton)
     p0 = torch.as_tensor(rigged.points.positions, dtype=torch.float32)
     w0 = torch.as_tensor(rigged.skin.dense(rigged.num_joints), dtype=torch.float32)
@@ -97,16 +107,36 @@ def main(argv=None) -> int:
         with torch.no_grad():
             xp = rig.deform(p0, w0, oms[i], rts[i])
             xw = rig.deform(p0, w, om[i], rt[i])
-        rows.append({"frame": f, "exact_novel": novel(x.numpy(), f),
-                     "pose_novel": novel(xp.numpy(), f), "pose_error": float((xp - x).norm(dim=1).mean()),
-                     "weights_novel": novel(xw.numpy(), f), "weights_error": float((xw - x).norm(dim=1).mean())})
-        print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in rows[-1].items()}), flush=True)
+        rows.append(
+            {
+                "frame": f,
+                "exact_novel": novel(x.numpy(), f),
+                "pose_novel": novel(xp.numpy(), f),
+                "pose_error": float((xp - x).norm(dim=1).mean()),
+                "weights_novel": novel(xw.numpy(), f),
+                "weights_error": float((xw - x).norm(dim=1).mean()),
+            }
+        )
+        print(
+            json.dumps(
+                {k: round(v, 3) if isinstance(v, float) else v for k, v in rows[-1].items()}
+            ),
+            flush=True,
+        )
     mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "frame"}
-    out = {"rig": rig_name, "joints": rig.num_joints, "frames": frames, "per_frame": rows, "mean": mean,
-           "wall_s": round(time.time() - t0, 1)}
-    print(f"{rig_name} ({rig.num_joints} joints), frames {a.frames}: novel PSNR exact {mean['exact_novel']:.2f} | "
-          f"best pose {mean['pose_novel']:.2f} (error {mean['pose_error']:.2f}) | best pose + weights "
-          f"{mean['weights_novel']:.2f} (error {mean['weights_error']:.2f}) | {out['wall_s']:.0f} s")
+    out = {
+        "rig": rig_name,
+        "joints": rig.num_joints,
+        "frames": frames,
+        "per_frame": rows,
+        "mean": mean,
+        "wall_s": round(time.time() - t0, 1),
+    }
+    print(
+        f"{rig_name} ({rig.num_joints} joints), frames {a.frames}: novel PSNR exact {mean['exact_novel']:.2f} | "
+        f"best pose {mean['pose_novel']:.2f} (error {mean['pose_error']:.2f}) | best pose + weights "
+        f"{mean['weights_novel']:.2f} (error {mean['weights_error']:.2f}) | {out['wall_s']:.0f} s"
+    )
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2))
     return 0

@@ -9,6 +9,7 @@ pairs), loss = mean(rgb^2) + mean(depth), gradient w.r.t. a translation of all p
 in the fit. Prints ms/step (mean over --steps after 5 warm-up steps) and the process's minor page faults.
 Results: benchmarks/render_results.md ("Fit step").
 """
+
 from __future__ import annotations
 
 import argparse
@@ -55,7 +56,9 @@ def one(threads: int, steps: int) -> dict:
         c = torch.as_tensor(fg)[torch.randint(0, len(fg), (8,), generator=g)]
         x0, y0 = (c % w - 8).clamp(0, w - 16), (c // w - 8).clamp(0, h - 16)
         ar = torch.arange(16)
-        idx = ((y0[:, None, None] + ar[None, :, None]) * w + x0[:, None, None] + ar[None, None, :]).reshape(-1)
+        idx = (
+            (y0[:, None, None] + ar[None, :, None]) * w + x0[:, None, None] + ar[None, None, :]
+        ).reshape(-1)
         off = torch.zeros(3, requires_grad=True)
         r = ren.render_rays(p0 + off, feats, infl, o[idx], d[idx])
         (r.rgb.square().mean() + r.depth.mean()).backward()
@@ -68,10 +71,16 @@ def one(threads: int, steps: int) -> dict:
     for _ in range(steps):
         step()
     dt = (time.perf_counter() - t0) / steps
-    return {"allocator_tuned": keep_freed_memory(), "threads": threads, "ms_per_step": round(dt * 1e3, 1),
-            "minor_faults_per_step": round((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0) / steps),
-            "pairs_per_step": round(sum(pairs[5:]) / steps),
-            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)}
+    return {
+        "allocator_tuned": keep_freed_memory(),
+        "threads": threads,
+        "ms_per_step": round(dt * 1e3, 1),
+        "minor_faults_per_step": round(
+            (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0) / steps
+        ),
+        "pairs_per_step": round(sum(pairs[5:]) / steps),
+        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+    }
 
 
 def main(argv=None) -> int:
@@ -87,8 +96,21 @@ def main(argv=None) -> int:
         env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
         if mode == "default":
             env["RIGPAPR_MALLOC"] = "default"
-        r = subprocess.run([sys.executable, __file__, "--one", "--threads", str(a.threads), "--steps", str(a.steps)],
-                           capture_output=True, text=True, env=env, check=True)
+        r = subprocess.run(
+            [
+                sys.executable,
+                __file__,
+                "--one",
+                "--threads",
+                str(a.threads),
+                "--steps",
+                str(a.steps),
+            ],
+            capture_output=True,
+            text=True,
+            env=env,
+            check=True,
+        )
         print(r.stdout.strip().splitlines()[-1], flush=True)
     return 0
 

@@ -24,6 +24,7 @@ one-to-one by the surface they move / the artist's limbs (``match_limbs``), limb
 far a bone leaves the body (``bone_outside``, unit cube); the rig stage also rigs the trained cloud
 itself and scores its skeleton the same way.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,14 +43,42 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-STAGES = ["synth", "pretrain", "rig", "fit_gt", "fit_builtin", "eval_gt", "eval_builtin", "baseline"]
+STAGES = [
+    "synth",
+    "pretrain",
+    "rig",
+    "fit_gt",
+    "fit_builtin",
+    "eval_gt",
+    "eval_builtin",
+    "baseline",
+]
 PRESETS = {
     # name: (synth overrides, pretrain preset, pretrain overrides, fit preset, fit overrides)
     "quick": (dict(frames=16, size=128), "quick", {}, "quick", []),
-    "tiny": (dict(frames=2, size=32, ring=6, ring_test=2, novel=1, num_tracks=64, num_surface_samples=400,
-                  write_mp4=False, write_preview=False), "tiny", {"iters": 20},
-             "quick", ["phase1.iterations=3", "phase2.iterations=2", "phase1.sweep_back_iterations=0",
-                       "write_preview=false", "checkpoint_every=2"]),
+    "tiny": (
+        dict(
+            frames=2,
+            size=32,
+            ring=6,
+            ring_test=2,
+            novel=1,
+            num_tracks=64,
+            num_surface_samples=400,
+            write_mp4=False,
+            write_preview=False,
+        ),
+        "tiny",
+        {"iters": 20},
+        "quick",
+        [
+            "phase1.iterations=3",
+            "phase2.iterations=2",
+            "phase1.sweep_back_iterations=0",
+            "write_preview=false",
+            "checkpoint_every=2",
+        ],
+    ),
 }
 
 
@@ -66,8 +95,13 @@ def stage_synth(src: Path, d: Path, preset: str, clip: str | None) -> dict:
         over["clip"] = clip
     res = synthesize(SynthSettings.from_preset("default", **over), d / "synth")
     m = res.manifest
-    return {"clip": m["clip"]["name"], "frames": m["frames"]["count"], "meshes": m["subject"]["mesh_nodes"],
-            "vertices": m["subject"]["vertices"], "joints": m["subject"]["joints"]}
+    return {
+        "clip": m["clip"]["name"],
+        "frames": m["frames"]["count"],
+        "meshes": m["subject"]["mesh_nodes"],
+        "vertices": m["subject"]["vertices"],
+        "joints": m["subject"]["joints"],
+    }
 
 
 def stage_pretrain(src: Path, d: Path, preset: str, threads: int | None) -> dict:
@@ -80,15 +114,29 @@ def stage_pretrain(src: Path, d: Path, preset: str, threads: int | None) -> dict
     if threads:
         s.torch_threads = threads
     out = d / "cloud.usdc"
-    res = pretrain(d / "synth" / "static", out, s, resume=checkpoint_path(out).exists(), progress=False,
-                   log=lambda *a: None, write_previews=False)
+    res = pretrain(
+        d / "synth" / "static",
+        out,
+        s,
+        resume=checkpoint_path(out).exists(),
+        progress=False,
+        log=lambda *a: None,
+        write_previews=False,
+    )
     m = res.metrics
-    return {"heldout_psnr": m.get("test_psnr"), "heldout_ssim": m.get("test_ssim"),
-            "heldout_perceptual": m.get("test_perceptual"), "perceptual_metric": m.get("perceptual_metric"),
-            "points": res.num_points, "steps": res.steps}
+    return {
+        "heldout_psnr": m.get("test_psnr"),
+        "heldout_ssim": m.get("test_ssim"),
+        "heldout_perceptual": m.get("test_perceptual"),
+        "perceptual_metric": m.get("perceptual_metric"),
+        "points": res.num_points,
+        "steps": res.steps,
+    }
 
 
-def rig_scores(src: Path, clip: str | None, cloud_points=None, n: int = 20000, t: float | None = None) -> dict:
+def rig_scores(
+    src: Path, clip: str | None, cloud_points=None, n: int = 20000, t: float | None = None
+) -> dict:
     """Auto-rig scores against the artist's rig at the binding frame (or at time ``t`` of the clip;
     module docstring)."""
     from rigpapr_fit.rig import autorig
@@ -100,20 +148,37 @@ def rig_scores(src: Path, clip: str | None, cloud_points=None, n: int = 20000, t
     secs = time.perf_counter() - t0
     sk = score_skeleton(r.joint_positions, r.parents, ref.joints, ref.parents, ref.vertices)
     lm = match_limbs(r.weights_dense, r.parents, ref.weights, ref.parents, ref.names)
-    out = {"j2j": 100 * sk.cd_j2j, "j2b": 100 * sk.cd_j2b, "b2b": 100 * sk.cd_b2b, "limbs_found": r.num_limbs,
-           "limbs_matched": lm.num_matched, "artist_limbs": lm.num_reference, "joints": r.num_joints,
-           "artist_joints": len(ref.names), "unmatched": lm.unmatched_reference,
-           "bone_outside": bone_outside(r.joint_positions, r.parents, ref.vertices, ref.skin.faces, ref.points),
-           "rig_s": secs}
-    if cloud_points is not None:  # the trained cloud's own rig: skeleton scores, limbs by the artist's weights
+    out = {
+        "j2j": 100 * sk.cd_j2j,
+        "j2b": 100 * sk.cd_j2b,
+        "b2b": 100 * sk.cd_b2b,
+        "limbs_found": r.num_limbs,
+        "limbs_matched": lm.num_matched,
+        "artist_limbs": lm.num_reference,
+        "joints": r.num_joints,
+        "artist_joints": len(ref.names),
+        "unmatched": lm.unmatched_reference,
+        "bone_outside": bone_outside(
+            r.joint_positions, r.parents, ref.vertices, ref.skin.faces, ref.points
+        ),
+        "rig_s": secs,
+    }
+    if (
+        cloud_points is not None
+    ):  # the trained cloud's own rig: skeleton scores, limbs by the artist's weights
         from scipy.spatial import cKDTree
 
         rc = autorig(cloud_points)
         skc = score_skeleton(rc.joint_positions, rc.parents, ref.joints, ref.parents, ref.vertices)
         w_ref = ref.weights[cKDTree(ref.points).query(cloud_points)[1]]
         lmc = match_limbs(rc.weights_dense, rc.parents, w_ref, ref.parents, ref.names)
-        out.update(cloud_j2j=100 * skc.cd_j2j, cloud_j2b=100 * skc.cd_j2b, cloud_b2b=100 * skc.cd_b2b,
-                   cloud_limbs_found=rc.num_limbs, cloud_limbs_matched=lmc.num_matched)
+        out.update(
+            cloud_j2j=100 * skc.cd_j2j,
+            cloud_j2b=100 * skc.cd_j2b,
+            cloud_b2b=100 * skc.cd_b2b,
+            cloud_limbs_found=rc.num_limbs,
+            cloud_limbs_matched=lmc.num_matched,
+        )
     return out
 
 
@@ -129,7 +194,12 @@ def stage_rig(src: Path, d: Path, clip: str | None, preset: str = "quick") -> di
     asset = rig_asset(cloud, result=r)
     rigpapr_io.save(asset, d / "rig.usdc")
     man = json.loads((d / "synth" / "manifest.json").read_text())
-    return rig_scores(src, man["clip"]["name"], np.asarray(cloud.points.positions, np.float64), RIG_SAMPLES[preset])
+    return rig_scores(
+        src,
+        man["clip"]["name"],
+        np.asarray(cloud.points.positions, np.float64),
+        RIG_SAMPLES[preset],
+    )
 
 
 def stage_fit(d: Path, which: str, preset: str, threads: int | None) -> dict:
@@ -143,9 +213,14 @@ def stage_fit(d: Path, which: str, preset: str, threads: int | None) -> dict:
     rig = rigpapr_io.load(d / "rig.usdc")
     bg = cloud.renderer.settings.get("bkg_colour", (1, 1, 1))
     gt = which == "gt"
-    video = load_video_inputs(sd / "video/frames", sd / "video/camera.json", masks=sd / "video/masks",
-                              depth=sd / "video/depth" if gt else None, tracks=sd / "gt/tracks.npz" if gt else None,
-                              background=bg)
+    video = load_video_inputs(
+        sd / "video/frames",
+        sd / "video/camera.json",
+        masks=sd / "video/masks",
+        depth=sd / "video/depth" if gt else None,
+        tracks=sd / "gt/tracks.npz" if gt else None,
+        background=bg,
+    )
     out = d / f"fit_{which}"
     res = fit(cloud, rig, video, s, out, resume=(out / "checkpoint.pt").exists(), progress=False)
     return {"train_psnr_fit": res.metrics["final"]["psnr_mean"], "priors": res.priors}
@@ -154,17 +229,28 @@ def stage_fit(d: Path, which: str, preset: str, threads: int | None) -> dict:
 def _scores(rep) -> dict:
     rows = {r["set"]: r for r in rep.summary()}
     t, n = rows.get("training view", {}), rows.get("novel views", {})
-    return {"train_psnr": t.get("psnr"), "train_ssim": t.get("ssim"), "train_perceptual": t.get("perceptual"),
-            "novel_psnr": n.get("psnr"), "novel_ssim": n.get("ssim"), "novel_perceptual": n.get("perceptual"),
-            "chamfer": rep.chamfer_mean, "perceptual_metric": rep.perceptual_name,
-            "novel_psnr_per_frame": np.mean([v.psnr for v in rep.views if v.kind == "novel"], 0).tolist()}
+    return {
+        "train_psnr": t.get("psnr"),
+        "train_ssim": t.get("ssim"),
+        "train_perceptual": t.get("perceptual"),
+        "novel_psnr": n.get("psnr"),
+        "novel_ssim": n.get("ssim"),
+        "novel_perceptual": n.get("perceptual"),
+        "chamfer": rep.chamfer_mean,
+        "perceptual_metric": rep.perceptual_name,
+        "novel_psnr_per_frame": np.mean(
+            [v.psnr for v in rep.views if v.kind == "novel"], 0
+        ).tolist(),
+    }
 
 
 def stage_eval(d: Path, which: str) -> dict:
     import rigpapr_io
     from rigpapr_fit.evaluate import evaluate
 
-    rep = evaluate(rigpapr_io.load(d / f"fit_{which}" / "asset.usdc"), d / "synth", out_dir=d / f"eval_{which}")
+    rep = evaluate(
+        rigpapr_io.load(d / f"fit_{which}" / "asset.usdc"), d / "synth", out_dir=d / f"eval_{which}"
+    )
     return _scores(rep)
 
 
@@ -180,13 +266,21 @@ def stage_baseline(d: Path) -> dict:
     clip = a.animations[0]
     bf = clip.binding_frame or 0
     t = clip.rotations.shape[0]
-    held = Animation("no_motion", clip.fps, np.repeat(clip.rotations[bf:bf + 1], t, 0),
-                     np.repeat(clip.translations[bf:bf + 1], t, 0), np.repeat(clip.scales[bf:bf + 1], t, 0), 0)
+    held = Animation(
+        "no_motion",
+        clip.fps,
+        np.repeat(clip.rotations[bf : bf + 1], t, 0),
+        np.repeat(clip.translations[bf : bf + 1], t, 0),
+        np.repeat(clip.scales[bf : bf + 1], t, 0),
+        0,
+    )
     rep = evaluate(replace(a, animations=[held]), d / "synth", out_dir=d / "eval_baseline")
     return _scores(rep)
 
 
-def run_stage(stage: str, src: Path, d: Path, preset: str, clip: str | None, threads: int | None) -> dict:
+def run_stage(
+    stage: str, src: Path, d: Path, preset: str, clip: str | None, threads: int | None
+) -> dict:
     if stage == "synth":
         return stage_synth(src, d, preset, clip)
     if stage == "pretrain":
@@ -206,8 +300,15 @@ def done_path(d: Path, stage: str) -> Path:
     return d / f"{stage}.done.json"
 
 
-def run_subject(src: Path, out: Path, preset: str, clip: str | None, threads: int | None, log=print,
-                in_process: bool = False) -> dict:
+def run_subject(
+    src: Path,
+    out: Path,
+    preset: str,
+    clip: str | None,
+    threads: int | None,
+    log=print,
+    in_process: bool = False,
+) -> dict:
     """Every stage of one subject, each in a subprocess (or in this process: then the peak memory
     is this process's so far), skipping the stages already done."""
     d = out / subject_name(src)
@@ -220,10 +321,24 @@ def run_subject(src: Path, out: Path, preset: str, clip: str | None, threads: in
             record_stage(stage, src, d, preset, clip, threads)
         elif not p.exists():
             log(f"{subject_name(src)}: {stage} ...")
-            cmd = [sys.executable, str(Path(__file__).resolve()), "--stage", stage, "--subject-dir", str(d),
-                   "--preset", preset, str(src)] + (["--clip", clip] if clip else []) + \
-                  (["--threads", str(threads)] if threads else [])
-            env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+            cmd = (
+                [
+                    sys.executable,
+                    str(Path(__file__).resolve()),
+                    "--stage",
+                    stage,
+                    "--subject-dir",
+                    str(d),
+                    "--preset",
+                    preset,
+                    str(src),
+                ]
+                + (["--clip", clip] if clip else [])
+                + (["--threads", str(threads)] if threads else [])
+            )
+            env = dict(
+                os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")
+            )
             r = subprocess.run(cmd, env=env)
             if r.returncode != 0 or not p.exists():
                 raise SystemExit(f"{subject_name(src)}: stage {stage} failed (exit {r.returncode})")
@@ -231,11 +346,16 @@ def run_subject(src: Path, out: Path, preset: str, clip: str | None, threads: in
     return res
 
 
-def record_stage(stage: str, src: Path, d: Path, preset: str, clip: str | None, threads: int | None) -> dict:
+def record_stage(
+    stage: str, src: Path, d: Path, preset: str, clip: str | None, threads: int | None
+) -> dict:
     """Run one stage and write its record (numbers, wall_s, peak_rss_gib) as STAGE.done.json."""
     t0 = time.perf_counter()
     rec = run_stage(stage, src, d, preset, clip, threads)
-    rec.update(wall_s=time.perf_counter() - t0, peak_rss_gib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20)
+    rec.update(
+        wall_s=time.perf_counter() - t0,
+        peak_rss_gib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+    )
     tmp = done_path(d, stage).with_suffix(".part")
     tmp.write_text(json.dumps(rec, indent=1, default=float))
     tmp.replace(done_path(d, stage))
@@ -245,13 +365,27 @@ def record_stage(stage: str, src: Path, d: Path, preset: str, clip: str | None, 
 def row_of(name: str, res: dict) -> dict:
     """The table row of one subject from its stages' records."""
     rig = res["rig"]
-    row = {"subject": name, "heldout_psnr": res["pretrain"]["heldout_psnr"], "j2j": rig["j2j"], "j2b": rig["j2b"],
-           "b2b": rig["b2b"], "limbs": f"{rig['limbs_matched']}/{rig['artist_limbs']} ({rig['limbs_found']} found)",
-           "limbs_matched": rig["limbs_matched"], "baseline_novel_psnr": res["baseline"]["novel_psnr"],
-           "perceptual_metric": res["eval_gt"]["perceptual_metric"]}
+    row = {
+        "subject": name,
+        "heldout_psnr": res["pretrain"]["heldout_psnr"],
+        "j2j": rig["j2j"],
+        "j2b": rig["j2b"],
+        "b2b": rig["b2b"],
+        "limbs": f"{rig['limbs_matched']}/{rig['artist_limbs']} ({rig['limbs_found']} found)",
+        "limbs_matched": rig["limbs_matched"],
+        "baseline_novel_psnr": res["baseline"]["novel_psnr"],
+        "perceptual_metric": res["eval_gt"]["perceptual_metric"],
+    }
     for w in ("gt", "builtin"):
         e = res[f"eval_{w}"]
-        for k in ("train_psnr", "train_ssim", "novel_psnr", "novel_ssim", "novel_perceptual", "chamfer"):
+        for k in (
+            "train_psnr",
+            "train_ssim",
+            "novel_psnr",
+            "novel_ssim",
+            "novel_perceptual",
+            "chamfer",
+        ):
             row[f"{w}_{k}"] = e[k]
     row["minutes"] = sum(res[s]["wall_s"] for s in STAGES) / 60
     row["peak_gib"] = max(res[s]["peak_rss_gib"] for s in STAGES)
@@ -262,41 +396,73 @@ def _f(v, fmt):
     return "—" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, fmt)
 
 
-COLUMNS = [("static held-out PSNR", "heldout_psnr", ".2f"), ("CD-J2J", "j2j", ".2f"), ("CD-J2B", "j2b", ".2f"),
-           ("CD-B2B", "b2b", ".2f"), ("limbs matched / artist's (found)", "limbs", "s")] + \
-    [(f"{w}: {c}", f"{k}_{f}", fmt) for k, w in (("gt", "GT depth+tracks"), ("builtin", "built-in priors"))
-     for c, f, fmt in (("train PSNR", "train_psnr", ".2f"), ("train SSIM", "train_ssim", ".3f"),
-                       ("novel PSNR", "novel_psnr", ".2f"), ("novel SSIM", "novel_ssim", ".3f"),
-                       ("novel perceptual", "novel_perceptual", ".4f"), ("Chamfer x1e3", "chamfer_e3", ".2f"))] + \
-    [("no motion: novel PSNR", "baseline_novel_psnr", ".2f"), ("minutes", "minutes", ".1f"),
-     ("peak GiB", "peak_gib", ".2f")]
+COLUMNS = (
+    [
+        ("static held-out PSNR", "heldout_psnr", ".2f"),
+        ("CD-J2J", "j2j", ".2f"),
+        ("CD-J2B", "j2b", ".2f"),
+        ("CD-B2B", "b2b", ".2f"),
+        ("limbs matched / artist's (found)", "limbs", "s"),
+    ]
+    + [
+        (f"{w}: {c}", f"{k}_{f}", fmt)
+        for k, w in (("gt", "GT depth+tracks"), ("builtin", "built-in priors"))
+        for c, f, fmt in (
+            ("train PSNR", "train_psnr", ".2f"),
+            ("train SSIM", "train_ssim", ".3f"),
+            ("novel PSNR", "novel_psnr", ".2f"),
+            ("novel SSIM", "novel_ssim", ".3f"),
+            ("novel perceptual", "novel_perceptual", ".4f"),
+            ("Chamfer x1e3", "chamfer_e3", ".2f"),
+        )
+    ]
+    + [
+        ("no motion: novel PSNR", "baseline_novel_psnr", ".2f"),
+        ("minutes", "minutes", ".1f"),
+        ("peak GiB", "peak_gib", ".2f"),
+    ]
+)
 
 
 def table(rows: list) -> list:
     """Markdown lines: one row per subject plus the mean of every numeric column."""
     for r in rows:
         for w in ("gt", "builtin"):
-            r[f"{w}_chamfer_e3"] = None if r.get(f"{w}_chamfer") is None else 1e3 * r[f"{w}_chamfer"]
-    lines = ["| subject | " + " | ".join(c for c, _, _ in COLUMNS) + " |", "|---" * (len(COLUMNS) + 1) + "|"]
+            r[f"{w}_chamfer_e3"] = (
+                None if r.get(f"{w}_chamfer") is None else 1e3 * r[f"{w}_chamfer"]
+            )
+    lines = [
+        "| subject | " + " | ".join(c for c, _, _ in COLUMNS) + " |",
+        "|---" * (len(COLUMNS) + 1) + "|",
+    ]
     for r in rows:
-        lines.append(f"| {r['subject']} | " + " | ".join(_f(r.get(k), f) for _, k, f in COLUMNS) + " |")
+        lines.append(
+            f"| {r['subject']} | " + " | ".join(_f(r.get(k), f) for _, k, f in COLUMNS) + " |"
+        )
     mean = []
     for _, k, f in COLUMNS:
         vals = [r.get(k) for r in rows]
         num = [v for v in vals if isinstance(v, (int, float)) and v is not None and np.isfinite(v)]
-        mean.append(_f(float(np.mean(num)), f) if f != "s" and len(num) == len(rows) and num else "")
+        mean.append(
+            _f(float(np.mean(num)), f) if f != "s" and len(num) == len(rows) and num else ""
+        )
     lines.append("| **mean** | " + " | ".join(mean) + " |")
     return lines
 
 
 def rig_only(paths: list, clip: str | None, t: float | None = None) -> list:
-    lines = ["| subject | joints (artist's) | CD-J2J | CD-J2B | CD-B2B | limbs matched / artist's | limbs found | "
-             "bone outside the body | rig s |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| subject | joints (artist's) | CD-J2J | CD-J2B | CD-B2B | limbs matched / artist's | limbs found | "
+        "bone outside the body | rig s |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for p in paths:
         r = rig_scores(Path(p), clip, t=t)
-        lines.append(f"| {subject_name(p)} | {r['joints']} ({r['artist_joints']}) | {r['j2j']:.2f} | {r['j2b']:.2f} | "
-                     f"{r['b2b']:.2f} | {r['limbs_matched']}/{r['artist_limbs']} | {r['limbs_found']} | "
-                     f"{r['bone_outside']:.3f} | {r['rig_s']:.1f} |")
+        lines.append(
+            f"| {subject_name(p)} | {r['joints']} ({r['artist_joints']}) | {r['j2j']:.2f} | {r['j2b']:.2f} | "
+            f"{r['b2b']:.2f} | {r['limbs_matched']}/{r['artist_limbs']} | {r['limbs_found']} | "
+            f"{r['bone_outside']:.3f} | {r['rig_s']:.1f} |"
+        )
         print(lines[-1], flush=True)
     return lines
 
@@ -319,21 +485,46 @@ def distance_sweep(src: Path, sample: Path, factors: list, work: Path) -> list:
     st = man["settings"]
     cloud = rigpapr_io.load(sample / "cloud.usdc")
     r = renderer_from_asset_state(cloud.renderer).eval()
-    pts, feats, infl = (torch.as_tensor(x) for x in (cloud.points.positions, cloud.points.features,
-                                                    cloud.points.influence))
-    lines = ["| distance / ring's | distance | held-out PSNR (mean of views) | min view |", "|---|---|---|---|"]
+    pts, feats, infl = (
+        torch.as_tensor(x)
+        for x in (cloud.points.positions, cloud.points.features, cloud.points.influence)
+    )
+    lines = [
+        "| distance / ring's | distance | held-out PSNR (mean of views) | min view |",
+        "|---|---|---|---|",
+    ]
     for k in factors:
         out = work / f"d{k:.2f}"
         if not (out / "manifest.json").exists():
-            synthesize(SynthSettings.from_preset("default", source=str(src), clip=st["clip"], frames=1, size=st["size"],
-                                                 ring=st["ring"], ring_test=st["ring_test"], novel=0, seed=st["seed"],
-                                                 fov_deg=st["fov_deg"], camera_distance=k * base, num_tracks=8,
-                                                 num_surface_samples=100, write_mp4=False, write_preview=False,
-                                                 write_raster=False, progress=False, overwrite=True), out)
+            synthesize(
+                SynthSettings.from_preset(
+                    "default",
+                    source=str(src),
+                    clip=st["clip"],
+                    frames=1,
+                    size=st["size"],
+                    ring=st["ring"],
+                    ring_test=st["ring_test"],
+                    novel=0,
+                    seed=st["seed"],
+                    fov_deg=st["fov_deg"],
+                    camera_distance=k * base,
+                    num_tracks=8,
+                    num_surface_samples=100,
+                    write_mp4=False,
+                    write_preview=False,
+                    write_raster=False,
+                    progress=False,
+                    overwrite=True,
+                ),
+                out,
+            )
         ps = []
         for cam, img in load_nerf_transforms(out / "static" / "transforms_test.json"):
             rgba = np.asarray(Image.open(img), np.float32) / 255
-            gt = rgba[..., :3] * rgba[..., 3:] + (1 - rgba[..., 3:])  # on white, as pretrain scores it
+            gt = rgba[..., :3] * rgba[..., 3:] + (
+                1 - rgba[..., 3:]
+            )  # on white, as pretrain scores it
             with torch.no_grad():
                 pred = r.render_image(pts, feats, infl, cam).rgb.clamp(0, 1)
             ps.append(float(psnr(pred, torch.as_tensor(gt))))
@@ -346,18 +537,38 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("subjects", nargs="+", help="skinned, animated glTF files (.glb/.gltf)")
     ap.add_argument("--preset", choices=sorted(PRESETS), default="quick")
-    ap.add_argument("--out", default="runs/subjects", help="working folder (one subfolder per subject)")
-    ap.add_argument("--write-md", default=None, help="also write the table (with machine, date, command) here")
+    ap.add_argument(
+        "--out", default="runs/subjects", help="working folder (one subfolder per subject)"
+    )
+    ap.add_argument(
+        "--write-md", default=None, help="also write the table (with machine, date, command) here"
+    )
     ap.add_argument("--clip", default=None, help="clip to render (default: each file's first)")
     ap.add_argument("--threads", type=int, default=None, help="torch threads of pretrain and fit")
-    ap.add_argument("--rig-only", action="store_true", help="only the auto-rig scores (20k surface samples)")
-    ap.add_argument("--time", type=float, default=None, help="--rig-only: pose at this clip time (s), not the first key")
-    ap.add_argument("--in-process", action="store_true",
-                    help="run the stages in this process (faster start; peak memory is then the whole run's)")
-    ap.add_argument("--distance-sweep", default=None, metavar="SAMPLE",
-                    help="held-out PSNR of SAMPLE/cloud.usdc (e.g. samples/fox) against camera distance "
-                         "(--factors x the ring's) for the one subject given")
-    ap.add_argument("--factors", type=float, nargs="+", default=[0.7, 0.8, 0.9, 1.0, 1.1, 1.25, 1.4])
+    ap.add_argument(
+        "--rig-only", action="store_true", help="only the auto-rig scores (20k surface samples)"
+    )
+    ap.add_argument(
+        "--time",
+        type=float,
+        default=None,
+        help="--rig-only: pose at this clip time (s), not the first key",
+    )
+    ap.add_argument(
+        "--in-process",
+        action="store_true",
+        help="run the stages in this process (faster start; peak memory is then the whole run's)",
+    )
+    ap.add_argument(
+        "--distance-sweep",
+        default=None,
+        metavar="SAMPLE",
+        help="held-out PSNR of SAMPLE/cloud.usdc (e.g. samples/fox) against camera distance "
+        "(--factors x the ring's) for the one subject given",
+    )
+    ap.add_argument(
+        "--factors", type=float, nargs="+", default=[0.7, 0.8, 0.9, 1.0, 1.1, 1.25, 1.4]
+    )
     ap.add_argument("--stage", choices=STAGES, help=argparse.SUPPRESS)
     ap.add_argument("--subject-dir", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -365,26 +576,48 @@ def main(argv=None) -> int:
         if not Path(p).is_file():
             raise SystemExit(f"subject: {p} does not exist")
     if a.stage:  # one stage, in this (sub)process
-        record_stage(a.stage, Path(a.subjects[0]).resolve(), Path(a.subject_dir), a.preset, a.clip, a.threads)
+        record_stage(
+            a.stage, Path(a.subjects[0]).resolve(), Path(a.subject_dir), a.preset, a.clip, a.threads
+        )
         return 0
     if a.distance_sweep:
-        lines = distance_sweep(Path(a.subjects[0]).resolve(), Path(a.distance_sweep), a.factors,
-                               Path(a.out) / "distance_sweep")
+        lines = distance_sweep(
+            Path(a.subjects[0]).resolve(),
+            Path(a.distance_sweep),
+            a.factors,
+            Path(a.out) / "distance_sweep",
+        )
     elif a.rig_only:
         lines = rig_only(a.subjects, a.clip, a.time)
     else:
-        rows = [row_of(subject_name(p), run_subject(Path(p).resolve(), Path(a.out), a.preset, a.clip, a.threads,
-                                                    in_process=a.in_process)) for p in a.subjects]
+        rows = [
+            row_of(
+                subject_name(p),
+                run_subject(
+                    Path(p).resolve(),
+                    Path(a.out),
+                    a.preset,
+                    a.clip,
+                    a.threads,
+                    in_process=a.in_process,
+                ),
+            )
+            for p in a.subjects
+        ]
         lines = table(rows)
         (Path(a.out) / "rows.json").write_text(json.dumps(rows, indent=1, default=float))
         pm = {r["perceptual_metric"] for r in rows}
         lines += ["", f"Perceptual metric: {', '.join(sorted(pm))}."]
     print("\n".join(lines))
     if a.write_md:
-        head = [f"Machine: {os.cpu_count()} CPU cores ({platform.machine()}), Python {platform.python_version()}. "
-                f"Date: {datetime.date.today().isoformat()}.",
-                "Command: `python benchmarks/subjects_bench.py " + " ".join(sys.argv[1:] if argv is None else argv) + "`",
-                ""]
+        head = [
+            f"Machine: {os.cpu_count()} CPU cores ({platform.machine()}), Python {platform.python_version()}. "
+            f"Date: {datetime.date.today().isoformat()}.",
+            "Command: `python benchmarks/subjects_bench.py "
+            + " ".join(sys.argv[1:] if argv is None else argv)
+            + "`",
+            "",
+        ]
         Path(a.write_md).write_text("\n".join(head + lines) + "\n")
     return 0
 

@@ -1,6 +1,7 @@
 """Measure the built-in tracker and the per-bone PnP depth substitute on the Fox walk.
 
-    python benchmarks/tracking_bench.py [--sizes 128 256] [--frames 16] [--work DIR] [--out benchmarks/tracking_results.md]
+    python benchmarks/tracking_bench.py [--sizes 128 256] [--frames 16] [--work DIR]
+        [--out benchmarks/tracking_results.md]
 
 For each size: ``rigpapr synth`` renders the Fox ``Walk`` clip (driving camera only) with exact
 ground-truth tracks; the tracker runs from the GT queries (frame 0) with each preset; reported:
@@ -13,6 +14,7 @@ interpolated from the Fox's vertex weights, bind = GT joint world transforms at 
 PnP runs on the GT tracks and on the tracker's tracks; reported: the median absolute z-depth error
 (subject units) of GT-visible tracked points at frames >= 1, against keeping the frame-0 depth.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,9 +38,21 @@ def synth(size: int, frames: int, work: Path) -> Path:
     out = work / f"fox_walk_{size}_{frames}"
     if (out / "manifest.json").exists():
         return out
-    s = SynthSettings(source=FOX, clip="Walk", frames=frames, size=size, ring=1, ring_test=0, novel=0,
-                      num_tracks=1024, num_surface_samples=1000, write_mp4=False, write_raster=False,
-                      overwrite=True, progress=False)
+    s = SynthSettings(
+        source=FOX,
+        clip="Walk",
+        frames=frames,
+        size=size,
+        ring=1,
+        ring_test=0,
+        novel=0,
+        num_tracks=1024,
+        num_surface_samples=1000,
+        write_mp4=False,
+        write_raster=False,
+        overwrite=True,
+        progress=False,
+    )
     synthesize(s, out)
     return out
 
@@ -46,8 +60,15 @@ def synth(size: int, frames: int, work: Path) -> Path:
 def load_video(d: Path):
     from PIL import Image
 
-    frames = np.stack([np.asarray(Image.open(f).convert("RGB")) for f in sorted(glob.glob(str(d / "video/frames/*.png")))])
-    masks = np.stack([np.asarray(Image.open(f)) > 127 for f in sorted(glob.glob(str(d / "video/masks/*.png")))])
+    frames = np.stack(
+        [
+            np.asarray(Image.open(f).convert("RGB"))
+            for f in sorted(glob.glob(str(d / "video/frames/*.png")))
+        ]
+    )
+    masks = np.stack(
+        [np.asarray(Image.open(f)) > 127 for f in sorted(glob.glob(str(d / "video/masks/*.png")))]
+    )
     return frames, masks
 
 
@@ -64,12 +85,23 @@ def pnp_inputs(d: Path):
     for c in range(3):
         v = tri[:, c]
         for k in range(poser.skin_joints.shape[1]):
-            np.add.at(dense, (np.arange(len(fi)), poser.skin_joints[v, k]), bc[:, c] * poser.skin_weights[v, k])
+            np.add.at(
+                dense,
+                (np.arange(len(fi)), poser.skin_joints[v, k]),
+                bc[:, c] * poser.skin_weights[v, k],
+            )
     order = np.argsort(-dense, 1)[:, :4]
     w = np.take_along_axis(dense, order, 1)
     w /= w.sum(1, keepdims=True)
-    return (z["points_3d"][0].astype(np.float64), order, w, poser.parents, j["world_matrices"][0].astype(np.float64),
-            z["z_depth"].astype(np.float64), z["visibility"].astype(bool))
+    return (
+        z["points_3d"][0].astype(np.float64),
+        order,
+        w,
+        poser.parents,
+        j["world_matrices"][0].astype(np.float64),
+        z["z_depth"].astype(np.float64),
+        z["visibility"].astype(bool),
+    )
 
 
 def main(argv=None) -> int:
@@ -96,38 +128,78 @@ def main(argv=None) -> int:
         for preset in args.presets:
             for use_masks in (False, True):
                 t0 = time.perf_counter()
-                tr, vis = track_points(frames, gt.queries, TrackerSettings.preset(preset),
-                                       masks=masks if use_masks else None)
+                tr, vis = track_points(
+                    frames,
+                    gt.queries,
+                    TrackerSettings.preset(preset),
+                    masks=masks if use_masks else None,
+                )
                 ms = 1000 * (time.perf_counter() - t0) / len(frames)
                 err = np.linalg.norm(tr - gt.tracks, axis=-1)[1:]
                 kept = vis[1:] > 0.5
-                track_rows.append(dict(size=size, preset=preset, masks=use_masks, ms=ms,
-                                       med=np.median(err[vg]), p90=np.percentile(err[vg], 90),
-                                       acc=float((kept == vg).mean()),
-                                       kmed=np.median(err[kept]) if kept.any() else np.nan,
-                                       kp90=np.percentile(err[kept], 90) if kept.any() else np.nan,
-                                       kept=float(kept.mean())))
+                track_rows.append(
+                    dict(
+                        size=size,
+                        preset=preset,
+                        masks=use_masks,
+                        ms=ms,
+                        med=np.median(err[vg]),
+                        p90=np.percentile(err[vg], 90),
+                        acc=float((kept == vg).mean()),
+                        kmed=np.median(err[kept]) if kept.any() else np.nan,
+                        kp90=np.percentile(err[kept], 90) if kept.any() else np.nan,
+                        kept=float(kept.mean()),
+                    )
+                )
                 r = track_rows[-1]
-                print(f"{size} {preset:9s} masks={use_masks!s:5s} {ms:6.1f} ms/frame  median {r['med']:.2f}  p90 "
-                      f"{r['p90']:.2f}  vis acc {r['acc']:.3f}  kept {r['kept']:.2f} (median {r['kmed']:.2f}, "
-                      f"p90 {r['kp90']:.2f})", flush=True)
+                print(
+                    f"{size} {preset:9s} masks={use_masks!s:5s} {ms:6.1f} ms/frame  median {r['med']:.2f}  p90 "
+                    f"{r['p90']:.2f}  vis acc {r['acc']:.3f}  kept {r['kept']:.2f} (median {r['kmed']:.2f}, "
+                    f"p90 {r['kp90']:.2f})",
+                    flush=True,
+                )
                 if preset == "default" and use_masks:
                     ours = (tr, vis)
         cam = load_camera(d / "video/camera.json")
         pts, ji, jw, parents, bind, z_gt, vis_gt = pnp_inputs(d)
         m = len(pts)
         keep0 = np.abs(z_gt[0][None] - z_gt)[1:][vis_gt[1:]]
-        for label, (tr, vis) in (("GT tracks", (gt.tracks, gt.visibility)), ("built-in tracker", ours)):
+        for label, (tr, vis) in (
+            ("GT tracks", (gt.tracks, gt.visibility)),
+            ("built-in tracker", ours),
+        ):
             t0 = time.perf_counter()
-            prior = pnp_depth_prior(pts, ji, jw, parents, bind, tr, np.arange(m), cam, visibility=vis,
-                                    depth_maps=False, progress=False)
+            prior = pnp_depth_prior(
+                pts,
+                ji,
+                jw,
+                parents,
+                bind,
+                tr,
+                np.arange(m),
+                cam,
+                visibility=vis,
+                depth_maps=False,
+                progress=False,
+            )
             sec = time.perf_counter() - t0
             e = np.abs(prior.track_depth.astype(np.float64) - z_gt)[1:][vis_gt[1:]]
-            pnp_rows.append(dict(size=size, tracks=label, pnp=np.median(e), p90=np.percentile(e, 90),
-                                 keep=np.median(keep0), keep90=np.percentile(keep0, 90), sec=sec))
-            print(f"{size} PnP on {label}: median depth error {np.median(e):.3f} (p90 {np.percentile(e, 90):.3f}) vs "
-                  f"keep frame-0 {np.median(keep0):.3f} (p90 {np.percentile(keep0, 90):.3f}) units, {sec:.1f} s",
-                  flush=True)
+            pnp_rows.append(
+                dict(
+                    size=size,
+                    tracks=label,
+                    pnp=np.median(e),
+                    p90=np.percentile(e, 90),
+                    keep=np.median(keep0),
+                    keep90=np.percentile(keep0, 90),
+                    sec=sec,
+                )
+            )
+            print(
+                f"{size} PnP on {label}: median depth error {np.median(e):.3f} (p90 {np.percentile(e, 90):.3f}) vs "
+                f"keep frame-0 {np.median(keep0):.3f} (p90 {np.percentile(keep0, 90):.3f}) units, {sec:.1f} s",
+                flush=True,
+            )
     write_md(Path(args.out), args, track_rows, pnp_rows)
     return 0
 
@@ -135,30 +207,49 @@ def main(argv=None) -> int:
 def write_md(path: Path, args, track_rows, pnp_rows) -> None:
     cpu = platform.processor() or platform.machine()
     lines = [
-        "# Tracking prior and PnP depth substitute on the Fox walk", "",
+        "# Tracking prior and PnP depth substitute on the Fox walk",
+        "",
         f"- machine: {platform.system()} {cpu}, {os.cpu_count()} CPU cores (shared with other jobs while measured), "
         f"Python {platform.python_version()}",
         f"- date: {dt.date.today().isoformat()}",
-        f"- command: `python benchmarks/tracking_bench.py --sizes {' '.join(map(str, args.sizes))} --frames {args.frames}`",
+        f"- command: `python benchmarks/tracking_bench.py --sizes {' '.join(map(str, args.sizes))}"
+        f" --frames {args.frames}`",
         "- data: `rigpapr synth` of `assets/Fox.glb`, clip `Walk`, driving camera (azimuth 45°, elevation 20°), "
-        "1024 GT tracks queried at frame 0; errors over frames 1..T-1.", "",
-        "## Tracker", "",
+        "1024 GT tracks queried at frame 0; errors over frames 1..T-1.",
+        "",
+        "## Tracker",
+        "",
         "median / p90: error (px) of GT-visible samples; vis acc: (weight > 0.5) == GT visibility; kept: fraction of "
-        "samples with weight > 0.5 and their error.", "",
+        "samples with weight > 0.5 and their error.",
+        "",
         "| size | preset | masks | ms/frame | median px | p90 px | vis acc | kept | kept median px | kept p90 px |",
-        "|---|---|---|---|---|---|---|---|---|---|"]
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in track_rows:
-        lines.append(f"| {r['size']} | {r['preset']} | {'yes' if r['masks'] else 'no'} | {r['ms']:.1f} | {r['med']:.2f} | "
-                     f"{r['p90']:.2f} | {r['acc']:.3f} | {r['kept']:.2f} | {r['kmed']:.2f} | {r['kp90']:.2f} |")
-    lines += ["", "## Per-bone PnP depth substitute", "",
-              "Median |z-depth error| (subject units; the Fox is ~79 tall) of GT-visible tracked points, frames >= 1.", "",
-              "| size | tracks | PnP median | PnP p90 | keep frame-0 depth median | keep p90 | time s |",
-              "|---|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {r['size']} | {r['preset']} | {'yes' if r['masks'] else 'no'} | {r['ms']:.1f} | {r['med']:.2f} | "
+            f"{r['p90']:.2f} | {r['acc']:.3f} | {r['kept']:.2f} | {r['kmed']:.2f} | {r['kp90']:.2f} |"
+        )
+    lines += [
+        "",
+        "## Per-bone PnP depth substitute",
+        "",
+        "Median |z-depth error| (subject units; the Fox is ~79 tall) of GT-visible tracked points, frames >= 1.",
+        "",
+        "| size | tracks | PnP median | PnP p90 | keep frame-0 depth median | keep p90 | time s |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in pnp_rows:
-        lines.append(f"| {r['size']} | {r['tracks']} | {r['pnp']:.3f} | {r['p90']:.3f} | {r['keep']:.3f} | "
-                     f"{r['keep90']:.3f} | {r['sec']:.1f} |")
-    lines += ["", "Reference (data-and-priors.md): chained PyrLK 0.05 px median on a textured articulated body; per-bone "
-              "PnP 0.63 vs 0.91 units keeping frame-0 depth on the Fox walk from an oblique view.", ""]
+        lines.append(
+            f"| {r['size']} | {r['tracks']} | {r['pnp']:.3f} | {r['p90']:.3f} | {r['keep']:.3f} | "
+            f"{r['keep90']:.3f} | {r['sec']:.1f} |"
+        )
+    lines += [
+        "",
+        "Reference (data-and-priors.md): chained PyrLK 0.05 px median on a textured articulated body; per-bone "
+        "PnP 0.63 vs 0.91 units keeping frame-0 depth on the Fox walk from an oblique view.",
+        "",
+    ]
     path.write_text("\n".join(lines))
     print(f"wrote {path}")
 
@@ -166,5 +257,7 @@ def write_md(path: Path, args, track_rows, pnp_rows) -> None:
 if __name__ == "__main__":
     from rigpapr_io.process import tune_process
 
-    tune_process(allocator=False)  # numba's threading layer as the CLI has it; memory figures of an untuned allocator
+    tune_process(
+        allocator=False
+    )  # numba's threading layer as the CLI has it; memory figures of an untuned allocator
     sys.exit(main())

@@ -3,11 +3,13 @@
     python docs/make_readme_figure.py OUT_DIR [--frames 3,7,11] [--camera cam_02] [--to docs/images/fox_result.png]
 
 Columns: the driving video, the fit with its skeleton and the |difference| x4 (the demo's fit/preview.png,
-one 256-px row per frame, labelled with its training-view PSNR), then a novel view, ground truth and fit (the evaluation's
+one 256-px row per frame, labelled with its training-view PSNR), then a novel view, ground truth
+and fit (the evaluation's
 eval/images/CAMERA/NNNN.png, GT | render, upscaled 2x). Nothing is re-rendered: the picture shows exactly
 what the demo wrote. The default camera looks at the far side of the Fox, the side the driving camera
 never sees (README, Limitations).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,14 +37,19 @@ def build(out_dir: Path, frames: list[int], camera: str) -> Image.Image:
     img = Image.new("RGB", (width, head + len(frames) * (ROW + gap)), "white")
     draw = ImageDraw.Draw(img)
     f_head = _font(16)
-    for x, t in ((6, "driving video (reference)"), (ROW + 6, "fit + skeleton"), (2 * ROW + 6, "|difference| x4"),
-                 (3 * ROW + gap + 6, "novel view: ground truth"), (4 * ROW + gap + 6, "novel view: fit")):
+    for x, t in (
+        (6, "driving video (reference)"),
+        (ROW + 6, "fit + skeleton"),
+        (2 * ROW + 6, "|difference| x4"),
+        (3 * ROW + gap + 6, "novel view: ground truth"),
+        (4 * ROW + gap + 6, "novel view: fit"),
+    ):
         draw.text((x, 6), t, fill="black", font=f_head)
     for r, f in enumerate(frames):
         if f >= n_rows:
             raise SystemExit(f"{out_dir}/fit/preview.png: has {n_rows} frames, asked for frame {f}")
         y = head + r * (ROW + gap)
-        img.paste(Image.fromarray(preview[f * ROW:(f + 1) * ROW]), (0, y))
+        img.paste(Image.fromarray(preview[f * ROW : (f + 1) * ROW]), (0, y))
         nv = Image.open(out_dir / "eval" / "images" / camera / f"{f:04d}.png").convert("RGB")
         w, h = nv.size  # GT | 2-px separator | render
         gt, fit = nv.crop((0, 0, h, h)), nv.crop((w - h, 0, w, h))

@@ -5,6 +5,7 @@ the sample's ground truth, printing where every file is. The sample carries a de
 synthetic depth, standing in for a monocular depth model's output) and no tracks: the built-in
 OpenCV tracker seeded by the renderer's attention supplies them, as for a user without CoTracker.
 """
+
 from __future__ import annotations
 
 import json
@@ -16,26 +17,47 @@ DEFAULT_SAMPLE = Path(__file__).resolve().parent.parent / "samples" / "fox"
 
 def add_arguments(p):
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
-    p.add_argument("--sample", default=str(DEFAULT_SAMPLE), help="sample folder (default: the bundled samples/fox)")
+    p.add_argument(
+        "--sample",
+        default=str(DEFAULT_SAMPLE),
+        help="sample folder (default: the bundled samples/fox)",
+    )
     from .fit.settings import PRESETS
 
-    p.add_argument("--preset", default="quick", choices=sorted(PRESETS), help="fit preset (default quick)")
-    p.add_argument("--tracks", choices=["builtin", "gt"], default="builtin",
-                   help="track prior: the built-in OpenCV tracker (default) or the sample's ground-truth tracks "
-                        "(an oracle standing in for CoTracker)")
+    p.add_argument(
+        "--preset", default="quick", choices=sorted(PRESETS), help="fit preset (default quick)"
+    )
+    p.add_argument(
+        "--tracks",
+        choices=["builtin", "gt"],
+        default="builtin",
+        help="track prior: the built-in OpenCV tracker (default) or the sample's ground-truth tracks "
+        "(an oracle standing in for CoTracker)",
+    )
     p.add_argument("--no-depth", action="store_true", help="run without the depth prior")
-    p.add_argument("--device", default=None, help="torch device (default: cuda if available, else cpu)")
+    p.add_argument(
+        "--device", default=None, help="torch device (default: cuda if available, else cpu)"
+    )
     p.add_argument("--resume", action="store_true", help="continue an interrupted demo fit")
-    p.add_argument("--max-novel", type=int, default=None, help="evaluate only the first N novel cameras")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
-                   help="override one fit setting of the preset (as in `rigpapr fit --set`), repeatable")
+    p.add_argument(
+        "--max-novel", type=int, default=None, help="evaluate only the first N novel cameras"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=JSON",
+        help="override one fit setting of the preset (as in `rigpapr fit --set`), repeatable",
+    )
 
 
 def _need(path: Path, what: str) -> Path:
     from rigpapr_io.errors import InputError
 
     if not path.exists():
-        raise InputError(f"{path}: missing {what}; regenerate the sample with samples/fox/README.md's command")
+        raise InputError(
+            f"{path}: missing {what}; regenerate the sample with samples/fox/README.md's command"
+        )
     return path
 
 
@@ -64,16 +86,31 @@ def run(args) -> int:
         rig.provenance.add_source(cloud_path, "cloud")
         rigpapr_io.save(rig, rig_path)
     sk = rig.skeleton
-    save_rig_image(out / "rig.png", rig.points.positions, sk.bind_matrices[:, :3, 3], sk.parents,
-                   rig.skin.dense(sk.num_joints))
+    save_rig_image(
+        out / "rig.png",
+        rig.points.positions,
+        sk.bind_matrices[:, :3, 3],
+        sk.parents,
+        rig.skin.dense(sk.num_joints),
+    )
     print(f"      {sk.num_joints} joints -> {rig_path}, {out / 'rig.png'}")
 
     print(f"[2/4] fit ({args.preset}): Phase 1 + Phase 2")
-    bg = tuple(cloud.renderer.settings.get("bkg_colour", (1.0, 1.0, 1.0))) if cloud.renderer else (1.0, 1.0, 1.0)
+    bg = (
+        tuple(cloud.renderer.settings.get("bkg_colour", (1.0, 1.0, 1.0)))
+        if cloud.renderer
+        else (1.0, 1.0, 1.0)
+    )
     tracks = _need(gt_dir / "tracks.npz", "ground-truth tracks") if args.tracks == "gt" else None
     depth = None if args.no_depth else _need(video_dir / "depth", "depth prior")
-    video = load_video_inputs(video_dir / "frames", video_dir / "camera.json", masks=video_dir / "masks",
-                              depth=depth, tracks=tracks, background=bg)
+    video = load_video_inputs(
+        video_dir / "frames",
+        video_dir / "camera.json",
+        masks=video_dir / "masks",
+        depth=depth,
+        tracks=tracks,
+        background=bg,
+    )
     if args.device:
         settings.device = args.device
     res = fit(cloud, rig, video, settings, out / "fit", resume=args.resume, progress=True)
@@ -83,11 +120,18 @@ def run(args) -> int:
     print(f"      {usd}\n      {glb}")
 
     print("[4/4] evaluate against the sample's ground truth")
-    report = evaluate(rigpapr_io.load(usd), sample, out_dir=out / "eval", max_novel=args.max_novel, progress=True)
+    report = evaluate(
+        rigpapr_io.load(usd), sample, out_dir=out / "eval", max_novel=args.max_novel, progress=True
+    )
     table = report.to_markdown()
     wall = time.perf_counter() - t0
-    summary = {"wall_seconds": wall, "rows": report.summary(), "chamfer_mean": report.chamfer_mean,
-               "priors": res.priors, "preset": args.preset}
+    summary = {
+        "wall_seconds": wall,
+        "rows": report.summary(),
+        "chamfer_mean": report.chamfer_mean,
+        "priors": res.priors,
+        "preset": args.preset,
+    }
     (out / "demo_metrics.json").write_text(json.dumps(summary, indent=2, default=str))
     print(table)
     print(f"\nfinished in {wall / 60:.1f} min")

@@ -14,19 +14,31 @@ device and dtype.
   without a download; otherwise it raises ``LpipsUnavailable`` with the reason.
   Nothing else is ever returned under the LPIPS name.
 """
+
 from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
 
-__all__ = ["l1", "mse", "psnr", "ssim", "gaussian_window", "LpipsUnavailable", "load_lpips", "lpips_status"]
+__all__ = [
+    "l1",
+    "mse",
+    "psnr",
+    "ssim",
+    "gaussian_window",
+    "LpipsUnavailable",
+    "load_lpips",
+    "lpips_status",
+]
 
 
 def _check_pair(pred: torch.Tensor, target: torch.Tensor, name: str) -> None:
     if not isinstance(pred, torch.Tensor) or not isinstance(target, torch.Tensor):
         raise TypeError(f"{name}: pred and target must be torch tensors")
     if pred.shape != target.shape:
-        raise ValueError(f"{name}: pred {tuple(pred.shape)} and target {tuple(target.shape)} must have the same shape")
+        raise ValueError(
+            f"{name}: pred {tuple(pred.shape)} and target {tuple(target.shape)} must have the same shape"
+        )
 
 
 def l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -48,7 +60,9 @@ def psnr(pred: torch.Tensor, target: torch.Tensor, data_range: float = 1.0) -> t
     return 10.0 * torch.log10(torch.as_tensor(data_range, dtype=m.dtype, device=m.device) ** 2 / m)
 
 
-def gaussian_window(size: int = 11, sigma: float = 1.5, *, device=None, dtype=torch.float32) -> torch.Tensor:
+def gaussian_window(
+    size: int = 11, sigma: float = 1.5, *, device=None, dtype=torch.float32
+) -> torch.Tensor:
     """Normalized 1-D Gaussian [size] centred on the middle tap."""
     if size < 1 or size % 2 == 0:
         raise ValueError(f"gaussian_window: size must be a positive odd integer, got {size}")
@@ -57,8 +71,15 @@ def gaussian_window(size: int = 11, sigma: float = 1.5, *, device=None, dtype=to
     return g / g.sum()
 
 
-def ssim(pred: torch.Tensor, target: torch.Tensor, *, window: int = 11, sigma: float = 1.5,
-         data_range: float = 1.0, reduction: str = "mean") -> torch.Tensor:
+def ssim(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    *,
+    window: int = 11,
+    sigma: float = 1.5,
+    data_range: float = 1.0,
+    reduction: str = "mean",
+) -> torch.Tensor:
     """Structural similarity of images.
 
     pred, target: [H, W, C] or [B, H, W, C] in [0, data_range] (H, W >= ``window``).
@@ -87,7 +108,9 @@ def ssim(pred: torch.Tensor, target: torch.Tensor, *, window: int = 11, sigma: f
     syy = blur(y * y) - mu_y * mu_y
     sxy = blur(x * y) - mu_x * mu_y
     c1, c2 = (0.01 * data_range) ** 2, (0.03 * data_range) ** 2
-    smap = ((2 * mu_x * mu_y + c1) * (2 * sxy + c2)) / ((mu_x * mu_x + mu_y * mu_y + c1) * (sxx + syy + c2))
+    smap = ((2 * mu_x * mu_y + c1) * (2 * sxy + c2)) / (
+        (mu_x * mu_x + mu_y * mu_y + c1) * (sxx + syy + c2)
+    )
     per_image = smap.reshape(b, c, -1).mean(dim=(1, 2))
     if reduction == "none":
         return per_image
@@ -111,7 +134,9 @@ def load_lpips(net: str = "vgg", device=None):
     try:
         import lpips  # type: ignore
     except Exception as exc:  # noqa: BLE001 - report the original error
-        raise LpipsUnavailable(f"the 'lpips' package is not importable ({type(exc).__name__}: {exc})") from exc
+        raise LpipsUnavailable(
+            f"the 'lpips' package is not importable ({type(exc).__name__}: {exc})"
+        ) from exc
     import os
 
     old = os.environ.get("HF_HUB_OFFLINE")
@@ -124,13 +149,17 @@ def load_lpips(net: str = "vgg", device=None):
         if wanted is None:
             raise LpipsUnavailable(f"unknown LPIPS backbone {net!r}")
         if not (os.path.isdir(ckpt) and any(f.startswith(wanted) for f in os.listdir(ckpt))):
-            raise LpipsUnavailable(f"the {net} backbone weights are not in the local torch hub cache ({ckpt}); "
-                                   "LPIPS needs them and nothing is downloaded")
+            raise LpipsUnavailable(
+                f"the {net} backbone weights are not in the local torch hub cache ({ckpt}); "
+                "LPIPS needs them and nothing is downloaded"
+            )
         model = lpips.LPIPS(net=net, verbose=False)
     except LpipsUnavailable:
         raise
     except Exception as exc:  # noqa: BLE001
-        raise LpipsUnavailable(f"lpips.LPIPS(net={net!r}) could not be built ({type(exc).__name__}: {exc})") from exc
+        raise LpipsUnavailable(
+            f"lpips.LPIPS(net={net!r}) could not be built ({type(exc).__name__}: {exc})"
+        ) from exc
     finally:
         if old is None:
             os.environ.pop("HF_HUB_OFFLINE", None)
@@ -160,4 +189,3 @@ def lpips_status(net: str = "vgg") -> str:
     except LpipsUnavailable as exc:
         return f"absent: {exc}"
     return "available"
-

@@ -6,6 +6,7 @@ None); numpy arrays and numpy scalars are stored as ``{"__ndarray__": bytes, "dt
 ``torch.load(weights_only=True)``, whose unpickler refuses any other Python object, so a planted
 ``checkpoint.pt`` that would execute code on unpickling is refused with an ``InputError`` instead.
 """
+
 from __future__ import annotations
 
 import io
@@ -52,7 +53,11 @@ def decode(obj):
     """Inverse of :func:`encode`."""
     if isinstance(obj, dict):
         if _ARRAY in obj and set(obj) == {_ARRAY, "dtype", "shape"}:
-            return np.frombuffer(obj[_ARRAY], dtype=np.dtype(obj["dtype"])).reshape(obj["shape"]).copy()
+            return (
+                np.frombuffer(obj[_ARRAY], dtype=np.dtype(obj["dtype"]))
+                .reshape(obj["shape"])
+                .copy()
+            )
         if _SCALAR in obj and set(obj) == {_SCALAR, "dtype"}:
             return np.frombuffer(obj[_SCALAR], dtype=np.dtype(obj["dtype"]))[0]
         return {k: decode(v) for k, v in obj.items()}
@@ -87,10 +92,15 @@ def load_state(path, what: str = "checkpoint") -> dict:
             raise InputError(
                 f"{path}: refused to load the {what}: it holds Python objects other than tensors and plain "
                 "values, which could run code when unpickled. A checkpoint written by an older version of "
-                "rigpapr looks like this too: delete it (or choose a new output) and start again") from None
-        detail = next((ln.strip() for ln in text.splitlines() if ln.strip().startswith("Unsupported")),
-                      text.splitlines()[0] if text else "")
-        raise InputError(f"{path}: not a readable {what} ({type(exc).__name__}: {detail})") from None
+                "rigpapr looks like this too: delete it (or choose a new output) and start again"
+            ) from None
+        detail = next(
+            (ln.strip() for ln in text.splitlines() if ln.strip().startswith("Unsupported")),
+            text.splitlines()[0] if text else "",
+        )
+        raise InputError(
+            f"{path}: not a readable {what} ({type(exc).__name__}: {detail})"
+        ) from None
     if not isinstance(st, dict):
         raise InputError(f"{path}: not a {what} (expected a dict, found {type(st).__name__})")
     return decode(st)

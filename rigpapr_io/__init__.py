@@ -3,6 +3,7 @@
 The asset model, rotations/FK/LBS, USD and glTF writers and readers, validation
 and the PAPR renderer. Never imports ``rigpapr_fit``.
 """
+
 from ._version import __version__  # noqa: F401
 from .errors import AssetError, FormatError, InputError, RigPaprError  # noqa: E402,F401
 from .formats import load, save, validate  # noqa: E402,F401

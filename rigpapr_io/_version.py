@@ -1,2 +1,3 @@
 """The package version (one place; ``rigpapr_io.__version__`` re-exports it)."""
+
 __version__ = "0.1.0"

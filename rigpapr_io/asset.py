@@ -4,6 +4,7 @@ Plain dataclasses with their invariants checked on construction; a violation rai
 ``AssetError`` naming the field. Arrays are numpy; the math lives in
 ``rigpapr_io.kinematics`` (torch) and is reached through ``RiggedPointAsset.pose*``.
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -34,7 +35,9 @@ def _arr(value, dtype, shape: tuple, name: str) -> np.ndarray:
         want = "[" + ", ".join("*" if s is None else str(s) for s in shape) + "]"
         raise AssetError(name, f"expected shape {want}, got {list(a.shape)}")
     if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
-        bad = int(np.argwhere(~np.isfinite(a.reshape(a.shape[0], -1) if a.ndim else a.reshape(1)))[0][0])
+        bad = int(
+            np.argwhere(~np.isfinite(a.reshape(a.shape[0], -1) if a.ndim else a.reshape(1)))[0][0]
+        )
         raise AssetError(name, f"contains non-finite values (first at index {bad})")
     return a
 
@@ -63,21 +66,37 @@ class Skeleton:
             raise AssetError("skeleton.names", f"joint names must be unique; repeated: {dup[:5]}")
         self.parents = _arr(self.parents, np.int32, (b,), "skeleton.parents")
         if self.parents[0] != -1:
-            raise AssetError("skeleton.parents", f"joint 0 must be the root (parent -1), got {self.parents[0]}")
+            raise AssetError(
+                "skeleton.parents", f"joint 0 must be the root (parent -1), got {self.parents[0]}"
+            )
         roots = np.flatnonzero(self.parents < 0)
         if len(roots) != 1:
-            raise AssetError("skeleton.parents", f"exactly one root expected, found {len(roots)} (joints {roots[:5].tolist()})")
+            raise AssetError(
+                "skeleton.parents",
+                f"exactly one root expected, found {len(roots)} (joints {roots[:5].tolist()})",
+            )
         for j in range(1, b):
             if not (0 <= self.parents[j] < j):
-                raise AssetError("skeleton.parents", f"joint {j} ('{self.names[j]}') has parent {self.parents[j]}; "
-                                 "parents must come before their children (no cycles)")
-        self.rest_translations = _arr(self.rest_translations, np.float32, (b, 3), "skeleton.rest_translations")
-        self.rest_rotations = _arr(self.rest_rotations, np.float32, (b, 4), "skeleton.rest_rotations")
+                raise AssetError(
+                    "skeleton.parents",
+                    f"joint {j} ('{self.names[j]}') has parent {self.parents[j]}; "
+                    "parents must come before their children (no cycles)",
+                )
+        self.rest_translations = _arr(
+            self.rest_translations, np.float32, (b, 3), "skeleton.rest_translations"
+        )
+        self.rest_rotations = _arr(
+            self.rest_rotations, np.float32, (b, 4), "skeleton.rest_rotations"
+        )
         self.rest_rotations = _unit_quats(self.rest_rotations, "skeleton.rest_rotations")
         self.rest_scales = _arr(self.rest_scales, np.float32, (b, 3), "skeleton.rest_scales")
-        self.bind_matrices = _arr(self.bind_matrices, np.float64, (b, 4, 4), "skeleton.bind_matrices")
+        self.bind_matrices = _arr(
+            self.bind_matrices, np.float64, (b, 4, 4), "skeleton.bind_matrices"
+        )
         if not np.allclose(self.bind_matrices[:, 3], [0, 0, 0, 1], atol=1e-9):
-            raise AssetError("skeleton.bind_matrices", "last row of every bind matrix must be (0, 0, 0, 1)")
+            raise AssetError(
+                "skeleton.bind_matrices", "last row of every bind matrix must be (0, 0, 0, 1)"
+            )
         if np.any(np.abs(np.linalg.det(self.bind_matrices[:, :3, :3])) < 1e-12):
             raise AssetError("skeleton.bind_matrices", "a bind matrix is singular")
 
@@ -139,7 +158,9 @@ def _unit_quats(q: np.ndarray, name: str) -> np.ndarray:
     n = np.linalg.norm(q64, axis=-1)
     bad = np.flatnonzero(~(np.abs(n - 1) <= QUAT_NORM_TOL))
     if len(bad):
-        raise AssetError(name, f"quaternions must be unit length (wxyz); entry {bad[0]} has norm {n[bad[0]]:.4g}")
+        raise AssetError(
+            name, f"quaternions must be unit length (wxyz); entry {bad[0]} has norm {n[bad[0]]:.4g}"
+        )
     off = np.abs(n - 1) > QUAT_RENORM_TOL
     if not off.any():
         return q
@@ -208,7 +229,9 @@ class Skin:
 
     def __post_init__(self):
         self.joint_indices = _arr(self.joint_indices, np.int32, (None, None), "skin.joint_indices")
-        self.joint_weights = _arr(self.joint_weights, np.float32, self.joint_indices.shape, "skin.joint_weights")
+        self.joint_weights = _arr(
+            self.joint_weights, np.float32, self.joint_indices.shape, "skin.joint_weights"
+        )
         w = self.joint_weights
         if w.shape[1] == 0:
             raise AssetError("skin.joint_weights", "K must be at least 1")
@@ -218,11 +241,16 @@ class Skin:
         s = w.sum(1, dtype=np.float64)
         bad = np.flatnonzero(np.abs(s - 1) > WEIGHT_SUM_TOL)
         if len(bad):
-            raise AssetError("skin.joint_weights", f"weights must sum to 1 per point; point {bad[0]} sums to {s[bad[0]]:.6g}")
+            raise AssetError(
+                "skin.joint_weights",
+                f"weights must sum to 1 per point; point {bad[0]} sums to {s[bad[0]]:.6g}",
+            )
         unsorted = w[:, 1:] > w[:, :-1]
         if unsorted.any():
             i = int(np.argwhere(unsorted)[0][0])
-            raise AssetError("skin.joint_weights", f"weights must be sorted by decreasing weight (point {i})")
+            raise AssetError(
+                "skin.joint_weights", f"weights must be sorted by decreasing weight (point {i})"
+            )
         if self.joint_indices.min() < 0:
             raise AssetError("skin.joint_indices", "joint indices must be >= 0")
 
@@ -249,7 +277,10 @@ class Skin:
         idx, w = np.take_along_axis(idx, order, 1), np.take_along_axis(w, order, 1)
         s = w.sum(1, keepdims=True)
         if np.any(s <= 0):
-            raise AssetError("skin.joint_weights", f"point {int(np.flatnonzero(s <= 0)[0])} has no positive weight")
+            raise AssetError(
+                "skin.joint_weights",
+                f"point {int(np.flatnonzero(s <= 0)[0])} has no positive weight",
+            )
         w32 = normalize_float32(w / s)
         idx = np.where(w32 > 0, idx, 0)
         return cls(idx.astype(np.int32), w32)
@@ -267,7 +298,9 @@ def normalize_float32(w: np.ndarray) -> np.ndarray:
     w32 = (w / w.sum(1, keepdims=True)).astype(np.float32)
     resid = (1.0 - w32.astype(np.float64).sum(1)).astype(np.float32)
     w32[:, 0] += resid
-    if w32.shape[1] > 1:  # a negative residue on a tie must not unsort the row (costs at most 1 ulp of sum)
+    if (
+        w32.shape[1] > 1
+    ):  # a negative residue on a tie must not unsort the row (costs at most 1 ulp of sum)
         np.maximum(w32[:, 0], w32[:, 1], out=w32[:, 0])
     return w32
 
@@ -288,12 +321,16 @@ class Animation:
 
     def __post_init__(self):
         self.name = str(self.name)
-        self.rotations = _arr(self.rotations, np.float32, (None, None, 4), f"animation[{self.name}].rotations")
+        self.rotations = _arr(
+            self.rotations, np.float32, (None, None, 4), f"animation[{self.name}].rotations"
+        )
         t, b = self.rotations.shape[:2]
         if t == 0:
             raise AssetError(f"animation[{self.name}].rotations", "a clip needs at least one frame")
         self.rotations = _unit_quats(self.rotations, f"animation[{self.name}].rotations")
-        self.translations = _arr(self.translations, np.float32, (t, b, 3), f"animation[{self.name}].translations")
+        self.translations = _arr(
+            self.translations, np.float32, (t, b, 3), f"animation[{self.name}].translations"
+        )
         self.scales = _arr(self.scales, np.float32, (t, b, 3), f"animation[{self.name}].scales")
         self.fps = float(self.fps)
         if not (np.isfinite(self.fps) and self.fps > 0):
@@ -301,7 +338,10 @@ class Animation:
         if self.binding_frame is not None:
             self.binding_frame = int(self.binding_frame)
             if not 0 <= self.binding_frame < t:
-                raise AssetError(f"animation[{self.name}].binding_frame", f"{self.binding_frame} outside 0..{t - 1}")
+                raise AssetError(
+                    f"animation[{self.name}].binding_frame",
+                    f"{self.binding_frame} outside 0..{t - 1}",
+                )
 
     @property
     def num_frames(self) -> int:
@@ -317,13 +357,22 @@ class Animation:
         return self.translations[:, 0]
 
     @classmethod
-    def from_rotations(cls, name: str, fps: float, skeleton: Skeleton, rotations, root_translation,
-                       binding_frame: int | None = 0) -> "Animation":
+    def from_rotations(
+        cls,
+        name: str,
+        fps: float,
+        skeleton: Skeleton,
+        rotations,
+        root_translation,
+        binding_frame: int | None = 0,
+    ) -> "Animation":
         """A clip that animates local rotations [T,B,4] and the root translation [T,3]; other
         joints keep their rest translation, all scales the rest scale."""
         rot = np.asarray(rotations, dtype=np.float32)
         t = rot.shape[0]
-        tr = np.broadcast_to(skeleton.rest_translations, (t,) + skeleton.rest_translations.shape).copy()
+        tr = np.broadcast_to(
+            skeleton.rest_translations, (t,) + skeleton.rest_translations.shape
+        ).copy()
         tr[:, 0] = np.asarray(root_translation, dtype=np.float32)
         sc = np.broadcast_to(skeleton.rest_scales, tr.shape).copy()
         return cls(name, fps, rot, tr, sc, binding_frame)
@@ -344,7 +393,9 @@ class RendererState:
         for k, v in self.weights.items():
             a = np.asarray(v)
             if a.dtype.kind not in "fiu":
-                raise AssetError(f"renderer.weights[{k}]", f"expected a numeric array, got {a.dtype}")
+                raise AssetError(
+                    f"renderer.weights[{k}]", f"expected a numeric array, got {a.dtype}"
+                )
             w[str(k)] = np.ascontiguousarray(a.astype(np.float32) if a.dtype.kind == "f" else a)
             if a.dtype.kind == "f" and not np.all(np.isfinite(w[str(k)])):
                 raise AssetError(f"renderer.weights[{k}]", "contains non-finite values")
@@ -369,8 +420,15 @@ class Provenance:
             self.created = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat()
 
     def to_dict(self) -> dict:
-        return {"tool": self.tool, "version": self.version, "created": self.created, "sources": list(self.sources),
-                "settings": dict(self.settings), "metrics": dict(self.metrics), "notes": dict(self.notes)}
+        return {
+            "tool": self.tool,
+            "version": self.version,
+            "created": self.created,
+            "sources": list(self.sources),
+            "settings": dict(self.settings),
+            "metrics": dict(self.metrics),
+            "notes": dict(self.notes),
+        }
 
     @classmethod
     def from_dict(cls, d: dict) -> "Provenance":
@@ -418,16 +476,24 @@ class RiggedPointAsset:
     def __post_init__(self):
         n, b = self.points.num_points, self.skeleton.num_joints
         if self.skin.joint_indices.shape[0] != n:
-            raise AssetError("skin.joint_indices", f"{self.skin.joint_indices.shape[0]} rows for {n} points")
+            raise AssetError(
+                "skin.joint_indices", f"{self.skin.joint_indices.shape[0]} rows for {n} points"
+            )
         if self.skin.joint_indices.max() >= b:
-            raise AssetError("skin.joint_indices", f"index {int(self.skin.joint_indices.max())} out of range for {b} joints")
+            raise AssetError(
+                "skin.joint_indices",
+                f"index {int(self.skin.joint_indices.max())} out of range for {b} joints",
+            )
         self.animations = list(self.animations)
         names = [a.name for a in self.animations]
         if len(set(names)) != len(names):
             raise AssetError("animations", f"clip names must be unique, got {names}")
         for a in self.animations:
             if a.num_joints != b:
-                raise AssetError(f"animation[{a.name}].rotations", f"animates {a.num_joints} joints; the skeleton has {b}")
+                raise AssetError(
+                    f"animation[{a.name}].rotations",
+                    f"animates {a.num_joints} joints; the skeleton has {b}",
+                )
         for c in self.cameras:
             if not isinstance(c, Camera):
                 raise AssetError("cameras", f"expected Camera objects, got {type(c).__name__}")
@@ -453,9 +519,13 @@ class RiggedPointAsset:
             for a in self.animations:
                 if a.name == clip:
                     return a
-            raise AssetError("animations", f"no clip named {clip!r}; clips: {[a.name for a in self.animations]}")
+            raise AssetError(
+                "animations", f"no clip named {clip!r}; clips: {[a.name for a in self.animations]}"
+            )
         if not -len(self.animations) <= clip < len(self.animations):
-            raise AssetError("animations", f"clip index {clip} out of range ({len(self.animations)} clips)")
+            raise AssetError(
+                "animations", f"clip index {clip} out of range ({len(self.animations)} clips)"
+            )
         return self.animations[clip]
 
     # ------------------------------------------------------------------ kinematics
@@ -467,14 +537,19 @@ class RiggedPointAsset:
         if not 0 <= frame < a.num_frames:
             raise AssetError(f"animation[{a.name}]", f"frame {frame} outside 0..{a.num_frames - 1}")
         f64 = torch.float64
-        return compose_trs(torch.as_tensor(a.translations[frame], dtype=f64), torch.as_tensor(a.rotations[frame], dtype=f64),
-                           torch.as_tensor(a.scales[frame], dtype=f64)).numpy()
+        return compose_trs(
+            torch.as_tensor(a.translations[frame], dtype=f64),
+            torch.as_tensor(a.rotations[frame], dtype=f64),
+            torch.as_tensor(a.scales[frame], dtype=f64),
+        ).numpy()
 
     def joint_world(self, frame: int, clip: int | str = 0) -> np.ndarray:
         """[B, 4, 4] float64 world joint transforms at ``frame``."""
         from .kinematics import forward_kinematics
 
-        return forward_kinematics(self.skeleton.parents, torch.as_tensor(self.local_transforms(frame, clip))).numpy()
+        return forward_kinematics(
+            self.skeleton.parents, torch.as_tensor(self.local_transforms(frame, clip))
+        ).numpy()
 
     def skinning_matrices(self, frame: int, clip: int | str = 0) -> np.ndarray:
         """[B, 4, 4] float64 skinning matrices world_b @ inv(bind_b)."""
@@ -487,11 +562,15 @@ class RiggedPointAsset:
         a = self.clip(clip)
         if a.binding_frame is not None and frame == a.binding_frame:
             if not 0 <= frame < a.num_frames:
-                raise AssetError(f"animation[{a.name}]", f"frame {frame} outside 0..{a.num_frames - 1}")
+                raise AssetError(
+                    f"animation[{a.name}]", f"frame {frame} outside 0..{a.num_frames - 1}"
+                )
             return self.points.positions.copy()
         return self._skin(self.skinning_matrices(frame, clip))
 
-    def pose_with(self, rotations, root_translation=None, *, axis_angle: bool | None = None) -> np.ndarray:
+    def pose_with(
+        self, rotations, root_translation=None, *, axis_angle: bool | None = None
+    ) -> np.ndarray:
         """Skin the points under arbitrary local joint rotations and root translation.
 
         rotations: [B, 4] quaternions wxyz or [B, 3] axis-angle (full local rotations, replacing the rest);
@@ -501,7 +580,10 @@ class RiggedPointAsset:
         rot = torch.as_tensor(np.asarray(rotations, dtype=np.float64))
         b = self.num_joints
         if rot.shape not in ((b, 4), (b, 3)):
-            raise AssetError("rotations", f"expected [B={b}, 4] quaternions or [B={b}, 3] axis-angle, got {list(rot.shape)}")
+            raise AssetError(
+                "rotations",
+                f"expected [B={b}, 4] quaternions or [B={b}, 3] axis-angle, got {list(rot.shape)}",
+            )
         if axis_angle or (axis_angle is None and rot.shape[-1] == 3):
             rot = axis_angle_to_quat(rot)
         t = torch.as_tensor(self.skeleton.rest_translations, dtype=torch.float64).clone()
@@ -514,10 +596,14 @@ class RiggedPointAsset:
     def _skin(self, skin_mats: np.ndarray) -> np.ndarray:
         from .lbs_numba import lbs_numpy
 
-        return lbs_numpy(self.points.positions, self.skin.joint_indices, self.skin.joint_weights, skin_mats)
+        return lbs_numpy(
+            self.points.positions, self.skin.joint_indices, self.skin.joint_weights, skin_mats
+        )
 
     # ------------------------------------------------------------------ comparison
-    def differences(self, other: "RiggedPointAsset", *, exact: bool = True, weight_tol: float = 0.0) -> list[str]:
+    def differences(
+        self, other: "RiggedPointAsset", *, exact: bool = True, weight_tol: float = 0.0
+    ) -> list[str]:
         """Human-readable list of what differs from ``other`` (empty when equal).
 
         exact: arrays must be bit-identical; weight_tol: allowed |dw| on skin weights (formats that
@@ -534,7 +620,11 @@ class RiggedPointAsset:
                 out.append(f"{name}: shape {a.shape} vs {b.shape}")
             elif tol == 0.0 and exact:
                 if not np.array_equal(a, b):
-                    d = np.abs(a.astype(np.float64) - b.astype(np.float64)).max() if a.dtype.kind in "fiu" else "?"
+                    d = (
+                        np.abs(a.astype(np.float64) - b.astype(np.float64)).max()
+                        if a.dtype.kind in "fiu"
+                        else "?"
+                    )
                     out.append(f"{name}: arrays differ (max |d| = {d})")
             else:
                 d = np.abs(a.astype(np.float64) - b.astype(np.float64)).max() if a.size else 0.0
@@ -555,22 +645,37 @@ class RiggedPointAsset:
         cmp("skeleton.rest_translations", s.rest_translations, t.rest_translations)
         cmp("skeleton.rest_rotations", s.rest_rotations, t.rest_rotations)
         cmp("skeleton.rest_scales", s.rest_scales, t.rest_scales)
-        cmp("skeleton.bind_matrices", s.bind_matrices, t.bind_matrices, 0.0 if exact else 1e-9 * max(1.0, np.abs(s.bind_matrices).max()))
+        cmp(
+            "skeleton.bind_matrices",
+            s.bind_matrices,
+            t.bind_matrices,
+            0.0 if exact else 1e-9 * max(1.0, np.abs(s.bind_matrices).max()),
+        )
         cmp("skin.joint_weights", self.skin.joint_weights, other.skin.joint_weights, weight_tol)
         if weight_tol == 0.0:
             cmp("skin.joint_indices", self.skin.joint_indices, other.skin.joint_indices)
         else:  # indices of (near-)zero weights are free
-            m = (self.skin.joint_weights > weight_tol) if self.skin.joint_weights.shape == other.skin.joint_weights.shape else None
-            if m is not None and not np.array_equal(self.skin.joint_indices[m], other.skin.joint_indices[m]):
+            m = (
+                (self.skin.joint_weights > weight_tol)
+                if self.skin.joint_weights.shape == other.skin.joint_weights.shape
+                else None
+            )
+            if m is not None and not np.array_equal(
+                self.skin.joint_indices[m], other.skin.joint_indices[m]
+            ):
                 out.append("skin.joint_indices differ where weights are non-zero")
         if [a.name for a in self.animations] != [a.name for a in other.animations]:
-            out.append(f"animations: clips {[a.name for a in self.animations]} vs {[a.name for a in other.animations]}")
+            out.append(
+                f"animations: clips {[a.name for a in self.animations]} vs {[a.name for a in other.animations]}"
+            )
         else:
             for a, b in zip(self.animations, other.animations):
                 if a.fps != b.fps:
                     out.append(f"animation[{a.name}].fps: {a.fps} vs {b.fps}")
                 if a.binding_frame != b.binding_frame:
-                    out.append(f"animation[{a.name}].binding_frame: {a.binding_frame} vs {b.binding_frame}")
+                    out.append(
+                        f"animation[{a.name}].binding_frame: {a.binding_frame} vs {b.binding_frame}"
+                    )
                 cmp(f"animation[{a.name}].rotations", a.rotations, b.rotations)
                 cmp(f"animation[{a.name}].translations", a.translations, b.translations)
                 cmp(f"animation[{a.name}].scales", a.scales, b.scales)
@@ -583,15 +688,25 @@ class RiggedPointAsset:
                 out.append("renderer.weights: different names or order")
             else:
                 for k in self.renderer.weights:
-                    cmp(f"renderer.weights[{k}]", self.renderer.weights[k], other.renderer.weights[k])
+                    cmp(
+                        f"renderer.weights[{k}]",
+                        self.renderer.weights[k],
+                        other.renderer.weights[k],
+                    )
         if len(self.cameras) != len(other.cameras):
             out.append(f"cameras: {len(self.cameras)} vs {len(other.cameras)}")
         else:
             for c, d in zip(self.cameras, other.cameras):
                 for attr in ("fx", "fy", "cx", "cy", "width", "height"):
-                    if abs(getattr(c, attr) - getattr(d, attr)) > 1e-9 * max(1.0, abs(getattr(c, attr))):
-                        out.append(f"camera[{c.name}].{attr}: {getattr(c, attr)} vs {getattr(d, attr)}")
-                if np.abs(c.cam_to_world - d.cam_to_world).max() > 1e-9 * max(1.0, np.abs(c.cam_to_world).max()):
+                    if abs(getattr(c, attr) - getattr(d, attr)) > 1e-9 * max(
+                        1.0, abs(getattr(c, attr))
+                    ):
+                        out.append(
+                            f"camera[{c.name}].{attr}: {getattr(c, attr)} vs {getattr(d, attr)}"
+                        )
+                if np.abs(c.cam_to_world - d.cam_to_world).max() > 1e-9 * max(
+                    1.0, np.abs(c.cam_to_world).max()
+                ):
                     out.append(f"camera[{c.name}].cam_to_world differs")
         if self.provenance.to_dict() != other.provenance.to_dict():
             out.append("provenance differs")
@@ -602,15 +717,26 @@ class RiggedPointAsset:
 
 
 # ----------------------------------------------------------------------------- static clouds
-def static_asset(points: PointCloud, renderer: RendererState | None = None, cameras=(), provenance=None,
-                 name: str = "cloud") -> RiggedPointAsset:
+def static_asset(
+    points: PointCloud,
+    renderer: RendererState | None = None,
+    cameras=(),
+    provenance=None,
+    name: str = "cloud",
+) -> RiggedPointAsset:
     """A static cloud as an asset: one root joint at the origin, every point fully bound to it,
     a one-frame clip at the bind pose. This is how a trained, un-rigged cloud is stored."""
-    skel = Skeleton(["root"], [-1], np.zeros((1, 3)), [[1, 0, 0, 0]], np.ones((1, 3)), np.eye(4)[None])
+    skel = Skeleton(
+        ["root"], [-1], np.zeros((1, 3)), [[1, 0, 0, 0]], np.ones((1, 3)), np.eye(4)[None]
+    )
     n = points.num_points
     skin = Skin(np.zeros((n, 1), np.int32), np.ones((n, 1), np.float32))
-    anim = Animation.from_rotations("bind", 30.0, skel, np.array([[[1, 0, 0, 0]]], np.float32), np.zeros((1, 3)), 0)
-    return RiggedPointAsset(points, skel, skin, [anim], renderer, list(cameras), provenance or Provenance(), name)
+    anim = Animation.from_rotations(
+        "bind", 30.0, skel, np.array([[[1, 0, 0, 0]]], np.float32), np.zeros((1, 3)), 0
+    )
+    return RiggedPointAsset(
+        points, skel, skin, [anim], renderer, list(cameras), provenance or Provenance(), name
+    )
 
 
 # ----------------------------------------------------------------------------- pose at any time
@@ -626,10 +752,18 @@ def pose_at_time(asset: RiggedPointAsset, clip: int | str, time: float) -> np.nd
         return asset.pose(int(round(x)), clip)
     f1, u = min(f0 + 1, a.num_frames - 1), x - f0
     f64 = torch.float64
-    q = quat_slerp(torch.as_tensor(a.rotations[f0], dtype=f64), torch.as_tensor(a.rotations[f1], dtype=f64), u)
-    t = torch.as_tensor(a.translations[f0] * (1 - u) + a.translations[f1].astype(np.float64) * u, dtype=f64)
+    q = quat_slerp(
+        torch.as_tensor(a.rotations[f0], dtype=f64), torch.as_tensor(a.rotations[f1], dtype=f64), u
+    )
+    t = torch.as_tensor(
+        a.translations[f0] * (1 - u) + a.translations[f1].astype(np.float64) * u, dtype=f64
+    )
     s = torch.as_tensor(a.scales[f0] * (1 - u) + a.scales[f1].astype(np.float64) * u, dtype=f64)
     world = forward_kinematics(asset.skeleton.parents, compose_trs(t, q, s))
     mats = world.numpy() @ np.linalg.inv(asset.skeleton.bind_matrices)
-    return lbs(torch.as_tensor(asset.points.positions), torch.as_tensor(asset.skin.joint_indices),
-               torch.as_tensor(asset.skin.joint_weights), torch.as_tensor(mats, dtype=torch.float32)).numpy()
+    return lbs(
+        torch.as_tensor(asset.points.positions),
+        torch.as_tensor(asset.skin.joint_indices),
+        torch.as_tensor(asset.skin.joint_weights),
+        torch.as_tensor(mats, dtype=torch.float32),
+    ).numpy()

@@ -9,6 +9,7 @@ file is left alone).
 Failures to write (no space left, a read-only folder, a path under a file, a target that is a
 directory) raise ``FormatError`` naming the target.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -70,14 +71,18 @@ def _prepare_target(path: Path) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except (FileExistsError, NotADirectoryError):
-        raise FormatError(path, "cannot write the file: a part of its folder path is a file, not a folder") from None
+        raise FormatError(
+            path, "cannot write the file: a part of its folder path is a file, not a folder"
+        ) from None
     except OSError as exc:
         raise FormatError(path, f"cannot create its folder: {exc.strerror or exc}") from None
     remove_stale_partials(path)
 
 
 def _write_error(path: Path, exc: OSError) -> FormatError:
-    return FormatError(path, f"cannot write the file: {exc.strerror or exc} (a previous file there is unchanged)")
+    return FormatError(
+        path, f"cannot write the file: {exc.strerror or exc} (a previous file there is unchanged)"
+    )
 
 
 @contextlib.contextmanager

@@ -5,11 +5,12 @@ pixel centres at +0.5, v down. Readers/writers for the project's camera JSON
 (``schemas/camera.schema.json``) and NeRF-synthetic ``transforms_*.json`` live
 here so every stage converts at one place.
 """
+
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -51,47 +52,80 @@ class Camera:
     def __post_init__(self):
         m = np.asarray(self.cam_to_world, dtype=np.float64)
         if m.shape != (4, 4):
-            raise AssetError(f"camera[{self.name}].cam_to_world", f"expected shape (4, 4), got {m.shape}")
+            raise AssetError(
+                f"camera[{self.name}].cam_to_world", f"expected shape (4, 4), got {m.shape}"
+            )
         if not np.all(np.isfinite(m)):
             raise AssetError(f"camera[{self.name}].cam_to_world", "contains non-finite values")
         if not np.allclose(m[3], [0, 0, 0, 1]):
             raise AssetError(f"camera[{self.name}].cam_to_world", "last row must be (0, 0, 0, 1)")
         s = np.linalg.svd(m[:3, :3], compute_uv=False)
         if not s[-1] > MIN_AXIS_RATIO * max(s[0], 1e-300):
-            raise AssetError(f"camera[{self.name}].cam_to_world", "the 3x3 rotation part is singular (or nearly: "
-                             f"singular values {', '.join(f'{v:.3g}' for v in s)}); expected a rotation")
+            raise AssetError(
+                f"camera[{self.name}].cam_to_world",
+                "the 3x3 rotation part is singular (or nearly: "
+                f"singular values {', '.join(f'{v:.3g}' for v in s)}); expected a rotation",
+            )
         self.cam_to_world = m
         for k in ("fx", "fy"):
             v = _number(getattr(self, k), f"camera[{self.name}].{k}")
             if not (math.isfinite(v) and v > 0):
-                raise AssetError(f"camera[{self.name}].{k}", f"focal length must be finite and > 0, got {v}")
+                raise AssetError(
+                    f"camera[{self.name}].{k}", f"focal length must be finite and > 0, got {v}"
+                )
             setattr(self, k, v)
         for k in ("cx", "cy"):
             v = _number(getattr(self, k), f"camera[{self.name}].{k}")
             if not math.isfinite(v):
-                raise AssetError(f"camera[{self.name}].{k}", f"principal point must be finite, got {v}")
+                raise AssetError(
+                    f"camera[{self.name}].{k}", f"principal point must be finite, got {v}"
+                )
             setattr(self, k, v)
         self.near = _number(self.near, f"camera[{self.name}].near")
         self.far = _number(self.far, f"camera[{self.name}].far")
         if not (math.isfinite(self.near) and self.near >= 0):
-            raise AssetError(f"camera[{self.name}].near", f"expected a finite distance >= 0, got {self.near}")
+            raise AssetError(
+                f"camera[{self.name}].near", f"expected a finite distance >= 0, got {self.near}"
+            )
         if not self.far > self.near:  # far may be +inf; NaN fails here too
-            raise AssetError(f"camera[{self.name}].far", f"expected a distance > near ({self.near}), got {self.far}")
+            raise AssetError(
+                f"camera[{self.name}].far",
+                f"expected a distance > near ({self.near}), got {self.far}",
+            )
         for k in ("width", "height"):
             v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) and not (
-                    isinstance(v, (float, np.floating)) and float(v).is_integer()):
-                raise AssetError(f"camera[{self.name}].{k}", f"expected a whole number of pixels, got {v!r}")
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, np.integer))
+                and not (isinstance(v, (float, np.floating)) and float(v).is_integer())
+            ):
+                raise AssetError(
+                    f"camera[{self.name}].{k}", f"expected a whole number of pixels, got {v!r}"
+                )
         if int(self.width) <= 0 or int(self.height) <= 0:
-            raise AssetError(f"camera[{self.name}].width/height", f"must be positive, got {self.width}x{self.height}")
+            raise AssetError(
+                f"camera[{self.name}].width/height",
+                f"must be positive, got {self.width}x{self.height}",
+            )
         self.width, self.height = int(self.width), int(self.height)
 
     # ------------------------------------------------------------------ builders
     @classmethod
-    def from_fov(cls, cam_to_world, width: int, height: int, fov_x: float, name: str = "camera") -> "Camera":
+    def from_fov(
+        cls, cam_to_world, width: int, height: int, fov_x: float, name: str = "camera"
+    ) -> "Camera":
         """Camera with horizontal field of view ``fov_x`` (radians), square pixels, centred principal point."""
         fx = 0.5 * width / math.tan(0.5 * fov_x)
-        return cls(np.asarray(cam_to_world, dtype=np.float64), fx, fx, width / 2.0, height / 2.0, width, height, name)
+        return cls(
+            np.asarray(cam_to_world, dtype=np.float64),
+            fx,
+            fx,
+            width / 2.0,
+            height / 2.0,
+            width,
+            height,
+            name,
+        )
 
     @staticmethod
     def look_at(eye, target, up=(0.0, 1.0, 0.0)) -> np.ndarray:
@@ -127,8 +161,18 @@ class Camera:
 
     def resized(self, width: int, height: int) -> "Camera":
         sx, sy = width / self.width, height / self.height
-        return Camera(self.cam_to_world.copy(), self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy,
-                      width, height, self.name, self.near, self.far)
+        return Camera(
+            self.cam_to_world.copy(),
+            self.fx * sx,
+            self.fy * sy,
+            self.cx * sx,
+            self.cy * sy,
+            width,
+            height,
+            self.name,
+            self.near,
+            self.far,
+        )
 
     def pixel_grid(self) -> np.ndarray:
         """[H*W, 2] pixel coordinates (u, v) of pixel centres, row-major (row 0 first)."""
@@ -141,14 +185,22 @@ class Camera:
         pixels: [R, 2] (u, v) coordinates (already including the +0.5), or None for all pixels
         (row-major). Returns (origins [R, 3], directions [R, 3] unit) as torch tensors.
         """
-        uv = self.pixel_grid() if pixels is None else np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-        d_cam = np.stack([(uv[:, 0] - self.cx) / self.fx, -(uv[:, 1] - self.cy) / self.fy,
-                          -np.ones(len(uv))], axis=-1)
+        uv = (
+            self.pixel_grid()
+            if pixels is None
+            else np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        )
+        d_cam = np.stack(
+            [(uv[:, 0] - self.cx) / self.fx, -(uv[:, 1] - self.cy) / self.fy, -np.ones(len(uv))],
+            axis=-1,
+        )
         d = d_cam @ self.cam_to_world[:3, :3].T
         d /= np.linalg.norm(d, axis=-1, keepdims=True)
         o = np.broadcast_to(self.cam_to_world[:3, 3], d.shape)
-        return (torch.as_tensor(np.ascontiguousarray(o), dtype=dtype, device=device),
-                torch.as_tensor(d, dtype=dtype, device=device))
+        return (
+            torch.as_tensor(np.ascontiguousarray(o), dtype=dtype, device=device),
+            torch.as_tensor(d, dtype=dtype, device=device),
+        )
 
     def project(self, points):
         """Project world points [N, 3] -> (uv [N, 2], z_depth [N]) ; z_depth > 0 in front.
@@ -179,8 +231,12 @@ class Camera:
             "name": self.name,
             "width": self.width,
             "height": self.height,
-            "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
-            "near": self.near, "far": self.far,
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "near": self.near,
+            "far": self.far,
             "cam_to_world": self.cam_to_world.tolist(),
             "convention": "opengl",
         }
@@ -189,10 +245,22 @@ class Camera:
     def from_json(cls, d: dict, path="<camera>") -> "Camera":
         validate_json(d, "camera.schema.json", path)
         try:
-            return cls(np.asarray(d["cam_to_world"], dtype=np.float64), d["fx"], d["fy"], d["cx"], d["cy"],
-                       d["width"], d["height"], d.get("name", "camera"), d.get("near", 1e-3), d.get("far", 1e6))
+            return cls(
+                np.asarray(d["cam_to_world"], dtype=np.float64),
+                d["fx"],
+                d["fy"],
+                d["cx"],
+                d["cy"],
+                d["width"],
+                d["height"],
+                d.get("name", "camera"),
+                d.get("near", 1e-3),
+                d.get("far", 1e6),
+            )
         except AssetError as exc:
-            raise FormatError(path, str(exc).split(": ", 1)[-1], field=exc.field.split(".", 1)[-1]) from None
+            raise FormatError(
+                path, str(exc).split(": ", 1)[-1], field=exc.field.split(".", 1)[-1]
+            ) from None
 
 
 def schema_path(name: str) -> Path:
@@ -244,7 +312,9 @@ def save_camera(camera: Camera, path) -> None:
 def load_camera(path) -> Camera:
     path = Path(path)
     d = read_json(path, "camera file does not exist")
-    if isinstance(d, dict) and "frames" in d and "camera_angle_x" in d:  # a NeRF-synthetic file: first frame
+    if (
+        isinstance(d, dict) and "frames" in d and "camera_angle_x" in d
+    ):  # a NeRF-synthetic file: first frame
         cams = load_nerf_transforms(path)
         return cams[0][0]
     return Camera.from_json(d, path)
@@ -269,7 +339,11 @@ def load_nerf_transforms(path, image_size: tuple[int, int] | None = None):
         h = fr.get("h", d.get("h"))
         if (w is None or h is None) and image_size is None:
             if not img.exists():
-                raise FormatError(path, f"image {img} does not exist and no w/h given", field=f"frames/{i}/file_path")
+                raise FormatError(
+                    path,
+                    f"image {img} does not exist and no w/h given",
+                    field=f"frames/{i}/file_path",
+                )
             from PIL import Image
 
             with Image.open(img) as im:
@@ -301,8 +375,15 @@ def save_nerf_transforms(path, cameras: list[Camera], file_paths: list[str]) -> 
     c0 = cameras[0]
     d = {
         "camera_angle_x": c0.fov_x,
-        "w": c0.width, "h": c0.height,
-        "fl_x": c0.fx, "fl_y": c0.fy, "cx": c0.cx, "cy": c0.cy,
-        "frames": [{"file_path": fp, "transform_matrix": c.cam_to_world.tolist()} for c, fp in zip(cameras, file_paths)],
+        "w": c0.width,
+        "h": c0.height,
+        "fl_x": c0.fx,
+        "fl_y": c0.fy,
+        "cx": c0.cx,
+        "cy": c0.cy,
+        "frames": [
+            {"file_path": fp, "transform_matrix": c.cam_to_world.tolist()}
+            for c, fp in zip(cameras, file_paths)
+        ],
     }
     atomic_write_text(path, json.dumps(d, indent=2))

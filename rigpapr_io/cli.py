@@ -7,6 +7,7 @@ so ``rigpapr info`` never pays for the renderer or the fit.
 ``rigpapr_io`` owns the verbs that read assets; ``rigpapr_fit.cli`` adds the verbs
 that make them (and is the installed console script).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,10 +23,21 @@ class Verb:
 
 
 IO_VERBS: dict[str, Verb] = {
-    "info": Verb("rigpapr_io.commands.info", "print counts, joint tree, clips, sizes and provenance of an asset"),
-    "validate": Verb("rigpapr_io.commands.validate", "validate a .usd*/.gl* asset (official validators + numeric skinning checks)"),
-    "convert": Verb("rigpapr_io.commands.convert", "convert an asset between .usdc/.usda/.usdz/.glb/.gltf"),
-    "render": Verb("rigpapr_io.commands.render", "render an asset with its neural renderer from any camera, any frame or clip"),
+    "info": Verb(
+        "rigpapr_io.commands.info",
+        "print counts, joint tree, clips, sizes and provenance of an asset",
+    ),
+    "validate": Verb(
+        "rigpapr_io.commands.validate",
+        "validate a .usd*/.gl* asset (official validators + numeric skinning checks)",
+    ),
+    "convert": Verb(
+        "rigpapr_io.commands.convert", "convert an asset between .usdc/.usda/.usdz/.glb/.gltf"
+    ),
+    "render": Verb(
+        "rigpapr_io.commands.render",
+        "render an asset with its neural renderer from any camera, any frame or clip",
+    ),
     "view": Verb("rigpapr_io.commands.view", "open a local three.js page that plays a .glb asset"),
 }
 
@@ -66,7 +78,9 @@ def _sigterm_interrupts():
     return signal.signal(signal.SIGTERM, handler)
 
 
-def main(argv: list[str] | None = None, verbs: dict[str, Verb] | None = None, prog: str = "rigpapr") -> int:
+def main(
+    argv: list[str] | None = None, verbs: dict[str, Verb] | None = None, prog: str = "rigpapr"
+) -> int:
     from .errors import RigPaprError
 
     verbs = IO_VERBS if verbs is None else verbs
@@ -122,8 +136,11 @@ def main(argv: list[str] | None = None, verbs: dict[str, Verb] | None = None, pr
             import traceback
 
             traceback.print_exc()
-        print(f"{where}: internal error (a bug; RIGPAPR_TRACEBACK=1 shows where): "
-              f"{type(exc).__name__}: {_one_line(exc)[:500]}", file=sys.stderr)
+        print(
+            f"{where}: internal error (a bug; RIGPAPR_TRACEBACK=1 shows where): "
+            f"{type(exc).__name__}: {_one_line(exc)[:500]}",
+            file=sys.stderr,
+        )
         return EXIT_INTERNAL
     finally:
         if old_term is not None:

@@ -1,6 +1,7 @@
 """sRGB transfer functions (IEC 61966-2-1). Images (PNG, the renderer's output) hold sRGB-encoded
 values; ``points.colors`` are linear, as glTF ``COLOR_0`` and USD ``displayColor`` are
 (docs/conventions.md)."""
+
 from __future__ import annotations
 
 import numpy as np

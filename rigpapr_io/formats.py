@@ -6,6 +6,7 @@ once for every format before the format's reader opens it.
 A format module provides ``save(asset, path, **options)`` (atomic), ``load(path) -> RiggedPointAsset``
 and ``validate(path) -> ValidationReport``; it is imported only when its suffix is used.
 """
+
 from __future__ import annotations
 
 import importlib

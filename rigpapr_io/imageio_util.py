@@ -1,7 +1,7 @@
 """Small image/video writers shared by every command that leaves pictures for a person."""
+
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 
@@ -36,7 +36,10 @@ def contact_sheet(images: list, cols: int | None = None, pad: int = 2, bg: int =
     sheet = np.full((rows * (h + pad) + pad, cols * (w + pad) + pad, 3), bg, np.uint8)
     for i, im in enumerate(ims):
         r, c = divmod(i, cols)
-        sheet[pad + r * (h + pad): pad + r * (h + pad) + h, pad + c * (w + pad): pad + c * (w + pad) + w] = im
+        sheet[
+            pad + r * (h + pad) : pad + r * (h + pad) + h,
+            pad + c * (w + pad) : pad + c * (w + pad) + w,
+        ] = im
     return sheet
 
 
@@ -49,8 +52,15 @@ def save_mp4(path, frames: list, fps: float = 12.0) -> None:
     ph, pw = h + (h % 2), w + (w % 2)
     ims = [np.pad(i, ((0, ph - h), (0, pw - w), (0, 0)), mode="edge") for i in ims]
     with atomic_path(path) as tmp:
-        writer = imageio.get_writer(str(tmp), format="FFMPEG", fps=fps, codec="libx264", macro_block_size=1,
-                                    ffmpeg_log_level="error", output_params=["-pix_fmt", "yuv420p"])
+        writer = imageio.get_writer(
+            str(tmp),
+            format="FFMPEG",
+            fps=fps,
+            codec="libx264",
+            macro_block_size=1,
+            ffmpeg_log_level="error",
+            output_params=["-pix_fmt", "yuv420p"],
+        )
         try:
             for im in ims:
                 writer.append_data(im)

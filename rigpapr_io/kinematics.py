@@ -5,14 +5,26 @@ Conventions (docs/conventions.md): quaternions (w, x, y, z); column vectors;
 Every function is differentiable, keeps the device and dtype of its inputs and
 accepts arbitrary leading batch dimensions where noted.
 """
+
 from __future__ import annotations
 
 import torch
 
 __all__ = [
-    "quat_normalize", "quat_multiply", "quat_conjugate", "quat_to_matrix", "matrix_to_quat",
-    "axis_angle_to_matrix", "axis_angle_to_quat", "quat_to_axis_angle", "quat_slerp",
-    "compose_trs", "forward_kinematics", "skinning_matrices", "lbs", "lbs_dense",
+    "quat_normalize",
+    "quat_multiply",
+    "quat_conjugate",
+    "quat_to_matrix",
+    "matrix_to_quat",
+    "axis_angle_to_matrix",
+    "axis_angle_to_quat",
+    "quat_to_axis_angle",
+    "quat_slerp",
+    "compose_trs",
+    "forward_kinematics",
+    "skinning_matrices",
+    "lbs",
+    "lbs_dense",
 ]
 
 
@@ -35,12 +47,15 @@ def quat_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     _check_last(b, 4, "b")
     aw, ax, ay, az = a.unbind(-1)
     bw, bx, by, bz = b.unbind(-1)
-    return torch.stack([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ], dim=-1)
+    return torch.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        dim=-1,
+    )
 
 
 def quat_conjugate(q: torch.Tensor) -> torch.Tensor:
@@ -54,11 +69,20 @@ def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
     w, x, y, z = q.unbind(-1)
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
-    m = torch.stack([
-        1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
-        2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-        2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy),
-    ], dim=-1)
+    m = torch.stack(
+        [
+            1 - 2 * (yy + zz),
+            2 * (xy - wz),
+            2 * (xz + wy),
+            2 * (xy + wz),
+            1 - 2 * (xx + zz),
+            2 * (yz - wx),
+            2 * (xz - wy),
+            2 * (yz + wx),
+            1 - 2 * (xx + yy),
+        ],
+        dim=-1,
+    )
     return m.reshape(q.shape[:-1] + (3, 3))
 
 
@@ -73,15 +97,19 @@ def matrix_to_quat(m: torch.Tensor) -> torch.Tensor:
     m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
     m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
     # 4*q_i^2 for i = w, x, y, z
-    sq = torch.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22,
-                      1 - m00 + m11 - m22, 1 - m00 - m11 + m22], dim=-1)
+    sq = torch.stack(
+        [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], dim=-1
+    )
     r = torch.sqrt(sq.clamp_min(1e-12))  # 2|q_i|
-    cand = torch.stack([
-        torch.stack([r[..., 0] ** 2, m21 - m12, m02 - m20, m10 - m01], -1) / (2 * r[..., 0:1]),
-        torch.stack([m21 - m12, r[..., 1] ** 2, m10 + m01, m02 + m20], -1) / (2 * r[..., 1:2]),
-        torch.stack([m02 - m20, m10 + m01, r[..., 2] ** 2, m21 + m12], -1) / (2 * r[..., 2:3]),
-        torch.stack([m10 - m01, m20 + m02, m21 + m12, r[..., 3] ** 2], -1) / (2 * r[..., 3:4]),
-    ], dim=-2)  # [..., 4, 4]
+    cand = torch.stack(
+        [
+            torch.stack([r[..., 0] ** 2, m21 - m12, m02 - m20, m10 - m01], -1) / (2 * r[..., 0:1]),
+            torch.stack([m21 - m12, r[..., 1] ** 2, m10 + m01, m02 + m20], -1) / (2 * r[..., 1:2]),
+            torch.stack([m02 - m20, m10 + m01, r[..., 2] ** 2, m21 + m12], -1) / (2 * r[..., 2:3]),
+            torch.stack([m10 - m01, m20 + m02, m21 + m12, r[..., 3] ** 2], -1) / (2 * r[..., 3:4]),
+        ],
+        dim=-2,
+    )  # [..., 4, 4]
     best = sq.argmax(dim=-1, keepdim=True)
     q = torch.gather(cand, -2, best.unsqueeze(-1).expand(best.shape[:-1] + (1, 4))).squeeze(-2)
     q = torch.where(q[..., :1] < 0, -q, q)
@@ -127,7 +155,7 @@ def quat_to_axis_angle(q: torch.Tensor) -> torch.Tensor:
     w = q[..., :1]
     ang = 2 * torch.atan2(s, w)
     w_safe = torch.where(small, w, torch.ones_like(w))  # the series branch only; w = 0 at angle pi
-    scale = torch.where(small, 2 / w_safe * (1 - s2 / (3 * w_safe ** 2)), ang / s)
+    scale = torch.where(small, 2 / w_safe * (1 - s2 / (3 * w_safe**2)), ang / s)
     return v * scale
 
 
@@ -140,7 +168,9 @@ def quat_slerp(a: torch.Tensor, b: torch.Tensor, t) -> torch.Tensor:
     d = d.abs().clamp(max=1.0)
     with torch.no_grad():  # which branch: decided without a gradient (acos has none at d = 1)
         lin = torch.sin(torch.acos(d)) < 1e-6
-    th = torch.acos(torch.where(lin, torch.zeros_like(d), d))  # the linear branch never sees acos(1)
+    th = torch.acos(
+        torch.where(lin, torch.zeros_like(d), d)
+    )  # the linear branch never sees acos(1)
     sin_th = torch.sin(th)
     sin_safe = torch.where(lin, torch.ones_like(sin_th), sin_th)
     wa = torch.where(lin, 1 - t, torch.sin((1 - t) * th) / sin_safe)
@@ -172,14 +202,18 @@ def forward_kinematics(parents, local: torch.Tensor) -> torch.Tensor:
     """
     parents = [int(p) for p in (parents.tolist() if hasattr(parents, "tolist") else parents)]
     if local.shape[-2:] != (4, 4) or local.shape[-3] != len(parents):
-        raise ValueError(f"local: expected shape [..., {len(parents)}, 4, 4], got {tuple(local.shape)}")
+        raise ValueError(
+            f"local: expected shape [..., {len(parents)}, 4, 4], got {tuple(local.shape)}"
+        )
     world: list[torch.Tensor] = []
     for b, p in enumerate(parents):
         if p < 0:
             world.append(local[..., b, :, :])
         else:
             if p >= b:
-                raise ValueError(f"parents: joint {b} has parent {p}; parents must come before children")
+                raise ValueError(
+                    f"parents: joint {b} has parent {p}; parents must come before children"
+                )
             world.append(world[p] @ local[..., b, :, :])
     return torch.stack(world, dim=-3)
 
@@ -189,8 +223,13 @@ def skinning_matrices(world: torch.Tensor, inv_bind: torch.Tensor) -> torch.Tens
     return world @ inv_bind
 
 
-def lbs(points: torch.Tensor, joint_indices: torch.Tensor, joint_weights: torch.Tensor,
-        skin_mats: torch.Tensor, chunk: int = 262144) -> torch.Tensor:
+def lbs(
+    points: torch.Tensor,
+    joint_indices: torch.Tensor,
+    joint_weights: torch.Tensor,
+    skin_mats: torch.Tensor,
+    chunk: int = 262144,
+) -> torch.Tensor:
     """Linear blend skinning with top-K influences.
 
     points: [N, 3] bind-space positions; joint_indices: [N, K] long; joint_weights: [N, K];
@@ -199,14 +238,20 @@ def lbs(points: torch.Tensor, joint_indices: torch.Tensor, joint_weights: torch.
     """
     _check_last(points, 3, "points")
     if joint_indices.shape != joint_weights.shape or joint_indices.shape[0] != points.shape[0]:
-        raise ValueError(f"joint_indices {tuple(joint_indices.shape)} and joint_weights "
-                         f"{tuple(joint_weights.shape)} must both be [N={points.shape[0]}, K]")
+        raise ValueError(
+            f"joint_indices {tuple(joint_indices.shape)} and joint_weights "
+            f"{tuple(joint_weights.shape)} must both be [N={points.shape[0]}, K]"
+        )
     a = skin_mats[..., :3, :]  # [..., B, 3, 4]
     a = a.reshape(a.shape[:-2] + (12,))  # [..., B, 12]
     idx = joint_indices.long()
     outs = []
     for s in range(0, points.shape[0], chunk):
-        i, w, p = idx[s:s + chunk], joint_weights[s:s + chunk].to(a.dtype), points[s:s + chunk].to(a.dtype)
+        i, w, p = (
+            idx[s : s + chunk],
+            joint_weights[s : s + chunk].to(a.dtype),
+            points[s : s + chunk].to(a.dtype),
+        )
         m = None
         for k in range(i.shape[1]):
             term = a[..., i[:, k], :] * w[:, k, None]
@@ -220,7 +265,9 @@ def lbs_dense(points: torch.Tensor, weights: torch.Tensor, skin_mats: torch.Tens
     """LBS with dense weights. points: [N, 3]; weights: [N, B]; skin_mats: [..., B, 4, 4] -> [..., N, 3]."""
     _check_last(points, 3, "points")
     if weights.shape[0] != points.shape[0] or weights.shape[-1] != skin_mats.shape[-3]:
-        raise ValueError(f"weights: expected [N={points.shape[0]}, B={skin_mats.shape[-3]}], got {tuple(weights.shape)}")
+        raise ValueError(
+            f"weights: expected [N={points.shape[0]}, B={skin_mats.shape[-3]}], got {tuple(weights.shape)}"
+        )
     a = skin_mats[..., :3, :].reshape(skin_mats.shape[:-3] + (skin_mats.shape[-3], 12))
     m = (weights.to(a.dtype) @ a).reshape(skin_mats.shape[:-3] + (points.shape[0], 3, 4))
     p = points.to(a.dtype)

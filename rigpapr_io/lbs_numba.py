@@ -1,6 +1,7 @@
 """A compiled LBS for the numpy path (``RiggedPointAsset.pose``): one fused loop per point,
 parallel over points, float64 accumulation. ``rigpapr_io.kinematics.lbs`` is its twin
 (differentiable torch) and the oracle in tests."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -12,6 +13,7 @@ except ImportError:  # pragma: no cover - numba is a declared dependency
 
 
 if numba is not None:
+
     @numba.njit(parallel=True, fastmath=False, cache=True)
     def _lbs_kernel(points, idx, w, mats, out):  # pragma: no cover - compiled
         n, k = idx.shape
@@ -30,8 +32,9 @@ if numba is not None:
                 out[i, r] = m[r * 4] * x + m[r * 4 + 1] * y + m[r * 4 + 2] * z + m[r * 4 + 3]
 
 
-def lbs_numpy(points: np.ndarray, joint_indices: np.ndarray, joint_weights: np.ndarray,
-              skin_mats: np.ndarray) -> np.ndarray:
+def lbs_numpy(
+    points: np.ndarray, joint_indices: np.ndarray, joint_weights: np.ndarray, skin_mats: np.ndarray
+) -> np.ndarray:
     """points [N,3] float32, joint_indices [N,K] int, joint_weights [N,K] float32, skin_mats [B,4,4]
     float64 -> [N,3] float32."""
     points = np.ascontiguousarray(points, dtype=np.float32)
@@ -43,8 +46,16 @@ def lbs_numpy(points: np.ndarray, joint_indices: np.ndarray, joint_weights: np.n
 
         from .kinematics import lbs
 
-        return lbs(torch.from_numpy(points).double(), torch.from_numpy(idx).long(), torch.from_numpy(w).double(),
-                   torch.from_numpy(mats)).float().numpy()
+        return (
+            lbs(
+                torch.from_numpy(points).double(),
+                torch.from_numpy(idx).long(),
+                torch.from_numpy(w).double(),
+                torch.from_numpy(mats),
+            )
+            .float()
+            .numpy()
+        )
     out = np.empty((len(points), 3), np.float32)
     _lbs_kernel(points, idx, w, mats, out)
     return out

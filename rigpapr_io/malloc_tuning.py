@@ -11,6 +11,7 @@ A user who sets ``MALLOC_MMAP_THRESHOLD_``, ``MALLOC_TRIM_THRESHOLD_`` or ``MALL
 own variables) or ``RIGPAPR_MALLOC=default`` keeps glibc's behaviour. Not glibc (macOS, Windows,
 musl): nothing is done.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -31,13 +32,21 @@ def keep_freed_memory() -> bool:
     if "applied" in _state:
         return _state["applied"]
     applied = False
-    user_set = any(k in os.environ for k in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP_PAD_"))
-    if (not user_set and os.environ.get("RIGPAPR_MALLOC", "") != "default"
-            and platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"):
+    user_set = any(
+        k in os.environ
+        for k in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP_PAD_")
+    )
+    if (
+        not user_set
+        and os.environ.get("RIGPAPR_MALLOC", "") != "default"
+        and platform.system() == "Linux"
+        and platform.libc_ver()[0] == "glibc"
+    ):
         try:
             libc = ctypes.CDLL("libc.so.6")
-            applied = bool(libc.mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and \
-                bool(libc.mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+            applied = bool(libc.mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)) and bool(
+                libc.mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD)
+            )
         except (OSError, AttributeError):
             applied = False
     _state["applied"] = applied

@@ -9,6 +9,7 @@ A "node folder" is a folder with ``node_modules/<package>`` in it. Looked up in 
 3. the cache ``$XDG_CACHE_HOME/rigpapr/node`` (default ``~/.cache/rigpapr/node``), for an installed
    package: ``npm install --prefix ~/.cache/rigpapr/node gltf-validator@2.0.0-dev.3.10``.
 """
+
 from __future__ import annotations
 
 import os
@@ -51,6 +52,8 @@ def missing(name: str, version: str) -> str | None:
     if find_package(name) is not None:
         return None
     tried = ", ".join(str(d) for d in node_dirs())
-    return (f"npm package {name} not found (looked in {tried}): run `npm ci --prefix tools/node` in a source "
-            f"checkout, or `npm install --prefix {cache_node_dir()} {name}@{version}`, or set ${NODE_DIR_ENV} "
-            f"to a folder with node_modules/{name}")
+    return (
+        f"npm package {name} not found (looked in {tried}): run `npm ci --prefix tools/node` in a source "
+        f"checkout, or `npm install --prefix {cache_node_dir()} {name}@{version}`, or set ${NODE_DIR_ENV} "
+        f"to a folder with node_modules/{name}"
+    )

@@ -1,5 +1,6 @@
 """numba's threading layer, chosen once for every compiled kernel of the project (through
 ``rigpapr_io.process.tune_process``, never on import)."""
+
 from __future__ import annotations
 
 import importlib.util

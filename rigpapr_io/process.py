@@ -17,6 +17,7 @@ laid out). Importing a
 module or building a renderer never calls it. A user's ``MALLOC_*`` / ``RIGPAPR_MALLOC=default`` and
 ``NUMBA_THREADING_LAYER`` settings win over it.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -5,6 +5,7 @@ rotation *relative to a reference pose* is applied to the target joint's bind-po
 It is therefore independent of how each rig orients its joints' local frames, and exact when the
 reference pose of the source matches the target's bind pose (e.g. a fit bound at frame 0 of
 ``Walk``, re-posed with ``Run`` using ``Walk`` frame 0 as the reference)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -24,8 +25,13 @@ def _rot(m: np.ndarray) -> np.ndarray:
     return r / np.linalg.norm(r, axis=-2, keepdims=True)
 
 
-def retarget_clip(source: RiggedPointAsset, target: RiggedPointAsset, clip: int | str = 0,
-                  reference: tuple | None = None, scale_root: bool = True) -> Animation:
+def retarget_clip(
+    source: RiggedPointAsset,
+    target: RiggedPointAsset,
+    clip: int | str = 0,
+    reference: tuple | None = None,
+    scale_root: bool = True,
+) -> Animation:
     """Map ``source``'s clip onto ``target``'s skeleton by joint names.
 
     reference: ``(clip, frame)`` of ``source`` whose pose corresponds to ``target``'s bind pose;
@@ -40,8 +46,11 @@ def retarget_clip(source: RiggedPointAsset, target: RiggedPointAsset, clip: int 
     tsk = target.skeleton
     matched = {j: names[n] for j, n in enumerate(tsk.names) if n in names}
     if not matched:
-        raise AssetError("skeleton.names", f"no joint names in common between the clip's skeleton "
-                         f"({source.skeleton.names[:4]}...) and the target's ({tsk.names[:4]}...)")
+        raise AssetError(
+            "skeleton.names",
+            f"no joint names in common between the clip's skeleton "
+            f"({source.skeleton.names[:4]}...) and the target's ({tsk.names[:4]}...)",
+        )
     t = src.num_frames
     w_src = _world(source, clip, range(t))
     if reference is None:
@@ -70,8 +79,10 @@ def retarget_clip(source: RiggedPointAsset, target: RiggedPointAsset, clip: int 
     s0 = matched.get(0, 0)
     delta = w_src[:, s0, :3, 3] - w_ref[s0, :3, 3]
     if scale_root:
+
         def size(sk):
             return float(np.linalg.norm(np.ptp(sk.bind_matrices[:, :3, 3], 0))) or 1.0
+
         delta = delta * (size(tsk) / size(source.skeleton))
     root_t += delta
     return Animation.from_rotations(src.name, src.fps, tsk, quats, root_t, binding_frame=None)

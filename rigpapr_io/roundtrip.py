@@ -1,6 +1,7 @@
 """Round-trip validation of a folder: each asset read, written to the other format, read back, compared.
 
 For scripts that gate pipelines: a JSON-able report and an exit status (see ``rigpapr validate --roundtrip``)."""
+
 from __future__ import annotations
 
 import tempfile
@@ -9,7 +10,14 @@ from pathlib import Path
 from .errors import RigPaprError
 from .formats import FORMATS, load, save
 
-OTHER = {".usdc": ".glb", ".usda": ".glb", ".usdz": ".glb", ".usd": ".glb", ".glb": ".usdc", ".gltf": ".usdc"}
+OTHER = {
+    ".usdc": ".glb",
+    ".usda": ".glb",
+    ".usdz": ".glb",
+    ".usd": ".glb",
+    ".glb": ".usdc",
+    ".gltf": ".usdc",
+}
 
 # glTF stores weights renormalized in float32; everything else must come back exactly
 WEIGHT_TOL = 2e-7
@@ -48,5 +56,9 @@ def roundtrip_folder(folder) -> dict:
     files = sorted(p for p in folder.rglob("*") if p.suffix.lower() in FORMATS and p.is_file())
     with tempfile.TemporaryDirectory() as tmp:
         items = [roundtrip_file(p, tmp) for p in files]
-    return {"folder": str(folder), "assets": items, "passed": sum(i["ok"] for i in items),
-            "failed": sum(not i["ok"] for i in items)}
+    return {
+        "folder": str(folder),
+        "assets": items,
+        "passed": sum(i["ok"] for i in items),
+        "failed": sum(not i["ok"] for i in items),
+    }

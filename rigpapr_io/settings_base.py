@@ -14,6 +14,7 @@ A settings class is a frozen dataclass whose fields say what they accept with ``
 ``resolve(cls, presets, settings, options, kind)`` turns a preset name, an instance or None (the
 "default" preset) plus keyword overrides into an instance, with the same errors for every writer.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -25,11 +26,28 @@ from .errors import InputError
 __all__ = ["option", "check_options", "resolve", "pick_settings"]
 
 
-def option(default: Any, *, ge: float | None = None, gt: float | None = None, le: float | None = None,
-           choices: tuple | None = None, none_ok: bool = False, integer: bool = False, unit: str = ""):
+def option(
+    default: Any,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    choices: tuple | None = None,
+    none_ok: bool = False,
+    integer: bool = False,
+    unit: str = "",
+):
     """A dataclass field with its checks: bounds (``ge``/``gt``/``le``; finite numbers), ``choices`` (one
     of), ``none_ok`` (None allowed), ``integer`` (a whole number); ``unit`` is documentation."""
-    meta = {"ge": ge, "gt": gt, "le": le, "choices": choices, "none_ok": none_ok, "integer": integer, "unit": unit}
+    meta = {
+        "ge": ge,
+        "gt": gt,
+        "le": le,
+        "choices": choices,
+        "none_ok": none_ok,
+        "integer": integer,
+        "unit": unit,
+    }
     return dataclasses.field(default=default, metadata={"rigpapr": meta})
 
 
@@ -79,7 +97,9 @@ def resolve(cls, presets: dict, settings=None, options: dict | None = None, kind
             raise InputError(f"unknown {kind} preset {settings!r}; presets: {sorted(presets)}")
         settings = presets[settings]
     elif not isinstance(settings, cls):
-        raise InputError(f"{kind}: expected {cls.__name__} or a preset name, got {type(settings).__name__}")
+        raise InputError(
+            f"{kind}: expected {cls.__name__} or a preset name, got {type(settings).__name__}"
+        )
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(options) - names)
     if unknown:

@@ -6,6 +6,7 @@ uses; ``compose_trs`` and ``decompose_trs`` here go through them so a matrix bui
 either side is the same to the bit. Conversions to and from matrices and spherical interpolation
 are scipy's ``Rotation`` and a vectorised slerp.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -77,9 +78,11 @@ def compose_trs(t, q, s) -> np.ndarray:
     from .kinematics import compose_trs as _compose
 
     f64 = torch.float64
-    return _compose(torch.as_tensor(np.asarray(t, np.float64), dtype=f64),
-                    torch.as_tensor(np.asarray(q, np.float64), dtype=f64),
-                    torch.as_tensor(np.asarray(s, np.float64), dtype=f64)).numpy()
+    return _compose(
+        torch.as_tensor(np.asarray(t, np.float64), dtype=f64),
+        torch.as_tensor(np.asarray(q, np.float64), dtype=f64),
+        torch.as_tensor(np.asarray(s, np.float64), dtype=f64),
+    ).numpy()
 
 
 def decompose_trs(m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -112,6 +115,8 @@ def decompose_trs(m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     err = np.abs(np.swapaxes(rn, -1, -2) @ rn - np.eye(3)).max(axis=(-2, -1))
     sheared = err > SHEAR_TOL
     if np.any(sheared):
-        raise ValueError(f"transform has shear (|R^T R - I| = {float(err.max()):.2g} > {SHEAR_TOL:g}); "
-                         f"it is not a translate-rotate-scale{at(sheared)}")
+        raise ValueError(
+            f"transform has shear (|R^T R - I| = {float(err.max()):.2g} > {SHEAR_TOL:g}); "
+            f"it is not a translate-rotate-scale{at(sheared)}"
+        )
     return m[..., :3, 3].copy(), matrix_to_quat(rn), s

@@ -7,6 +7,7 @@ directory or a socket is refused at once instead of blocking or reading without 
 Limits are documented settings of :class:`ReadLimits`; the defaults can be overridden per call or
 with environment variables (``RIGPAPR_MAX_FILE_BYTES``).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -35,14 +36,17 @@ def reader_guard(path):
     except RecursionError:
         raise FormatError(path, "nested too deeply to read") from None
     except MemoryError:
-        raise FormatError(path, "out of memory while reading (a size the limits did not catch)") from None
+        raise FormatError(
+            path, "out of memory while reading (a size the limits did not catch)"
+        ) from None
     except Exception as exc:  # noqa: BLE001 -- the point of the guard
         import traceback
 
         tb = traceback.extract_tb(exc.__traceback__)
         at = f" at {Path(tb[-1].filename).name}:{tb[-1].lineno}" if tb else ""
-        raise ReaderBug(path, f"the reader failed on an unexpected structure ({type(exc).__name__}: {exc}{at})") \
-            from None
+        raise ReaderBug(
+            path, f"the reader failed on an unexpected structure ({type(exc).__name__}: {exc}{at})"
+        ) from None
 
 
 @dataclass(frozen=True)
@@ -69,15 +73,22 @@ class ReadLimits:
     def from_env(cls, environ=None) -> "ReadLimits":
         env = os.environ if environ is None else environ
         kw = {}
-        for name, var in (("max_file_bytes", "RIGPAPR_MAX_FILE_BYTES"), ("max_image_pixels", "RIGPAPR_MAX_IMAGE_PIXELS"),
-                          ("max_unbacked_bytes", "RIGPAPR_MAX_UNBACKED_BYTES")):
+        for name, var in (
+            ("max_file_bytes", "RIGPAPR_MAX_FILE_BYTES"),
+            ("max_image_pixels", "RIGPAPR_MAX_IMAGE_PIXELS"),
+            ("max_unbacked_bytes", "RIGPAPR_MAX_UNBACKED_BYTES"),
+        ):
             if env.get(var):
                 try:
                     kw[name] = int(env[var])
                 except ValueError:
                     raise FormatError(var, f"expected an integer, got {env[var]!r}") from None
         if env.get("RIGPAPR_ALLOW_EXTERNAL_URIS"):
-            kw["allow_external_uris"] = env["RIGPAPR_ALLOW_EXTERNAL_URIS"].strip().lower() in ("1", "true", "yes")
+            kw["allow_external_uris"] = env["RIGPAPR_ALLOW_EXTERNAL_URIS"].strip().lower() in (
+                "1",
+                "true",
+                "yes",
+            )
         return cls(**kw)
 
 
@@ -87,9 +98,13 @@ def current_limits() -> ReadLimits:
 
 
 def _kind(mode: int) -> str:
-    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
-                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-                       (stat.S_ISSOCK, "a socket")):
+    for test, name in (
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
         if test(mode):
             return name
     return "not a regular file"
@@ -109,12 +124,17 @@ def check_regular_file(path, what: str = "file", limits: ReadLimits | None = Non
     if not stat.S_ISREG(st.st_mode):
         raise FormatError(path, f"expected a regular file as the {what}, found {_kind(st.st_mode)}")
     if st.st_size > limits.max_file_bytes:
-        raise FormatError(path, f"the {what} is {st.st_size} bytes, more than the limit of {limits.max_file_bytes} "
-                                "(ReadLimits.max_file_bytes, env RIGPAPR_MAX_FILE_BYTES)")
+        raise FormatError(
+            path,
+            f"the {what} is {st.st_size} bytes, more than the limit of {limits.max_file_bytes} "
+            "(ReadLimits.max_file_bytes, env RIGPAPR_MAX_FILE_BYTES)",
+        )
     return st.st_size
 
 
-def resolve_uri(doc_path, uri: str, field: str, what: str = "buffer", limits: ReadLimits | None = None) -> Path:
+def resolve_uri(
+    doc_path, uri: str, field: str, what: str = "buffer", limits: ReadLimits | None = None
+) -> Path:
     """The file a (non-``data:``) URI of the document ``doc_path`` refers to, checked to be a regular file
     of bounded size inside the document's folder (unless ``limits.allow_external_uris``). FormatError
     naming the document, the field and the URI otherwise."""
@@ -134,14 +154,18 @@ def resolve_uri(doc_path, uri: str, field: str, what: str = "buffer", limits: Re
     if parts.scheme.lower() == "file" and limits.allow_external_uris:
         rel = urllib.parse.unquote(parts.path)
     elif parts.scheme or parts.netloc:
-        refuse(f"the scheme '{parts.scheme or '//'}' is not read; only data: URIs and relative paths inside the "
-               "asset's folder are (ReadLimits.allow_external_uris, env RIGPAPR_ALLOW_EXTERNAL_URIS=1, allows "
-               "file paths outside it)")
+        refuse(
+            f"the scheme '{parts.scheme or '//'}' is not read; only data: URIs and relative paths inside the "
+            "asset's folder are (ReadLimits.allow_external_uris, env RIGPAPR_ALLOW_EXTERNAL_URIS=1, allows "
+            "file paths outside it)"
+        )
     else:
         rel = urllib.parse.unquote(uri)
     if "\x00" in rel:
         refuse("contains a NUL character")
-    outside = rel.startswith(("/", "\\")) or Path(rel).is_absolute() or ".." in re.split(r"[\\/]", rel)
+    outside = (
+        rel.startswith(("/", "\\")) or Path(rel).is_absolute() or ".." in re.split(r"[\\/]", rel)
+    )
     base = doc_path.resolve().parent
     try:
         target = (base / rel).resolve()
@@ -149,11 +173,15 @@ def resolve_uri(doc_path, uri: str, field: str, what: str = "buffer", limits: Re
         refuse(f"cannot be resolved ({exc})")
     if not limits.allow_external_uris:
         if outside:
-            refuse("leads outside the asset's folder (absolute or '..'); set ReadLimits.allow_external_uris "
-                   "(env RIGPAPR_ALLOW_EXTERNAL_URIS=1) to follow it")
+            refuse(
+                "leads outside the asset's folder (absolute or '..'); set ReadLimits.allow_external_uris "
+                "(env RIGPAPR_ALLOW_EXTERNAL_URIS=1) to follow it"
+            )
         if target != base and base not in target.parents:
-            refuse("leads outside the asset's folder through a symbolic link; set ReadLimits.allow_external_uris "
-                   "(env RIGPAPR_ALLOW_EXTERNAL_URIS=1) to follow it")
+            refuse(
+                "leads outside the asset's folder through a symbolic link; set ReadLimits.allow_external_uris "
+                "(env RIGPAPR_ALLOW_EXTERNAL_URIS=1) to follow it"
+            )
     try:
         check_regular_file(target, f"{what} file", limits)
     except FormatError as exc:

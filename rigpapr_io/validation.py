@@ -1,4 +1,5 @@
 """The result type shared by the validators of every format."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -9,7 +10,9 @@ class Problem:
     severity: str  # "error" | "warning" | "info"
     where: str  # a prim path, a JSON pointer, an accessor index...
     message: str
-    source: str = "rigpapr"  # which check found it: "rigpapr", "UsdValidation", "gltf-validator", ...
+    source: str = (
+        "rigpapr"  # which check found it: "rigpapr", "UsdValidation", "gltf-validator", ...
+    )
 
     def __str__(self) -> str:
         return f"{self.severity.upper():7s} [{self.source}] {self.where}: {self.message}"
@@ -43,8 +46,15 @@ class ValidationReport:
         (none when the caller switched it off, ``asked_off``: then only ``official`` says so)."""
         self.official[validator] = why
         if required or not asked_off:
-            (self.error if required else self.warning)("", f"{validator} did not run: {why}", validator)
+            (self.error if required else self.warning)(
+                "", f"{validator} did not run: {why}", validator
+            )
 
     def to_dict(self) -> dict:
-        return {"path": self.path, "ok": self.ok, "checks": self.checks, "official": self.official,
-                "problems": [vars(p) for p in self.problems]}
+        return {
+            "path": self.path,
+            "ok": self.ok,
+            "checks": self.checks,
+            "official": self.official,
+            "problems": [vars(p) for p in self.problems],
+        }

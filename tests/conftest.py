@@ -3,6 +3,7 @@
 ``RIGPAPR_REQUIRE_INTEROP=1`` (set by .ci/run after it installs Chromium, the interop npm
 packages and Blender) turns the skips of the browser/Babylon/Blender checks into failures, so a
 broken CI setup cannot pass by skipping them."""
+
 import os
 
 import pytest
@@ -20,9 +21,16 @@ DESIGNED_SKIPS = ("one K is enough",)
 def pytest_runtest_makereport(item, call):
     outcome = yield
     report = outcome.get_result()
-    if (report.skipped and os.environ.get("RIGPAPR_REQUIRE_INTEROP") == "1"
-            and item.path.name in INTEROP_MODULES):
-        reason = str(report.longrepr[-1]) if isinstance(report.longrepr, tuple) else str(report.longrepr)
+    if (
+        report.skipped
+        and os.environ.get("RIGPAPR_REQUIRE_INTEROP") == "1"
+        and item.path.name in INTEROP_MODULES
+    ):
+        reason = (
+            str(report.longrepr[-1]) if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        )
         if not any(s in reason for s in DESIGNED_SKIPS):
             report.outcome = "failed"
-            report.longrepr = f"RIGPAPR_REQUIRE_INTEROP=1 but this interop check was skipped: {reason}"
+            report.longrepr = (
+                f"RIGPAPR_REQUIRE_INTEROP=1 but this interop check was skipped: {reason}"
+            )

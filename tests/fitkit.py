@@ -1,11 +1,19 @@
 """A tiny subject for the fit's tests: a 3-joint capsule chain, a small random PAPR renderer and a
 target video rendered with the *same* renderer under a known motion; shared by the tests under tests/fit."""
+
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-from rigpapr_io.asset import PointCloud, RendererState, RiggedPointAsset, Skeleton, Skin, static_asset
+from rigpapr_io.asset import (
+    PointCloud,
+    RendererState,
+    RiggedPointAsset,
+    Skeleton,
+    Skin,
+    static_asset,
+)
 from rigpapr_io.camera import Camera, save_camera
 from rigpapr_io.render import PAPRRenderer, RendererSettings
 
@@ -22,9 +30,24 @@ def tiny_renderer(seed: int = 0) -> PAPRRenderer:
     score decreases with the ray-to-point distance (key = Σ_c cos(t_c) + 3, from the PE(t) terms, constant
     query), and the colour is a fixed random linear function of the point's feature. (Untrained random
     weights give attention that can *grow* with distance, which no fit can invert.)"""
-    s = RendererSettings(K=8, feature_dim=8, pe_key=(1, 1, 1), pe_query=1, pe_value=(1, 1), coord_scale=10.0,
-                         kq_width=8, kq_depth=2, kq_out=8, kq_layernorm=False, value_width=8, value_depth=1,
-                         attn_dim=4, value_skip=None, max_ray_distance=2.0, bkg_logit=0.0)
+    s = RendererSettings(
+        K=8,
+        feature_dim=8,
+        pe_key=(1, 1, 1),
+        pe_query=1,
+        pe_value=(1, 1),
+        coord_scale=10.0,
+        kq_width=8,
+        kq_depth=2,
+        kq_out=8,
+        kq_layernorm=False,
+        value_width=8,
+        value_depth=1,
+        attn_dim=4,
+        value_skip=None,
+        max_ray_distance=2.0,
+        bkg_logit=0.0,
+    )
     r = PAPRRenderer(s)
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():
@@ -50,7 +73,7 @@ def chain_points(n: int = 1200, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     x = rng.uniform(-0.1, 3.1, n)
     a = rng.uniform(0, 2 * np.pi, n)
-    ry = 0.3 * (1 + 0.5 * np.exp(-((x - 2.6) / 0.2) ** 2) * (np.cos(a) > 0))
+    ry = 0.3 * (1 + 0.5 * np.exp(-(((x - 2.6) / 0.2) ** 2)) * (np.cos(a) > 0))
     return np.stack([x, ry * np.cos(a), 0.12 * np.sin(a)], 1).astype(np.float32)
 
 
@@ -70,14 +93,27 @@ def tiny_assets(n: int = 1200, seed: int = 0):
     rng = np.random.default_rng(seed + 1)
     # features vary smoothly over the surface (like a real texture: colour bands, not per-point noise)
     x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
-    feats = np.stack([np.sin(2.5 * x), np.cos(2.5 * x), np.sin(6 * y), np.cos(4 * x + 3 * y), np.sign(z),
-                      np.sin(1.3 * x + 5 * z), np.cos(7 * y), 0.1 * rng.normal(size=n)], 1).astype(np.float32)
+    feats = np.stack(
+        [
+            np.sin(2.5 * x),
+            np.cos(2.5 * x),
+            np.sin(6 * y),
+            np.cos(4 * x + 3 * y),
+            np.sign(z),
+            np.sin(1.3 * x + 5 * z),
+            np.cos(7 * y),
+            0.1 * rng.normal(size=n),
+        ],
+        1,
+    ).astype(np.float32)
     tau = rng.uniform(0.8, 1.2, n).astype(np.float32)
     r = tiny_renderer(seed)
     st, wts = r.to_state()
     cloud = static_asset(PointCloud(pts, feats, tau), RendererState(st, wts))
     skel = Skeleton.from_joint_positions(["root", "mid", "tip"], PARENTS, JOINTS)
-    rig = RiggedPointAsset(cloud.points, skel, Skin.from_dense(chain_weights(pts), 3), [], cloud.renderer)
+    rig = RiggedPointAsset(
+        cloud.points, skel, Skin.from_dense(chain_weights(pts), 3), [], cloud.renderer
+    )
     return cloud, rig
 
 
@@ -98,7 +134,9 @@ def surface_depth(points: np.ndarray, camera, mask: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def render_video(cloud, rig, camera, omegas, roots, depth_scale: float | None = 2.5, depth_kind: str = "surface"):
+def render_video(
+    cloud, rig, camera, omegas, roots, depth_scale: float | None = 2.5, depth_kind: str = "surface"
+):
     """Render frames (and a depth prior of arbitrary scale) of the rig under known poses.
 
     omegas [T, B, 3]; roots [T, 3]. depth_kind: "surface" (:func:`surface_depth`, like a real depth prior) or
@@ -114,7 +152,12 @@ def render_video(cloud, rig, camera, omegas, roots, depth_scale: float | None = 
     frames, masks, depth = [], [], []
     with torch.no_grad():
         for om, rt in zip(omegas, roots):
-            p = tr.deform(p0, w, torch.as_tensor(om, dtype=torch.float32), torch.as_tensor(rt, dtype=torch.float32))
+            p = tr.deform(
+                p0,
+                w,
+                torch.as_tensor(om, dtype=torch.float32),
+                torch.as_tensor(rt, dtype=torch.float32),
+            )
             im = r.render_image(p, f, t, camera)
             frames.append(im.rgb.numpy())
             masks.append(im.alpha.numpy() > 0.5)
@@ -125,17 +168,45 @@ def render_video(cloud, rig, camera, omegas, roots, depth_scale: float | None = 
             else:
                 raise ValueError(f"depth_kind: 'surface' or 'rendered', got {depth_kind!r}")
             depth.append(d * (depth_scale or 1.0))
-    return VideoInputs(np.stack(frames), camera, np.stack(masks),
-                       np.stack(depth) if depth_scale is not None else None, None, 10.0)
+    return VideoInputs(
+        np.stack(frames),
+        camera,
+        np.stack(masks),
+        np.stack(depth) if depth_scale is not None else None,
+        None,
+        10.0,
+    )
 
 
 def tiny_settings(p1_iters: int = 120, p2_iters: int = 0, **kw) -> FitSettings:
     s = FitSettings(
-        phase1=Phase1Settings(iterations=p1_iters, lr_start=2e-2, lr_end=1e-3, patches=4, patch_size=12,
-                              depth_points=512, w_lpips=0.0),
-        phase2=Phase2Settings(enabled=p2_iters > 0, iterations=p2_iters, patches=4, patch_size=12, depth_points=512,
-                              track_points=128, arap_points=256, w_lpips=0.0, lr_mlp=1e-3, lr_logits=2e-2),
-        preset="test", device="cpu", checkpoint_every=10, write_preview=False, num_threads=1)
+        phase1=Phase1Settings(
+            iterations=p1_iters,
+            lr_start=2e-2,
+            lr_end=1e-3,
+            patches=4,
+            patch_size=12,
+            depth_points=512,
+            w_lpips=0.0,
+        ),
+        phase2=Phase2Settings(
+            enabled=p2_iters > 0,
+            iterations=p2_iters,
+            patches=4,
+            patch_size=12,
+            depth_points=512,
+            track_points=128,
+            arap_points=256,
+            w_lpips=0.0,
+            lr_mlp=1e-3,
+            lr_logits=2e-2,
+        ),
+        preset="test",
+        device="cpu",
+        checkpoint_every=10,
+        write_preview=False,
+        num_threads=1,
+    )
     for k, v in kw.items():
         setattr(s, k, v)
     return s
@@ -144,9 +215,12 @@ def tiny_settings(p1_iters: int = 120, p2_iters: int = 0, **kw) -> FitSettings:
 def truth_points(cloud, rig, omega, root) -> np.ndarray:
     """The exact points [N, 3] of ``cloud`` under ``rig`` posed by (omega [B, 3], root [3]), in float64."""
     tr = TorchRig.from_skeleton(rig.skeleton, dtype=torch.float64)
-    return tr.deform(torch.as_tensor(cloud.points.positions, dtype=torch.float64),
-                     torch.as_tensor(rig.skin.dense(3), dtype=torch.float64),
-                     torch.as_tensor(omega, dtype=torch.float64), torch.as_tensor(root, dtype=torch.float64)).numpy()
+    return tr.deform(
+        torch.as_tensor(cloud.points.positions, dtype=torch.float64),
+        torch.as_tensor(rig.skin.dense(3), dtype=torch.float64),
+        torch.as_tensor(omega, dtype=torch.float64),
+        torch.as_tensor(root, dtype=torch.float64),
+    ).numpy()
 
 
 def video3(subject, with_tracks=True, point_ids=True) -> VideoInputs:
@@ -161,10 +235,16 @@ def video3(subject, with_tracks=True, point_ids=True) -> VideoInputs:
     video = render_video(cloud, rig, cam, om, roots, depth_scale=0.5)
     if with_tracks:
         front = np.flatnonzero(cloud.points.positions[:, 2] > 0.08)[::4]
-        tr = np.stack([cam.project(truth_points(cloud, rig, om[f], roots[f])[front])[0] for f in range(3)])
+        tr = np.stack(
+            [cam.project(truth_points(cloud, rig, om[f], roots[f])[front])[0] for f in range(3)]
+        )
         q = np.c_[np.zeros(len(front)), tr[0]]
-        video.tracks = Tracks(tr.astype(np.float32), np.ones(tr.shape[:2], np.float32), q.astype(np.float32),
-                              front.astype(np.int64) if point_ids else None)
+        video.tracks = Tracks(
+            tr.astype(np.float32),
+            np.ones(tr.shape[:2], np.float32),
+            q.astype(np.float32),
+            front.astype(np.int64) if point_ids else None,
+        )
     return video
 
 
@@ -186,9 +266,13 @@ def write_inputs(tmp_path, video):
     (tmp_path / "masks").mkdir()
     (tmp_path / "depth").mkdir()
     for f in range(video.num_frames):
-        Image.fromarray(np.clip(np.rint(video.frames[f] * 255), 0, 255).astype(np.uint8)).save(tmp_path / f"frames/{f:04d}.png")
+        Image.fromarray(np.clip(np.rint(video.frames[f] * 255), 0, 255).astype(np.uint8)).save(
+            tmp_path / f"frames/{f:04d}.png"
+        )
         Image.fromarray(video.masks[f].astype(np.uint8) * 255).save(tmp_path / f"masks/{f:04d}.png")
-        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
-                     {"Z": video.depth[f].astype(np.float32)}).write(str(tmp_path / f"depth/{f:04d}.exr"))
+        OpenEXR.File(
+            {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+            {"Z": video.depth[f].astype(np.float32)},
+        ).write(str(tmp_path / f"depth/{f:04d}.exr"))
     save_camera(video.camera, tmp_path / "camera.json")
     save_tracks(tmp_path / "tracks.npz", video.tracks)

@@ -11,6 +11,7 @@ format's ``validate`` (without the external validators: the project's own checks
 Hangs are excluded by construction (only regular files of bounded size are read, and every
 declared size is checked against the file before allocating); each case runs in-process.
 """
+
 from __future__ import annotations
 
 import base64
@@ -25,10 +26,47 @@ from pathlib import Path
 
 import numpy as np
 
-HOSTILE = [None, True, False, 0, -1, 1, 3, -16, 2 ** 31, 2 ** 63, -2 ** 63, 2 ** 64 + 1, 3_000_000_000, 1e308, -0.5,
-           0.5, float("nan"), float("inf"), "", "x", "../../../etc/passwd", "/dev/zero", "%2e%2e/%2e%2e/secret",
-           "http://example.invalid/a.bin", [], [0], [1, 2, 3], [0.0, 0.0, 0.0], [[1]], {}, {"a": 1}, [None],
-           [-16, -8], [2 ** 62, 2 ** 62], "data:application/octet-stream;base64,AAAA", "object", "|O", "<f8", "<U4"]
+HOSTILE = [
+    None,
+    True,
+    False,
+    0,
+    -1,
+    1,
+    3,
+    -16,
+    2**31,
+    2**63,
+    -(2**63),
+    2**64 + 1,
+    3_000_000_000,
+    1e308,
+    -0.5,
+    0.5,
+    float("nan"),
+    float("inf"),
+    "",
+    "x",
+    "../../../etc/passwd",
+    "/dev/zero",
+    "%2e%2e/%2e%2e/secret",
+    "http://example.invalid/a.bin",
+    [],
+    [0],
+    [1, 2, 3],
+    [0.0, 0.0, 0.0],
+    [[1]],
+    {},
+    {"a": 1},
+    [None],
+    [-16, -8],
+    [2**62, 2**62],
+    "data:application/octet-stream;base64,AAAA",
+    "object",
+    "|O",
+    "<f8",
+    "<U4",
+]
 
 KINDS = ("gltf_json", "rigpapr_json", "glb_bytes", "usda_attr")
 
@@ -55,17 +93,23 @@ class FuzzResult:
         return [c for c in self.cases if c.outcome == "crashed"]
 
     def table(self) -> str:
-        rows = ["| input | cases | read ok | refused cleanly | crashed | hung | slowest case (s) |",
-                "|---|---:|---:|---:|---:|---:|---:|"]
+        rows = [
+            "| input | cases | read ok | refused cleanly | crashed | hung | slowest case (s) |",
+            "|---|---:|---:|---:|---:|---:|---:|",
+        ]
         for k in KINDS + (None,):
             cs = [c for c in self.cases if k is None or c.kind == k]
             if not cs:
                 continue
             n = Counter(c.outcome for c in cs)
-            rows.append(f"| {k or '**all**'} | {len(cs)} | {n['ok']} | {n['refused']} | {n['crashed']} | 0 | "
-                        f"{max(c.seconds for c in cs):.2f} |")
-        rows.append(f"\nPeak resident memory of the process: {self.peak_rss_mb:.0f} MB "
-                    f"({self.start_rss_mb:.0f} MB before the first case).")
+            rows.append(
+                f"| {k or '**all**'} | {len(cs)} | {n['ok']} | {n['refused']} | {n['crashed']} | 0 | "
+                f"{max(c.seconds for c in cs):.2f} |"
+            )
+        rows.append(
+            f"\nPeak resident memory of the process: {self.peak_rss_mb:.0f} MB "
+            f"({self.start_rss_mb:.0f} MB before the first case)."
+        )
         return "\n".join(rows)
 
 
@@ -86,10 +130,12 @@ def write_seeds(folder: Path) -> dict:
     rigpapr_io.save(a, folder / "seed.gltf", gltf_buffer="embed", proxy=False)
     rigpapr_io.save(a, folder / "seed.glb", proxy=False)
     rigpapr_io.save(a, folder / "seed.usda")
-    return {"rigpapr_json": json.loads((folder / "seed.gltf").read_text()),
-            "gltf_json": _embed_buffers(SIMPLE_SKIN),
-            "glb_bytes": (folder / "seed.glb").read_bytes(),
-            "usda_attr": (folder / "seed.usda").read_text()}
+    return {
+        "rigpapr_json": json.loads((folder / "seed.gltf").read_text()),
+        "gltf_json": _embed_buffers(SIMPLE_SKIN),
+        "glb_bytes": (folder / "seed.glb").read_bytes(),
+        "usda_attr": (folder / "seed.usda").read_text(),
+    }
 
 
 def _embed_buffers(path: Path) -> dict:
@@ -108,7 +154,10 @@ def _paths(obj, prefix=()):
     if isinstance(obj, dict):
         for k, v in obj.items():
             if k == "uri" and isinstance(v, str) and v.startswith("data:") and len(v) > 200:
-                yield prefix + (k,), v  # the big payload itself is not walked character by character
+                yield (
+                    prefix + (k,),
+                    v,
+                )  # the big payload itself is not walked character by character
                 continue
             yield from _paths(v, prefix + (k,))
     elif isinstance(obj, list):
@@ -156,7 +205,7 @@ def mutate_glb(raw: bytes, rng) -> tuple[bytes, str]:
         at = [8, 12, 20 + json_len][int(rng.integers(3))]
         v = int([0, 1, 3, 0x7FFFFFFF, 0xFFFFFFFF, len(b) * 2, len(b) - 4][int(rng.integers(7))])
         if at + 4 <= len(b):
-            b[at:at + 4] = (v & 0xFFFFFFFF).to_bytes(4, "little")
+            b[at : at + 4] = (v & 0xFFFFFFFF).to_bytes(4, "little")
         return bytes(b), f"u32 at {at} = {v}"
     k = int(rng.integers(1, 16))
     where = rng.integers(0, len(b), size=k)
@@ -172,23 +221,41 @@ def mutate_usda(text: str, rng) -> tuple[str, str]:
     spots = [m for m in _USDA_VALUE.finditer(text)]
     m = spots[int(rng.integers(len(spots)))]
     old = m.group(2)
-    choices = ["-16", "1000000000", "99999999999999999999", "nan", "inf", "-1", "0", "[]", "[-16, -8]",
-               "[9223372036854775807, 2]", '"x"', "[1, 2, 3]", "(1, 2)", '"[-16, -8]"', '"float64"', '"object"',
-               '"{\\"a\\": [}"']
+    choices = [
+        "-16",
+        "1000000000",
+        "99999999999999999999",
+        "nan",
+        "inf",
+        "-1",
+        "0",
+        "[]",
+        "[-16, -8]",
+        "[9223372036854775807, 2]",
+        '"x"',
+        "[1, 2, 3]",
+        "(1, 2)",
+        '"[-16, -8]"',
+        '"float64"',
+        '"object"',
+        '"{\\"a\\": [}"',
+    ]
     if old.startswith("[") and "," in old and rng.random() < 0.35:
         items = old[1:-1].split(",")
         new = "[" + ",".join(items[: int(rng.integers(0, len(items)))]) + "]"  # a shorter array
     else:
         new = choices[int(rng.integers(len(choices)))]
     line = text.count("\n", 0, m.start()) + 1
-    return text[:m.start(2)] + new + text[m.end(2):], f"line {line}: {old[:30]} -> {new}"
+    return text[: m.start(2)] + new + text[m.end(2) :], f"line {line}: {old[:30]} -> {new}"
 
 
 # ----------------------------------------------------------------------------- running
 def run_case(path: Path) -> tuple[str, str]:
     import warnings
 
-    with warnings.catch_warnings():  # readers warn about what they repair; the outcome is what counts here
+    with (
+        warnings.catch_warnings()
+    ):  # readers warn about what they repair; the outcome is what counts here
         warnings.simplefilter("ignore")
         return _run_case(path)
 
@@ -199,7 +266,10 @@ def _run_case(path: Path) -> tuple[str, str]:
 
     try:
         from rigpapr_io.untrusted import ReaderBug
-    except ImportError:  # a version of the project before the guard (benchmarks/fuzz_bench.py --before)
+    except (
+        ImportError
+    ):  # a version of the project before the guard (benchmarks/fuzz_bench.py --before)
+
         class ReaderBug(Exception):
             pass
 
@@ -224,7 +294,9 @@ def _run_case(path: Path) -> tuple[str, str]:
         import traceback
 
         tb = traceback.extract_tb(exc.__traceback__)[-1]
-        return "crashed", f"{type(exc).__name__}: {exc} at {Path(tb.filename).name}:{tb.lineno}"[:300]
+        return "crashed", f"{type(exc).__name__}: {exc} at {Path(tb.filename).name}:{tb.lineno}"[
+            :300
+        ]
 
 
 def fuzz(n: int, seed: int, folder: Path, kinds=KINDS) -> FuzzResult:
@@ -243,7 +315,9 @@ def fuzz(n: int, seed: int, folder: Path, kinds=KINDS) -> FuzzResult:
             try:
                 p.write_text(json.dumps(doc))
             except (ValueError, RecursionError):
-                p.write_text(json.dumps(seeds[kind])[:-1] + ', "deep": ' + "[" * 100000 + "]" * 100000 + "}")
+                p.write_text(
+                    json.dumps(seeds[kind])[:-1] + ', "deep": ' + "[" * 100000 + "]" * 100000 + "}"
+                )
         elif kind == "glb_bytes":
             raw, desc = mutate_glb(seeds[kind], rng)
             p = work / f"case{i % 7}.glb"

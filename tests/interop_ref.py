@@ -6,6 +6,7 @@ minimal GLB parser of its own (not rigpapr_io's reader), skinned in float64 with
 world matrices, and rasterized by a brute-force numpy z-buffer at pixel centres with the camera
 formula of docs/conventions.md.
 """
+
 from __future__ import annotations
 
 import json
@@ -34,10 +35,10 @@ def read_glb(path) -> tuple[dict, bytearray]:
     magic, version, total = struct.unpack_from("<III", raw, 0)
     assert magic == 0x46546C67 and version == 2, f"{path}: not a GLB 2.0"
     jlen, jtype = struct.unpack_from("<II", raw, 12)
-    doc = json.loads(raw[20:20 + jlen])
+    doc = json.loads(raw[20 : 20 + jlen])
     off = 20 + jlen
     blen, _ = struct.unpack_from("<II", raw, off)
-    return doc, bytearray(raw[off + 8: off + 8 + blen])
+    return doc, bytearray(raw[off + 8 : off + 8 + blen])
 
 
 def write_glb(path, doc: dict, binary: bytes) -> None:
@@ -45,8 +46,13 @@ def write_glb(path, doc: dict, binary: bytes) -> None:
     js += b" " * (-len(js) % 4)
     binary = bytes(binary) + b"\0" * (-len(binary) % 4)
     total = 12 + 8 + len(js) + 8 + len(binary)
-    Path(path).write_bytes(struct.pack("<III", 0x46546C67, 2, total) + struct.pack("<II", len(js), 0x4E4F534A) + js
-                           + struct.pack("<II", len(binary), 0x004E4942) + binary)
+    Path(path).write_bytes(
+        struct.pack("<III", 0x46546C67, 2, total)
+        + struct.pack("<II", len(js), 0x4E4F534A)
+        + js
+        + struct.pack("<II", len(binary), 0x004E4942)
+        + binary
+    )
 
 
 def _accessor_span(doc: dict, index: int):
@@ -71,7 +77,7 @@ def write_accessor(doc: dict, binary: bytearray, index: int, values: np.ndarray)
     start, stride, dt, width, count = _accessor_span(doc, index)
     values = np.asarray(values, dt).reshape(count, width)
     for i in range(count):
-        binary[start + i * stride: start + i * stride + dt.itemsize * width] = values[i].tobytes()
+        binary[start + i * stride : start + i * stride + dt.itemsize * width] = values[i].tobytes()
 
 
 @dataclass
@@ -99,10 +105,14 @@ def read_proxy(path) -> Proxy:
     pos = accessor(doc, binary, at["POSITION"]).astype(np.float64)
     faces = accessor(doc, binary, prim["indices"]).reshape(-1, 3).astype(np.int64)
     link = accessor(doc, binary, at["_POINT_INDEX"]).astype(np.float64)
-    return Proxy(pos, faces, accessor(doc, binary, at["JOINTS_0"]).astype(np.int64),
-                 accessor(doc, binary, at["WEIGHTS_0"]).astype(np.float64),
-                 accessor(doc, binary, at["COLOR_0"]).astype(np.float64),
-                 (link[:, 0] + 16777216 * link[:, 1]).astype(np.int64))
+    return Proxy(
+        pos,
+        faces,
+        accessor(doc, binary, at["JOINTS_0"]).astype(np.int64),
+        accessor(doc, binary, at["WEIGHTS_0"]).astype(np.float64),
+        accessor(doc, binary, at["COLOR_0"]).astype(np.float64),
+        (link[:, 0] + 16777216 * link[:, 1]).astype(np.int64),
+    )
 
 
 def corrupt_proxy_joints(src, dst, shift: int = 1) -> None:
@@ -129,13 +139,15 @@ def corrupt_point_joints(src, dst, shift: int = 1) -> None:
 
 
 # ----------------------------------------------------------------------------- skinning
-def skin(positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, skin_mats: np.ndarray) -> np.ndarray:
+def skin(
+    positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, skin_mats: np.ndarray
+) -> np.ndarray:
     """Plain float64 LBS: positions [V,3], joints/weights [V,K], skin_mats [B,4,4] -> [V,3]."""
     p = np.concatenate([positions, np.ones((len(positions), 1))], axis=1)
     out = np.zeros((len(positions), 3))
     for k in range(joints.shape[1]):
         m = skin_mats[joints[:, k]]  # [V,4,4]
-        out += weights[:, k:k + 1] * np.einsum("vij,vj->vi", m, p)[:, :3]
+        out += weights[:, k : k + 1] * np.einsum("vij,vj->vi", m, p)[:, :3]
     return out
 
 
@@ -160,7 +172,9 @@ def rasterize(vertices, faces, colors, camera, background=(1.0, 1.0, 1.0)):
     w2c = np.linalg.inv(camera.cam_to_world)
     vc = v @ w2c[:3, :3].T + w2c[:3, 3]
     zf = -vc[:, 2]
-    assert np.all(zf > camera.near), "the reference rasterizer needs every vertex in front of the camera"
+    assert np.all(zf > camera.near), (
+        "the reference rasterizer needs every vertex in front of the camera"
+    )
     u = camera.cx + camera.fx * vc[:, 0] / zf
     vv = camera.cy - camera.fy * vc[:, 1] / zf
     h, w = camera.height, camera.width
@@ -188,11 +202,11 @@ def rasterize(vertices, faces, colors, camera, background=(1.0, 1.0, 1.0)):
         # perspective-correct view depth: 1/z interpolates linearly in screen space
         inv_z = l0 / zf[a] + l1 / zf[b] + l2 / zf[c]
         z = 1.0 / inv_z
-        sub = depth[y0:y1 + 1, x0:x1 + 1]
+        sub = depth[y0 : y1 + 1, x0 : x1 + 1]
         win = inside & (z < sub)
         sub[win] = z[win]
-        rgb[y0:y1 + 1, x0:x1 + 1][win] = fcol[f]
-        mask[y0:y1 + 1, x0:x1 + 1][win] = True
+        rgb[y0 : y1 + 1, x0 : x1 + 1][win] = fcol[f]
+        mask[y0 : y1 + 1, x0 : x1 + 1][win] = True
     return rgb, mask
 
 
@@ -232,7 +246,9 @@ def compare(shot_rgb: np.ndarray, ref_rgb: np.ndarray, ref_mask: np.ndarray) -> 
 def save_side_by_side(path, shot_rgb, ref_rgb) -> None:
     from PIL import Image
 
-    a = np.concatenate([shot_rgb[..., :3], np.ones((shot_rgb.shape[0], 4, 3)) * 0.5, ref_rgb], axis=1)
+    a = np.concatenate(
+        [shot_rgb[..., :3], np.ones((shot_rgb.shape[0], 4, 3)) * 0.5, ref_rgb], axis=1
+    )
     Image.fromarray((np.clip(a, 0, 1) * 255 + 0.5).astype(np.uint8)).save(path)
 
 
@@ -255,8 +271,15 @@ def chromium_path() -> str | None:
 
 
 def run_node(script: str, *args, timeout: float = 300.0) -> dict:
-    proc = subprocess.run(["node", str(NODE_DIR / script), *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, cwd=NODE_DIR)
+    proc = subprocess.run(
+        ["node", str(NODE_DIR / script), *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=NODE_DIR,
+    )
     if proc.returncode != 0:
-        raise RuntimeError(f"node {script} failed (exit {proc.returncode}): {proc.stderr.strip()[-2000:]}")
+        raise RuntimeError(
+            f"node {script} failed (exit {proc.returncode}): {proc.stderr.strip()[-2000:]}"
+        )
     return json.loads(proc.stdout)

@@ -1,6 +1,7 @@
 """The house's shape: rigpapr_io has no import circle, no module imports a package above it, and
 nothing in rigpapr_io imports rigpapr_fit (the dependency runs one way). tools/import_graph.py
 builds the graph; its cycle finder is itself checked on a package with a known circle."""
+
 from __future__ import annotations
 
 import ast
@@ -45,7 +46,11 @@ def test_rigpapr_io_never_imports_rigpapr_fit():
                 mods = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom) and node.level == 0:
                 mods = [node.module or ""]
-            bad += [f"{path.relative_to(ROOT)}:{node.lineno}: {m}" for m in mods if m.split(".")[0] == "rigpapr_fit"]
-        if "import_module(\"rigpapr_fit" in path.read_text(encoding="utf-8"):
+            bad += [
+                f"{path.relative_to(ROOT)}:{node.lineno}: {m}"
+                for m in mods
+                if m.split(".")[0] == "rigpapr_fit"
+            ]
+        if 'import_module("rigpapr_fit' in path.read_text(encoding="utf-8"):
             bad.append(f"{path.relative_to(ROOT)}: import_module of rigpapr_fit")
     assert not bad, bad

@@ -1,5 +1,6 @@
 """The error contract (docs/errors.md) held by every verb of both command lines: a bad input is exit
 status 1 and one line on stderr naming the input, never a traceback; a bad option is status 2."""
+
 from __future__ import annotations
 
 import json
@@ -31,7 +32,16 @@ def _bad_args(verb: str, d, tmp):
         "synth": [g, "--out", str(tmp / "s")],
         "pretrain": [str(d / "empty_dir"), "--out", str(tmp / "c.npz")],
         "rig": [g, "--out", str(tmp / "rig.usdc")],
-        "fit": ["--cloud", g, "--video", str(d / "empty_dir"), "--camera", str(d / "none.json"), "--out", str(tmp / "f")],
+        "fit": [
+            "--cloud",
+            g,
+            "--video",
+            str(d / "empty_dir"),
+            "--camera",
+            str(d / "none.json"),
+            "--out",
+            str(tmp / "f"),
+        ],
         "eval": [g, "--gt", str(d / "empty_dir")],
         "batch": [g, "--out", str(tmp / "batch")],
         "demo": ["--sample", str(d / "empty_dir"), "--out", str(tmp / "demo")],
@@ -40,8 +50,20 @@ def _bad_args(verb: str, d, tmp):
 
 def test_every_verb_is_covered():
     assert set(VERBS) == set(IO_VERBS) | set(FIT_VERBS)
-    assert set(VERBS) == {"info", "validate", "convert", "render", "view", "synth", "pretrain", "rig", "fit", "eval",
-                          "batch", "demo"}
+    assert set(VERBS) == {
+        "info",
+        "validate",
+        "convert",
+        "render",
+        "view",
+        "synth",
+        "pretrain",
+        "rig",
+        "fit",
+        "eval",
+        "batch",
+        "demo",
+    }
 
 
 @pytest.mark.parametrize("verb", sorted(VERBS))
@@ -50,7 +72,10 @@ def test_a_bad_input_is_status_1_and_one_line(verb, bad, tmp_path, capsys):
     out, err = capsys.readouterr()
     assert rc == EXIT_FAILED, (verb, out, err)
     if verb == "validate":  # its report is its output: the problems on stdout, the verdict last
-        assert err == "" and out.strip().splitlines()[-1] == f"INVALID: {bad / 'garbage.glb'}", (out, err)
+        assert err == "" and out.strip().splitlines()[-1] == f"INVALID: {bad / 'garbage.glb'}", (
+            out,
+            err,
+        )
         return
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"rigpapr {verb}: error: "), err
@@ -89,5 +114,7 @@ def test_roundtrip_keeps_going_past_a_bad_file(bad, tmp_path, capsys):
     assert [a["ok"] for a in rep["assets"]] == [True, False, False, True]
     assert rep["passed"] == 2 and rep["failed"] == 2
     assert all("internal" not in a for a in rep["assets"]), rep["assets"]
-    assert "b_garbage.glb" in rep["assets"][1]["error"] and "c_text.gltf" in rep["assets"][2]["error"]
+    assert (
+        "b_garbage.glb" in rep["assets"][1]["error"] and "c_text.gltf" in rep["assets"][2]["error"]
+    )
     assert out.count("FAIL") == 2 and out.count("ok ") == 2

@@ -2,6 +2,7 @@
 
 Every path is inside the repository, so a fresh clone has them. A test that needs one of these
 files fails when it is missing (it never skips)."""
+
 from __future__ import annotations
 
 import base64
@@ -42,14 +43,27 @@ def write_gltf(path: Path, arrays: list, doc: dict) -> Path:
         raw = np.ascontiguousarray(data).tobytes()
         views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(raw)})
         n = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}[typ]
-        acc = {"bufferView": len(views) - 1, "componentType": ctype, "count": int(data.size // n), "type": typ}
+        acc = {
+            "bufferView": len(views) - 1,
+            "componentType": ctype,
+            "count": int(data.size // n),
+            "type": typ,
+        }
         if typ == "SCALAR" and ctype == 5126:
             acc["min"], acc["max"] = [float(data.min())], [float(data.max())]
         accs.append(acc)
         blob += raw + b"\0" * ((-len(raw)) % 4)
     doc = dict(doc)
-    doc.update(asset={"version": "2.0"}, accessors=accs, bufferViews=views,
-               buffers=[{"byteLength": len(blob), "uri": "data:application/octet-stream;base64," +
-                         base64.b64encode(blob).decode()}])
+    doc.update(
+        asset={"version": "2.0"},
+        accessors=accs,
+        bufferViews=views,
+        buffers=[
+            {
+                "byteLength": len(blob),
+                "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode(),
+            }
+        ],
+    )
     path.write_text(json.dumps(doc))
     return path

@@ -9,6 +9,7 @@ module, otherwise of ``P``. The parent packages Python imports on the way are no
 ``--cycles`` prints the import circles (strongly connected components of two or more modules, or a
 module importing itself) instead, one line each, and exits 1 when there is one.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -45,7 +46,9 @@ def imports_of(module: str, path: Path, known: set[str]) -> set[str]:
         if isinstance(node, ast.Import):
             names = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
-            src = _resolve(module, is_package, node.level, node.module) if node.level else node.module
+            src = (
+                _resolve(module, is_package, node.level, node.module) if node.level else node.module
+            )
             for a in node.names:
                 sub = f"{src}.{a.name}"
                 names.append(sub if sub in known else src)
@@ -109,7 +112,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--package", default="rigpapr_io")
     ap.add_argument("--root", type=Path, default=Path(__file__).resolve().parents[1])
-    ap.add_argument("--cycles", action="store_true", help="print import circles and upward imports; exit 1 if any")
+    ap.add_argument(
+        "--cycles",
+        action="store_true",
+        help="print import circles and upward imports; exit 1 if any",
+    )
     args = ap.parse_args(argv)
     graph = import_graph(args.root, args.package)
     if args.cycles:
@@ -122,8 +129,8 @@ def main(argv=None) -> int:
         return 1 if bad or up else 0
     strip = args.package + "."
     for m in sorted(graph):
-        short = m[len(strip):] if m.startswith(strip) else m
-        deps = ", ".join(sorted(d[len(strip):] if d.startswith(strip) else d for d in graph[m]))
+        short = m[len(strip) :] if m.startswith(strip) else m
+        deps = ", ".join(sorted(d[len(strip) :] if d.startswith(strip) else d for d in graph[m]))
         print(f"{short or m} -> {deps}")
     return 0
 

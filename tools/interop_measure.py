@@ -8,6 +8,7 @@ tools/node script), Babylon.js (NullEngine CPU skinning), Blender glTF and Blend
 the viewer page's IoU / colour error against the independent raster, and the Khronos validator's
 counts. Prints a Markdown table; tools that are missing are reported as such.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -58,7 +59,9 @@ def main() -> int:
     rows = []
     for k in (4, 8):
         a = random_asset(n=args.points, k=k, b=args.joints, frames=5, clips=2, d=8, seed=100 + k)
-        a.points.colors = np.random.default_rng(k).uniform(0.05, 0.75, (a.num_points, 3)).astype(np.float32)
+        a.points.colors = (
+            np.random.default_rng(k).uniform(0.05, 0.75, (a.num_points, 3)).astype(np.float32)
+        )
         a.animations[0].fps = 30.0
         size = float(np.linalg.norm(np.ptp(a.points.positions.astype(np.float64), axis=0)))
         glb, usd = out / f"k{k}.glb", out / f"k{k}.usdc"
@@ -66,13 +69,17 @@ def main() -> int:
         save(a, usd, mesh_proxy=True)
         proxy = R.read_proxy(glb)
         poses = {f: a.pose(f) for f in FRAMES}
-        proxy_ref = {f: R.centroids(R.proxy_at(a, proxy, f)) for f in FRAMES}  # float64 LBS of the file's top-4 proxy
+        proxy_ref = {
+            f: R.centroids(R.proxy_at(a, proxy, f)) for f in FRAMES
+        }  # float64 LBS of the file's top-4 proxy
 
         def top4(cents, index=None):
             if k <= 4:
                 return ""
-            e = max(np.abs(c - (proxy_ref[f] if index is None else proxy_ref[f][index])).max()
-                    for c, f in zip(cents, FRAMES))
+            e = max(
+                np.abs(c - (proxy_ref[f] if index is None else proxy_ref[f][index])).max()
+                for c, f in zip(cents, FRAMES)
+            )
             return f"top-4 renormalized; vs the file's own top-4 LBS: {e:.1e}"
 
         def row(importer, what, err, note=""):
@@ -81,20 +88,41 @@ def main() -> int:
         # Khronos
         try:
             rep = run_khronos_validator(glb)["issues"]
-            rows.append(("Khronos glTF-Validator", k, "whole file",
-                         None, None, f"{rep['numErrors']} errors, {rep['numWarnings']} warnings, "
-                                     f"{rep['numInfos']} infos, {rep['numHints']} hints"))
+            rows.append(
+                (
+                    "Khronos glTF-Validator",
+                    k,
+                    "whole file",
+                    None,
+                    None,
+                    f"{rep['numErrors']} errors, {rep['numWarnings']} warnings, "
+                    f"{rep['numInfos']} infos, {rep['numHints']} hints",
+                )
+            )
         except Exception as exc:  # noqa: BLE001 - report, do not stop
             rows.append(("Khronos glTF-Validator", k, "whole file", None, None, f"not run: {exc}"))
         # three.js numeric (tools/node/three_skin.mjs, GLTFLoader + AnimationMixer + SkinnedMesh)
         try:
-            p = subprocess.run(["node", str(R.NODE_DIR / "three_skin.mjs"), str(glb), "0",
-                                *[repr(f / a.clip(0).fps) for f in FRAMES]], capture_output=True, text=True, check=True)
+            p = subprocess.run(
+                [
+                    "node",
+                    str(R.NODE_DIR / "three_skin.mjs"),
+                    str(glb),
+                    "0",
+                    *[repr(f / a.clip(0).fps) for f in FRAMES],
+                ],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
             d = json.loads(p.stdout)
             c = np.asarray(d["centroids"]).reshape(len(FRAMES), -1, 3)
-            row("three.js (GLTFLoader, Node)", "proxy centroids vs asset.pose",
+            row(
+                "three.js (GLTFLoader, Node)",
+                "proxy centroids vs asset.pose",
                 max(np.abs(c[t] - poses[f][d["points"]]).max() for t, f in enumerate(FRAMES)),
-                top4(list(c), d["points"]))
+                top4(list(c), d["points"]),
+            )
         except Exception as exc:  # noqa: BLE001
             rows.append(("three.js (GLTFLoader, Node)", k, "proxy", None, None, f"not run: {exc}"))
         # three.js in Chromium: the viewer page
@@ -102,8 +130,16 @@ def main() -> int:
             center = a.points.positions.mean(0)
             cam = Camera.from_fov(Camera.look_at(center + [1.0, 1.5, 12.0], center), 320, 240, 0.8)
             with view.ViewerServer(glb, view.resolve_three_dir()) as srv:
-                job = {"chromium": R.chromium_path(), "pages": [
-                    {"url": srv.url(camera=cam, exact=True, skeleton=False), "frames": list(FRAMES), "out": str(out / f"k{k}_page")}]}
+                job = {
+                    "chromium": R.chromium_path(),
+                    "pages": [
+                        {
+                            "url": srv.url(camera=cam, exact=True, skeleton=False),
+                            "frames": list(FRAMES),
+                            "out": str(out / f"k{k}_page"),
+                        }
+                    ],
+                }
                 (out / "job.json").write_text(json.dumps(job))
                 res = R.run_node("view_shot.mjs", out / "job.json")
             cmp = []
@@ -112,19 +148,41 @@ def main() -> int:
                 shot = R.load_png(png)
                 cmp.append(R.compare(shot, *ref))
                 R.save_side_by_side(out / f"k{k}_page_vs_ref_f{f}.png", shot, ref[0])
-            rows.append((f"rigpapr view page (three.js r{res['pages'][0]['info']['threeRevision']}, Chromium {res['chromium']})",
-                         k, "proxy pixels vs independent raster 320x240", None, None,
-                         f"IoU >= {min(c.iou for c in cmp):.4f}, colour MAE <= {max(c.color_mae for c in cmp):.4f}"))
+            rows.append(
+                (
+                    f"rigpapr view page (three.js r{res['pages'][0]['info']['threeRevision']}"
+                    f", Chromium {res['chromium']})",
+                    k,
+                    "proxy pixels vs independent raster 320x240",
+                    None,
+                    None,
+                    f"IoU >= {min(c.iou for c in cmp):.4f}, colour MAE <= {max(c.color_mae for c in cmp):.4f}",
+                )
+            )
         # Babylon
         if not R.node_available("@babylonjs/core", "@babylonjs/loaders"):
             d = R.run_node("babylon_skin.mjs", glb, 0, *[repr(f / a.clip(0).fps) for f in FRAMES])
             m = {x["name"]: x for x in d["meshes"]}
-            pp = [np.asarray(m[f"{a.name}_points"]["positions"][t]).reshape(-1, 3) for t in range(len(FRAMES))]
-            px = [np.asarray(m[f"{a.name}_proxy"]["positions"][t]).reshape(-1, 3) for t in range(len(FRAMES))]
+            pp = [
+                np.asarray(m[f"{a.name}_points"]["positions"][t]).reshape(-1, 3)
+                for t in range(len(FRAMES))
+            ]
+            px = [
+                np.asarray(m[f"{a.name}_proxy"]["positions"][t]).reshape(-1, 3)
+                for t in range(len(FRAMES))
+            ]
             ver = f"Babylon.js {d['babylonVersion']} (NullEngine)"
-            row(ver, "POINTS vertices vs asset.pose", max(np.abs(pp[t] - poses[f]).max() for t, f in enumerate(FRAMES)))
-            row(ver, "proxy centroids vs asset.pose", max(np.abs(R.centroids(px[t]) - poses[f]).max() for t, f in enumerate(FRAMES)),
-                top4([R.centroids(v) for v in px]))
+            row(
+                ver,
+                "POINTS vertices vs asset.pose",
+                max(np.abs(pp[t] - poses[f]).max() for t, f in enumerate(FRAMES)),
+            )
+            row(
+                ver,
+                "proxy centroids vs asset.pose",
+                max(np.abs(R.centroids(px[t]) - poses[f]).max() for t, f in enumerate(FRAMES)),
+                top4([R.centroids(v) for v in px]),
+            )
         # Blender
         blender = _load("test_interop_blender", TESTS / "io" / "test_interop_blender.py")
         _blender, bpy_python = blender._blender, blender.bpy_python
@@ -133,20 +191,43 @@ def main() -> int:
         if py:
             objs, _ = _blender(glb, out / f"k{k}_g.npz", FRAMES)
             ver = f"Blender {why} glTF"
-            row(ver, "POINTS (loose vertices) vs asset.pose",
-                max(np.abs(objs[f"{a.name}_points"]["vertices"][t] - poses[f]).max() for t, f in enumerate(FRAMES)))
-            row(ver, "proxy centroids vs asset.pose",
-                max(np.abs(R.centroids(objs[f"{a.name}_proxy"]["vertices"][t]) - poses[f]).max() for t, f in enumerate(FRAMES)),
-                top4([R.centroids(v) for v in objs[f"{a.name}_proxy"]["vertices"]]))
+            row(
+                ver,
+                "POINTS (loose vertices) vs asset.pose",
+                max(
+                    np.abs(objs[f"{a.name}_points"]["vertices"][t] - poses[f]).max()
+                    for t, f in enumerate(FRAMES)
+                ),
+            )
+            row(
+                ver,
+                "proxy centroids vs asset.pose",
+                max(
+                    np.abs(R.centroids(objs[f"{a.name}_proxy"]["vertices"][t]) - poses[f]).max()
+                    for t, f in enumerate(FRAMES)
+                ),
+                top4([R.centroids(v) for v in objs[f"{a.name}_proxy"]["vertices"]]),
+            )
             objs, _ = _blender(usd, out / f"k{k}_u.npz", FRAMES)
-            row(f"Blender {why} USD", "Mesh proxy centroids vs asset.pose",
-                max(np.abs(R.centroids(objs["Proxy"]["vertices"][t]) - poses[f]).max() for t, f in enumerate(FRAMES)))
+            row(
+                f"Blender {why} USD",
+                "Mesh proxy centroids vs asset.pose",
+                max(
+                    np.abs(R.centroids(objs["Proxy"]["vertices"][t]) - poses[f]).max()
+                    for t, f in enumerate(FRAMES)
+                ),
+            )
         else:
             rows.append(("Blender", k, "", None, None, f"not run: {why}"))
 
-    print(f"machine: {platform.node()} {platform.machine()} {platform.processor() or ''}, python {platform.python_version()}; "
-          f"date {datetime.date.today()}; {args.points} points, {args.joints} joints, frames {FRAMES}\n")
-    print("| importer | K | what | max abs error | relative to size | note |\n|---|---|---|---|---|---|")
+    print(
+        f"machine: {platform.node()} {platform.machine()} {platform.processor() or ''},"
+        f" python {platform.python_version()}; "
+        f"date {datetime.date.today()}; {args.points} points, {args.joints} joints, frames {FRAMES}\n"
+    )
+    print(
+        "| importer | K | what | max abs error | relative to size | note |\n|---|---|---|---|---|---|"
+    )
     for imp, k, what, err, rel, note in rows:
         e = "" if err is None else f"{err:.2e}"
         r = "" if rel is None else f"{rel:.1e}"

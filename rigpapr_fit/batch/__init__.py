@@ -9,9 +9,28 @@ Public API::
 
 docs/batch.md describes the manifest, the folders and the engines.
 """
-from .manifest import STAGES, Manifest, ManifestError, Resources, Subject, load_manifest, parse_manifest
+
+from .manifest import (
+    STAGES,
+    Manifest,
+    ManifestError,
+    Resources,
+    Subject,
+    load_manifest,
+    parse_manifest,
+)
 from .report import SubjectRow
 from .runner import BatchResult, run_batch
 
-__all__ = ["STAGES", "Manifest", "ManifestError", "Resources", "Subject", "load_manifest", "parse_manifest",
-           "SubjectRow", "BatchResult", "run_batch"]
+__all__ = [
+    "STAGES",
+    "Manifest",
+    "ManifestError",
+    "Resources",
+    "Subject",
+    "load_manifest",
+    "parse_manifest",
+    "SubjectRow",
+    "BatchResult",
+    "run_batch",
+]

@@ -2,6 +2,7 @@
 ``ray`` engine (tasks on an existing Ray cluster). Both run :func:`.stages.run_stage`; neither has a server of
 its own. The runner (:mod:`.runner`) talks to them through three calls: ``submit(task) -> handle``,
 ``wait(handles, timeout) -> [(handle, outcome | WorkerDied)]`` and ``stop(handles)``."""
+
 from __future__ import annotations
 
 import concurrent.futures as cf
@@ -12,7 +13,7 @@ from dataclasses import dataclass
 
 from rigpapr_io.errors import InputError
 
-from .stages import StageOutcome, StageTask, run_stage
+from .stages import StageTask, run_stage
 
 __all__ = ["WorkerDied", "LocalEngine", "RayEngine", "make_engine"]
 
@@ -53,8 +54,9 @@ class LocalEngine:
 
     def _pool(self, i: int):
         if self._slots[i] is None:
-            self._slots[i] = cf.ProcessPoolExecutor(1, mp_context=self._ctx, initializer=_init_worker,
-                                                    initargs=(self.threads,))
+            self._slots[i] = cf.ProcessPoolExecutor(
+                1, mp_context=self._ctx, initializer=_init_worker, initargs=(self.threads,)
+            )
         return self._slots[i]
 
     def submit(self, task: StageTask):
@@ -101,19 +103,32 @@ class RayEngine:
 
     name = "ray"
 
-    def __init__(self, address: str | None, retries: int, threads: int = 1, resources=None, num_cpus=None):
+    def __init__(
+        self, address: str | None, retries: int, threads: int = 1, resources=None, num_cpus=None
+    ):
         try:
             import ray
         except ImportError:
-            raise InputError("--engine ray needs Ray: pip install 'rigpapr[ray]' (or pip install ray)") from None
+            raise InputError(
+                "--engine ray needs Ray: pip install 'rigpapr[ray]' (or pip install ray)"
+            ) from None
         self.ray, self.retries, self.threads = ray, retries, threads
         self.resources = resources or (lambda stage: None)
         self._owns = False
         if not ray.is_initialized():
             kw = {"address": address} if address else {"num_cpus": num_cpus}
-            env = {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads), "NUMBA_NUM_THREADS": str(threads)}
-            ray.init(**kw, runtime_env={"env_vars": env}, log_to_driver=False, include_dashboard=False,
-                     configure_logging=False)
+            env = {
+                "OMP_NUM_THREADS": str(threads),
+                "MKL_NUM_THREADS": str(threads),
+                "NUMBA_NUM_THREADS": str(threads),
+            }
+            ray.init(
+                **kw,
+                runtime_env={"env_vars": env},
+                log_to_driver=False,
+                include_dashboard=False,
+                configure_logging=False,
+            )
             self._owns = True
         self._remote = ray.remote(run_stage)
 
@@ -139,13 +154,26 @@ class RayEngine:
         for ref in done:
             try:
                 out.append((ref, ray.get(ref)))
-            except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
-                    ray.exceptions.LocalRayletDiedError, ray.exceptions.OutOfMemoryError) as exc:
-                out.append((ref, WorkerDied(f"{type(exc).__name__} after {self.retries} retries: "
-                                            f"{str(exc).splitlines()[0] if str(exc) else ''}")))
+            except (
+                ray.exceptions.WorkerCrashedError,
+                ray.exceptions.NodeDiedError,
+                ray.exceptions.LocalRayletDiedError,
+                ray.exceptions.OutOfMemoryError,
+            ) as exc:
+                out.append(
+                    (
+                        ref,
+                        WorkerDied(
+                            f"{type(exc).__name__} after {self.retries} retries: "
+                            f"{str(exc).splitlines()[0] if str(exc) else ''}"
+                        ),
+                    )
+                )
             except ray.exceptions.TaskCancelledError:
                 out.append((ref, WorkerDied("cancelled")))
-            except ray.exceptions.RayTaskError as exc:  # KeyboardInterrupt or a bug outside the stage
+            except (
+                ray.exceptions.RayTaskError
+            ) as exc:  # KeyboardInterrupt or a bug outside the stage
                 out.append((ref, WorkerDied(f"task raised: {str(exc).splitlines()[0]}")))
         return out
 
@@ -160,11 +188,22 @@ class RayEngine:
             self.ray.shutdown()
 
 
-def make_engine(name: str, *, workers: int | None, threads: int, retries: int, ray_address: str | None,
-                resources=None):
+def make_engine(
+    name: str,
+    *,
+    workers: int | None,
+    threads: int,
+    retries: int,
+    ray_address: str | None,
+    resources=None,
+):
     """``"local"`` with ``workers`` processes (default: the cores divided by ``threads``) or ``"ray"``."""
     if name == "local":
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        cores = (
+            len(os.sched_getaffinity(0))
+            if hasattr(os, "sched_getaffinity")
+            else (os.cpu_count() or 1)
+        )
         return LocalEngine(workers or max(1, cores // max(1, threads)), threads)
     if name == "ray":
         return RayEngine(ray_address, retries, threads, resources, num_cpus=workers)

@@ -6,6 +6,7 @@ that the stages a subject asks for have their inputs, and that every preset and 
 builds valid settings for its stage. Every error is a :class:`ManifestError` naming the manifest,
 the subject entry (index and name) and the field.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -16,8 +17,16 @@ from pathlib import Path
 
 from rigpapr_io.errors import InputError
 
-__all__ = ["STAGES", "ManifestError", "Manifest", "Subject", "Resources", "load_manifest", "parse_manifest",
-           "stage_settings"]
+__all__ = [
+    "STAGES",
+    "ManifestError",
+    "Manifest",
+    "Subject",
+    "Resources",
+    "load_manifest",
+    "parse_manifest",
+    "stage_settings",
+]
 
 STAGES = ("synth", "pretrain", "rig", "fit", "export", "eval", "turntable")
 """Every stage, in the order they run within a subject."""
@@ -97,7 +106,9 @@ def load_manifest(path) -> Manifest:
     """Read and check a TOML manifest (see the module docstring); raises ManifestError."""
     path = Path(path)
     if not path.is_file():
-        raise ManifestError(path, "manifest", "path", "not a file" if path.exists() else "file does not exist")
+        raise ManifestError(
+            path, "manifest", "path", "not a file" if path.exists() else "file does not exist"
+        )
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -108,7 +119,11 @@ def load_manifest(path) -> Manifest:
 def _entry_of(data: dict, where: list) -> tuple[str, list]:
     if len(where) >= 2 and where[0] == "subject" and isinstance(where[1], int):
         subs = data.get("subject") or []
-        name = subs[where[1]].get("name") if where[1] < len(subs) and isinstance(subs[where[1]], dict) else None
+        name = (
+            subs[where[1]].get("name")
+            if where[1] < len(subs) and isinstance(subs[where[1]], dict)
+            else None
+        )
         return (f"subject[{where[1]}]" + (f" '{name}'" if isinstance(name, str) else "")), where[2:]
     if where:
         return str(where[0]), where[1:]
@@ -121,8 +136,10 @@ def _schema_check(data: dict, path: Path) -> None:
     from rigpapr_io.camera import schema_path
 
     schema = json.loads(schema_path(SCHEMA).read_text())
-    errors = sorted(jsonschema.Draft202012Validator(schema).iter_errors(data),
-                    key=lambda e: [str(p) for p in e.absolute_path])
+    errors = sorted(
+        jsonschema.Draft202012Validator(schema).iter_errors(data),
+        key=lambda e: [str(p) for p in e.absolute_path],
+    )
     if not errors:
         return
     e = errors[0]
@@ -138,7 +155,10 @@ def _schema_check(data: dict, path: Path) -> None:
         missing = [r for r in e.validator_value if r not in e.instance]
         rest = rest + missing[:1]
         msg = "required field is missing"
-    fld = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in rest).replace(".[", "[") or "(entry)"
+    fld = (
+        ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in rest).replace(".[", "[")
+        or "(entry)"
+    )
     raise ManifestError(path, entry, fld, msg)
 
 
@@ -161,16 +181,35 @@ def parse_manifest(data: dict, path="<manifest>") -> Manifest:
     batch = data.get("batch", {})
     defaults = data.get("defaults", {})
     out = str((base / batch["out"]).resolve()) if "out" in batch else None
-    resources = {st: Resources(**{k: float(v) for k, v in r.items()}) for st, r in batch.get("resources", {}).items()}
+    resources = {
+        st: Resources(**{k: float(v) for k, v in r.items()})
+        for st, r in batch.get("resources", {}).items()
+    }
     subjects, seen = [], {}
     for i, raw in enumerate(data["subject"]):
         entry = f"subject[{i}] '{raw['name']}'"
         if raw["name"].lower() in seen:
-            raise ManifestError(path, entry, "name", f"duplicate of subject[{seen[raw['name'].lower()]}] "
-                                "(names are folders: unique, case-insensitively)")
+            raise ManifestError(
+                path,
+                entry,
+                "name",
+                f"duplicate of subject[{seen[raw['name'].lower()]}] "
+                "(names are folders: unique, case-insensitively)",
+            )
         seen[raw["name"].lower()] = i
         paths = {}
-        for key in ("source", "static", "cloud", "rig", "video", "camera", "masks", "depth", "tracks", "gt"):
+        for key in (
+            "source",
+            "static",
+            "cloud",
+            "rig",
+            "video",
+            "camera",
+            "masks",
+            "depth",
+            "tracks",
+            "gt",
+        ):
             if key in raw:
                 p = (base / raw[key]).resolve()
                 if not p.exists():
@@ -179,7 +218,9 @@ def parse_manifest(data: dict, path="<manifest>") -> Manifest:
         options = _merge_options(defaults.get("options", {}), raw.get("options", {}))
         stages = _plan_stages(path, entry, paths, raw.get("stages") or defaults.get("stages"))
         subj = Subject(raw["name"], i, stages=stages, options=options, **paths)
-        for stage in stages:  # build each stage's settings once: a bad preset or --set is refused here
+        for (
+            stage
+        ) in stages:  # build each stage's settings once: a bad preset or --set is refused here
             try:
                 stage_settings(subj, stage)
             except ManifestError:
@@ -187,53 +228,99 @@ def parse_manifest(data: dict, path="<manifest>") -> Manifest:
             except InputError as exc:
                 raise ManifestError(path, entry, f"options.{stage}", str(exc)) from None
         subjects.append(subj)
-    return Manifest(str(path), out, int(batch.get("retries", DEFAULT_RETRIES)),
-                    int(batch.get("threads", DEFAULT_THREADS)), resources, tuple(subjects))
+    return Manifest(
+        str(path),
+        out,
+        int(batch.get("retries", DEFAULT_RETRIES)),
+        int(batch.get("threads", DEFAULT_THREADS)),
+        resources,
+        tuple(subjects),
+    )
 
 
 def _plan_stages(path, entry: str, paths: dict, asked) -> tuple:
     starts = [k for k in ("source", "static", "cloud") if k in paths]
     if len(starts) != 1:
-        raise ManifestError(path, entry, "source/static/cloud",
-                            "give exactly one of 'source' (a skinned glTF to synth), 'static' (a NeRF-synthetic "
-                            f"folder to pretrain) or 'cloud' (a ready cloud); got {starts or 'none'}")
+        raise ManifestError(
+            path,
+            entry,
+            "source/static/cloud",
+            "give exactly one of 'source' (a skinned glTF to synth), 'static' (a NeRF-synthetic "
+            f"folder to pretrain) or 'cloud' (a ready cloud); got {starts or 'none'}",
+        )
     start = starts[0]
     if start == "source":
         for k in ("video", "camera", "masks", "depth", "gt"):
             if k in paths:
-                raise ManifestError(path, entry, k, "not allowed with 'source': the synth stage renders it")
+                raise ManifestError(
+                    path, entry, k, "not allowed with 'source': the synth stage renders it"
+                )
         if Path(paths["source"]).suffix.lower() not in (".glb", ".gltf"):
             raise ManifestError(path, entry, "source", "expected a skinned glTF (.glb/.gltf)")
     else:
         for k in ("video", "camera"):
             if k not in paths:
-                raise ManifestError(path, entry, k, f"required for a subject that starts from '{start}'")
+                raise ManifestError(
+                    path, entry, k, f"required for a subject that starts from '{start}'"
+                )
     if start == "static" and not (Path(paths["static"]) / "transforms_train.json").is_file():
-        raise ManifestError(path, entry, "static", f"{paths['static']} has no transforms_train.json "
-                            "(expected a NeRF-synthetic folder)")
+        raise ManifestError(
+            path,
+            entry,
+            "static",
+            f"{paths['static']} has no transforms_train.json (expected a NeRF-synthetic folder)",
+        )
     for k in ("cloud", "rig"):
-        if k in paths and Path(paths[k]).suffix.lower() not in (".usdc", ".usda", ".usdz", ".usd", ".glb", ".gltf"):
-            raise ManifestError(path, entry, k, "expected an asset file (.usdc/.usda/.usdz/.usd/.glb/.gltf)")
+        if k in paths and Path(paths[k]).suffix.lower() not in (
+            ".usdc",
+            ".usda",
+            ".usdz",
+            ".usd",
+            ".glb",
+            ".gltf",
+        ):
+            raise ManifestError(
+                path, entry, k, "expected an asset file (.usdc/.usda/.usdz/.usd/.glb/.gltf)"
+            )
     has_gt = start == "source" or "gt" in paths
     if asked is None:
-        asked = [s for s in STAGES if not (s == "synth" and start != "source") and
-                 not (s == "pretrain" and start == "cloud") and not (s == "rig" and "rig" in paths) and
-                 not (s == "eval" and not has_gt)]
+        asked = [
+            s
+            for s in STAGES
+            if not (s == "synth" and start != "source")
+            and not (s == "pretrain" and start == "cloud")
+            and not (s == "rig" and "rig" in paths)
+            and not (s == "eval" and not has_gt)
+        ]
     stages = tuple(s for s in STAGES if s in asked)
     need = {"synth": start == "source", "pretrain": start in ("source", "static")}
     for s in ("synth", "pretrain"):
         if s in stages and not need[s]:
-            raise ManifestError(path, entry, "stages", f"'{s}' needs a subject that starts from "
-                                f"{'source' if s == 'synth' else 'source or static'}")
-        if need[s] and s not in stages and any(t in stages for t in STAGES[STAGES.index(s) + 1:]):
-            raise ManifestError(path, entry, "stages", f"'{s}' is missing: this subject's later stages need its output")
+            raise ManifestError(
+                path,
+                entry,
+                "stages",
+                f"'{s}' needs a subject that starts from "
+                f"{'source' if s == 'synth' else 'source or static'}",
+            )
+        if need[s] and s not in stages and any(t in stages for t in STAGES[STAGES.index(s) + 1 :]):
+            raise ManifestError(
+                path,
+                entry,
+                "stages",
+                f"'{s}' is missing: this subject's later stages need its output",
+            )
     if "rig" in stages and "rig" in paths:
-        raise ManifestError(path, entry, "stages", "'rig' with a given 'rig' file: drop one of them")
+        raise ManifestError(
+            path, entry, "stages", "'rig' with a given 'rig' file: drop one of them"
+        )
     for s in ("export", "eval", "turntable"):
         if s in stages and "fit" not in stages:
             raise ManifestError(path, entry, "stages", f"'{s}' needs 'fit'")
     if "eval" in stages and not has_gt:
-        raise ManifestError(path, entry, "stages", "'eval' needs 'gt' (a rigpapr synth folder) or a 'source'")
+        raise ManifestError(
+            path, entry, "stages", "'eval' needs 'gt' (a rigpapr synth folder) or a 'source'"
+        )
     return stages
 
 
@@ -244,7 +331,9 @@ def _parse_set(items, where: str) -> dict:
         try:
             out[key] = json.loads(val)
         except json.JSONDecodeError as exc:
-            raise InputError(f"set {kv}: the value is not JSON ({exc}); strings need quotes") from None
+            raise InputError(
+                f"set {kv}: the value is not JSON ({exc}); strings need quotes"
+            ) from None
     return out
 
 
@@ -253,7 +342,9 @@ def _dataclass_overrides(cls, items, where: str, forbidden=()) -> dict:
     names = {f.name for f in dataclasses.fields(cls)}
     for k in over:
         if k not in names or k in forbidden:
-            raise InputError(f"set {k}: unknown {where} setting (known: {', '.join(sorted(names - set(forbidden)))})")
+            raise InputError(
+                f"set {k}: unknown {where} setting (known: {', '.join(sorted(names - set(forbidden)))})"
+            )
     return over
 
 
@@ -266,17 +357,23 @@ def stage_settings(subject: Subject, stage: str):
     if stage == "synth":
         from rigpapr_fit.synth import SynthSettings
 
-        over = _dataclass_overrides(SynthSettings, items, "synth", forbidden=("source", "overwrite", "progress"))
+        over = _dataclass_overrides(
+            SynthSettings, items, "synth", forbidden=("source", "overwrite", "progress")
+        )
         for k, v in over.items():  # TOML/JSON have no tuples
             if isinstance(v, list):
                 over[k] = tuple(v)
-        s = SynthSettings.from_preset(preset, source=subject.source, overwrite=True, progress=False, **over)
+        s = SynthSettings.from_preset(
+            preset, source=subject.source, overwrite=True, progress=False, **over
+        )
         s.validate()
         return s
     if stage == "pretrain":
         from rigpapr_fit.pretrain import PretrainSettings
 
-        return PretrainSettings.preset(preset, **_dataclass_overrides(PretrainSettings, items, "pretrain"))
+        return PretrainSettings.preset(
+            preset, **_dataclass_overrides(PretrainSettings, items, "pretrain")
+        )
     if stage == "rig":
         from rigpapr_fit.rig import RigSettings, preset as rig_preset
 

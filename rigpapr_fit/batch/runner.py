@@ -8,6 +8,7 @@ error, the others go on; a task whose worker dies is re-run up to ``retries`` ti
 resume from their checkpoints). Ctrl-C (or SIGTERM) asks the running tasks to stop at a safe point, writes the
 summary and raises KeyboardInterrupt; running the batch again continues where it stopped.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -17,12 +18,12 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from rigpapr_io.errors import InputError
 
-from .engines import WorkerDied, make_engine
+from .engines import make_engine
 from .manifest import Manifest, load_manifest
 from .report import SubjectRow, subject_row, write_summary
 from .stages import RUNNING_FILE, StageOutcome, StageTask, stage_keys
@@ -82,15 +83,19 @@ class _Progress:
         self.t0 = time.perf_counter()
         self._last = None
 
-    def show(self, done: int, failed: int, running: int, finished_here: int, final: bool = False) -> None:
+    def show(
+        self, done: int, failed: int, running: int, finished_here: int, final: bool = False
+    ) -> None:
         if not self.enabled:
             return
         waiting = self.total - done - failed - running
         el = time.perf_counter() - self.t0
         left = self.total - done - failed
         eta = "—" if finished_here == 0 or left == 0 else _hms(el / finished_here * left)
-        line = (f"rigpapr batch: {done}/{self.total} done, {failed} failed, {running} running, {waiting} waiting; "
-                f"elapsed {_hms(el)}, ETA {eta}")
+        line = (
+            f"rigpapr batch: {done}/{self.total} done, {failed} failed, {running} running, {waiting} waiting; "
+            f"elapsed {_hms(el)}, ETA {eta}"
+        )
         key = (done, failed, running)
         if self.tty:
             self.stream.write("\r" + line.ljust(100) + ("\n" if final else ""))
@@ -119,7 +124,9 @@ def _exclusive(out: Path):
         f.seek(0)
         holder = f.read().strip() or "another process"
         f.close()
-        raise InputError(f"{out}: another rigpapr batch is running on this output folder ({holder})") from None
+        raise InputError(
+            f"{out}: another rigpapr batch is running on this output folder ({holder})"
+        ) from None
     f.truncate(0)
     f.write(f"pid {os.getpid()}")
     f.flush()
@@ -146,9 +153,19 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, old)
 
 
-def run_batch(manifest, out=None, *, engine: str = "local", workers: int | None = None, threads: int | None = None,
-              retries: int | None = None, ray_address: str | None = None, device: str | None = None,
-              progress: bool = True, stream=None) -> BatchResult:
+def run_batch(
+    manifest,
+    out=None,
+    *,
+    engine: str = "local",
+    workers: int | None = None,
+    threads: int | None = None,
+    retries: int | None = None,
+    ray_address: str | None = None,
+    device: str | None = None,
+    progress: bool = True,
+    stream=None,
+) -> BatchResult:
     """Run a batch.
 
     manifest: a :class:`Manifest` or the path of a TOML manifest (checked in full before any work); out: the output
@@ -170,22 +187,47 @@ def run_batch(manifest, out=None, *, engine: str = "local", workers: int | None 
         raise InputError(f"--retries: expected >= 0, got {retries}")
     out.mkdir(parents=True, exist_ok=True)
     with _exclusive(out):
-        return _run(m, out, engine, workers, threads, retries, ray_address, device, progress,
-                    sys.stderr if stream is None else stream, t0)
+        return _run(
+            m,
+            out,
+            engine,
+            workers,
+            threads,
+            retries,
+            ray_address,
+            device,
+            progress,
+            sys.stderr if stream is None else stream,
+            t0,
+        )
 
 
-def _run(m, out, engine, workers, threads, retries, ray_address, device, progress, stream, t0) -> BatchResult:
+def _run(
+    m, out, engine, workers, threads, retries, ray_address, device, progress, stream, t0
+) -> BatchResult:
     log = _Log(out / LOG_FILE)
     subjects = {s.name: s for s in m.subjects}
     keys, pending, skipped = {}, {}, {}
     for s in m.subjects:  # what is left of each subject
         keys[s.name] = stage_keys(s)
         st = read_state(out / s.name)
-        first = next((i for i, stg in enumerate(s.stages) if not st.done(stg, keys[s.name][stg], out / s.name)),
-                     len(s.stages))
+        first = next(
+            (
+                i
+                for i, stg in enumerate(s.stages)
+                if not st.done(stg, keys[s.name][stg], out / s.name)
+            ),
+            len(s.stages),
+        )
         skipped[s.name], pending[s.name] = list(s.stages[:first]), list(s.stages[first:])
-    log("batch_start", manifest=m.path, out=str(out), engine=engine, subjects=len(subjects),
-        pending={k: v for k, v in pending.items() if v})
+    log(
+        "batch_start",
+        manifest=m.path,
+        out=str(out),
+        engine=engine,
+        subjects=len(subjects),
+        pending={k: v for k, v in pending.items() if v},
+    )
     for name, stg in skipped.items():
         if stg:
             log("skip", subject=name, stages=stg)
@@ -195,8 +237,11 @@ def _run(m, out, engine, workers, threads, retries, ray_address, device, progres
     inflight: dict = {}
     interrupted, tasks_run, finished_here = False, 0, 0
     eng = None
-    counts = lambda: (sum(v == "done" for v in status.values()), sum(v == "failed" for v in status.values()),  # noqa: E731
-                      len(inflight))
+    counts = lambda: (
+        sum(v == "done" for v in status.values()),
+        sum(v == "failed" for v in status.values()),  # noqa: E731
+        len(inflight),
+    )
 
     def task_for(name: str, attempt: int) -> StageTask:
         stage = pending[name][0]
@@ -216,8 +261,14 @@ def _run(m, out, engine, workers, threads, retries, ray_address, device, progres
         with _sigterm_as_interrupt():
             todo = [n for n in subjects if pending[n]]
             if todo:
-                eng = make_engine(engine, workers=workers, threads=threads, retries=retries, ray_address=ray_address,
-                                  resources=m.resources_for)
+                eng = make_engine(
+                    engine,
+                    workers=workers,
+                    threads=threads,
+                    retries=retries,
+                    ray_address=ray_address,
+                    resources=m.resources_for,
+                )
             prog.show(*counts(), finished_here)
             while todo or inflight:
                 while todo and len(inflight) < eng.capacity:
@@ -226,9 +277,16 @@ def _run(m, out, engine, workers, threads, retries, ray_address, device, progres
                     task = inflight.pop(handle)
                     name = task.subject.name
                     if isinstance(res, StageOutcome) and res.ok:
-                        log("stage_done", subject=name, stage=task.stage, seconds=round(res.seconds, 3),
-                            peak_rss=res.peak_rss, pid=res.pid, attempt=task.attempt,
-                            **({"resources": res.resources} if res.resources else {}))
+                        log(
+                            "stage_done",
+                            subject=name,
+                            stage=task.stage,
+                            seconds=round(res.seconds, 3),
+                            peak_rss=res.peak_rss,
+                            pid=res.pid,
+                            attempt=task.attempt,
+                            **({"resources": res.resources} if res.resources else {}),
+                        )
                         ran[name].append(task.stage)
                         pending[name].pop(0)
                         if pending[name]:
@@ -240,21 +298,36 @@ def _run(m, out, engine, workers, threads, retries, ray_address, device, progres
                     elif isinstance(res, StageOutcome):
                         status[name], errors[name] = "failed", f"{task.stage}: {res.error}"
                         finished_here += 1
-                        log("stage_failed", subject=name, stage=task.stage, error=res.error, pid=res.pid)
+                        log(
+                            "stage_failed",
+                            subject=name,
+                            stage=task.stage,
+                            error=res.error,
+                            pid=res.pid,
+                        )
                         log("subject_failed", subject=name, stage=task.stage, error=res.error)
                     else:  # WorkerDied
                         attempts[name] += 1
                         local_retry = eng.name == "local" and task.attempt <= retries
-                        log("worker_died", subject=name, stage=task.stage, attempt=task.attempt, detail=res.detail,
-                            retry=local_retry)
+                        log(
+                            "worker_died",
+                            subject=name,
+                            stage=task.stage,
+                            attempt=task.attempt,
+                            detail=res.detail,
+                            retry=local_retry,
+                        )
                         if local_retry:
                             submit(name, task.attempt + 1)
                         else:
                             status[name] = "failed"
-                            errors[name] = f"{task.stage}: {res.detail}" + \
-                                (f" ({task.attempt} attempts)" if eng.name == "local" else "")
+                            errors[name] = f"{task.stage}: {res.detail}" + (
+                                f" ({task.attempt} attempts)" if eng.name == "local" else ""
+                            )
                             finished_here += 1
-                            log("subject_failed", subject=name, stage=task.stage, error=errors[name])
+                            log(
+                                "subject_failed", subject=name, stage=task.stage, error=errors[name]
+                            )
                 prog.show(*counts(), finished_here)
     except KeyboardInterrupt:
         interrupted = True
@@ -263,7 +336,9 @@ def _run(m, out, engine, workers, threads, retries, ray_address, device, progres
             pids = []
             for t in inflight.values():
                 with contextlib.suppress(OSError, ValueError):
-                    pids.append(json.loads((out / t.subject.name / RUNNING_FILE).read_text())["pid"])
+                    pids.append(
+                        json.loads((out / t.subject.name / RUNNING_FILE).read_text())["pid"]
+                    )
             with contextlib.suppress(KeyboardInterrupt):
                 eng.stop(list(inflight), pids)
         for t in inflight.values():
@@ -275,14 +350,31 @@ def _run(m, out, engine, workers, threads, retries, ray_address, device, progres
         if eng is not None:
             with contextlib.suppress(Exception, KeyboardInterrupt):
                 eng.close()
-    rows = [subject_row(n, out / n, status[n], s.stages, ran[n], skipped[n], attempts[n], errors.get(n))
-            for n, s in subjects.items()]
+    rows = [
+        subject_row(n, out / n, status[n], s.stages, ran[n], skipped[n], attempts[n], errors.get(n))
+        for n, s in subjects.items()
+    ]
     wall = time.perf_counter() - t0
-    paths = write_summary(out, rows, {"manifest": m.path, "engine": engine, "wall_seconds": wall,
-                                      "tasks_run": tasks_run, "interrupted": interrupted})
+    paths = write_summary(
+        out,
+        rows,
+        {
+            "manifest": m.path,
+            "engine": engine,
+            "wall_seconds": wall,
+            "tasks_run": tasks_run,
+            "interrupted": interrupted,
+        },
+    )
     paths["log"] = out / LOG_FILE
-    log("batch_end", wall_seconds=round(wall, 3), tasks_run=tasks_run, interrupted=interrupted,
-        done=sum(r.status == "done" for r in rows), failed=sum(r.status == "failed" for r in rows))
+    log(
+        "batch_end",
+        wall_seconds=round(wall, 3),
+        tasks_run=tasks_run,
+        interrupted=interrupted,
+        done=sum(r.status == "done" for r in rows),
+        failed=sum(r.status == "failed" for r in rows),
+    )
     log.close()
     prog.show(*counts()[:2], 0, finished_here, final=True)
     return BatchResult(rows, out, paths, engine, wall, tasks_run, interrupted)

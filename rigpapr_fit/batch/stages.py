@@ -17,6 +17,7 @@ subject's folder ``<out>/<name>/``:
 Then the task records the stage in ``state.json`` (:mod:`.state`). A stage's printed output goes to
 ``logs/<stage>.log`` in the subject's folder; an error's traceback to ``logs/<stage>.error.txt``.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -101,21 +102,40 @@ def subject_paths(subject: Subject, out) -> SubjectPaths:
         depth=synth / "video" / "depth" if from_synth else p(subject.depth),
         tracks=p(subject.tracks),
         gt=synth if from_synth else p(subject.gt),
-        static=synth / "static" if from_synth else p(subject.static))
+        static=synth / "static" if from_synth else p(subject.static),
+    )
 
 
 # ------------------------------------------------------------------------------------------------ keys
-_STAGE_INPUTS = {"synth": ("source",), "pretrain": ("static",), "rig": ("cloud",),
-                 "fit": ("cloud", "rig", "video", "camera", "masks", "depth", "tracks"), "export": (),
-                 "eval": ("gt",), "turntable": ()}
+_STAGE_INPUTS = {
+    "synth": ("source",),
+    "pretrain": ("static",),
+    "rig": ("cloud",),
+    "fit": ("cloud", "rig", "video", "camera", "masks", "depth", "tracks"),
+    "export": (),
+    "eval": ("gt",),
+    "turntable": (),
+}
 
 
 def _settings_dict(settings) -> dict | None:
     if settings is None:
         return None
-    d = settings.to_dict() if hasattr(settings, "to_dict") else __import__("dataclasses").asdict(settings)
-    for k in ("device", "num_threads", "torch_threads", "progress", "write_preview", "render_batch",
-              "render_batch_rays", "checkpoint_every"):
+    d = (
+        settings.to_dict()
+        if hasattr(settings, "to_dict")
+        else __import__("dataclasses").asdict(settings)
+    )
+    for k in (
+        "device",
+        "num_threads",
+        "torch_threads",
+        "progress",
+        "write_preview",
+        "render_batch",
+        "render_batch_rays",
+        "checkpoint_every",
+    ):
         d.pop(k, None)
     return d
 
@@ -125,9 +145,20 @@ def stage_keys(subject: Subject) -> dict:
     Threads, device and progress are left out (they do not change what a stage is asked to make)."""
     keys, prev = {}, None
     for stage in subject.stages:
-        inputs = {k: input_signature(getattr(subject, k)) for k in _STAGE_INPUTS[stage] if getattr(subject, k)}
-        keys[stage] = digest({"stage": stage, "settings": _settings_dict(stage_settings(subject, stage)),
-                              "options": subject.options.get(stage, {}), "inputs": inputs, "previous": prev})
+        inputs = {
+            k: input_signature(getattr(subject, k))
+            for k in _STAGE_INPUTS[stage]
+            if getattr(subject, k)
+        }
+        keys[stage] = digest(
+            {
+                "stage": stage,
+                "settings": _settings_dict(stage_settings(subject, stage)),
+                "options": subject.options.get(stage, {}),
+                "inputs": inputs,
+                "previous": prev,
+            }
+        )
         prev = keys[stage]
     return keys
 
@@ -194,7 +225,11 @@ def _clean_leftovers(folder: Path) -> None:
 
 def _renderer_background(asset):
     r = asset.renderer
-    return tuple((r.settings or {}).get("bkg_colour", (1.0, 1.0, 1.0))) if r is not None else (1.0, 1.0, 1.0)
+    return (
+        tuple((r.settings or {}).get("bkg_colour", (1.0, 1.0, 1.0)))
+        if r is not None
+        else (1.0, 1.0, 1.0)
+    )
 
 
 # ------------------------------------------------------------------------------------------------ stages
@@ -228,8 +263,13 @@ def _rig(task: StageTask, sp: SubjectPaths) -> list:
         rig.provenance.add_source(sp.cloud, "cloud")
         rigpapr_io.save(rig, tmp / "rig.glb")
         sk = rig.skeleton
-        save_rig_image(tmp / "rig.png", rig.points.positions, sk.bind_matrices[:, :3, 3], sk.parents,
-                       rig.skin.dense(sk.num_joints))
+        save_rig_image(
+            tmp / "rig.png",
+            rig.points.positions,
+            sk.bind_matrices[:, :3, 3],
+            sk.parents,
+            rig.skin.dense(sk.num_joints),
+        )
     return ["rig/rig.glb", "rig/rig.png"]
 
 
@@ -244,8 +284,15 @@ def _fit(task: StageTask, sp: SubjectPaths) -> list:
         s.device = task.device
     cloud = rigpapr_io.load(sp.cloud)
     rig = rigpapr_io.load(sp.rig) if sp.rig is not None else None
-    video = load_video_inputs(sp.video, sp.camera, masks=sp.masks, depth=sp.depth, tracks=sp.tracks,
-                              max_frames=s.max_frames, background=_renderer_background(cloud))
+    video = load_video_inputs(
+        sp.video,
+        sp.camera,
+        masks=sp.masks,
+        depth=sp.depth,
+        tracks=sp.tracks,
+        max_frames=s.max_frames,
+        background=_renderer_background(cloud),
+    )
     out = sp.folder / "fit"
     resume = _resumable_dir(out, task.key)
     if resume and (out / "checkpoint.pt").exists():
@@ -276,7 +323,9 @@ def _export(task: StageTask, sp: SubjectPaths) -> list:
                 reports[path.name] = rep.to_dict() | {"path": f"export/{path.name}"}
                 if not rep.ok:
                     first = next(p for p in rep.problems if p.severity == "error")
-                    raise InputError(f"export: {path.name} failed validation: {first.where}: {first.message}")
+                    raise InputError(
+                        f"export: {path.name} failed validation: {first.where}: {first.message}"
+                    )
         atomic_write_text(tmp / "validation.json", json.dumps(reports, indent=2, default=str))
     return [f"export/{subj.name}.{fmt}" for fmt in formats] + ["export/validation.json"]
 
@@ -290,9 +339,15 @@ def _eval(task: StageTask, sp: SubjectPaths) -> list:
     subj = task.subject
     asset = rigpapr_io.load(sp.folder / "fit" / "asset.usdc")
     with _atomic_dir(sp.folder / "eval") as tmp:
-        evaluate(asset, sp.gt, out_dir=tmp, max_novel=subj.option("eval", "max_novel"),
-                 lpips=subj.option("eval", "lpips", True), max_frames=asset.clip(0).num_frames,
-                 device=torch.device(task.device) if task.device else None)
+        evaluate(
+            asset,
+            sp.gt,
+            out_dir=tmp,
+            max_novel=subj.option("eval", "max_novel"),
+            lpips=subj.option("eval", "lpips", True),
+            max_frames=asset.clip(0).num_frames,
+            device=torch.device(task.device) if task.device else None,
+        )
     return ["eval/metrics.json", "eval/report.md"]
 
 
@@ -305,16 +360,30 @@ def _turntable(task: StageTask, sp: SubjectPaths) -> list:
     with _atomic_dir(sp.folder / "turntable") as tmp:
         parser = argparse.ArgumentParser()
         render.add_arguments(parser)
-        argv = [str(sp.folder / "fit" / "asset.glb"), "--out", str(tmp),
-                "--turntable", str(subj.option("turntable", "views", 8)), "--device", task.device or "cpu"]
+        argv = [
+            str(sp.folder / "fit" / "asset.glb"),
+            "--out",
+            str(tmp),
+            "--turntable",
+            str(subj.option("turntable", "views", 8)),
+            "--device",
+            task.device or "cpu",
+        ]
         if subj.option("turntable", "size") is not None:
             argv += ["--size", str(subj.option("turntable", "size"))]
         render.run(parser.parse_args(argv))
     return ["turntable/contact_sheet.png"]
 
 
-RUNNERS = {"synth": _synth, "pretrain": _pretrain, "rig": _rig, "fit": _fit, "export": _export, "eval": _eval,
-           "turntable": _turntable}
+RUNNERS = {
+    "synth": _synth,
+    "pretrain": _pretrain,
+    "rig": _rig,
+    "fit": _fit,
+    "export": _export,
+    "eval": _eval,
+    "turntable": _turntable,
+}
 assert tuple(RUNNERS) == STAGES
 
 
@@ -357,25 +426,51 @@ def run_stage(task: StageTask) -> StageOutcome:
     logs = folder / "logs"
     logs.mkdir(exist_ok=True)
     pid = os.getpid()
-    atomic_write_text(folder / RUNNING_FILE, json.dumps({"stage": task.stage, "pid": pid, "attempt": task.attempt}))
+    atomic_write_text(
+        folder / RUNNING_FILE,
+        json.dumps({"stage": task.stage, "pid": pid, "attempt": task.attempt}),
+    )
     try:
         import torch
 
         torch.set_num_threads(task.threads)
-        with open(logs / f"{task.stage}.log", "a", encoding="utf-8") as log, \
-                contextlib.redirect_stdout(log), contextlib.redirect_stderr(log):
+        with (
+            open(logs / f"{task.stage}.log", "a", encoding="utf-8") as log,
+            contextlib.redirect_stdout(log),
+            contextlib.redirect_stderr(log),
+        ):
             print(f"--- {task.stage}, attempt {task.attempt}, pid {pid}", flush=True)
             outputs = RUNNERS[task.stage](task, sp)
         seconds = time.perf_counter() - t0
         peak = _peak_rss()
-        write_record(folder, task.stage, StageRecord(task.key, seconds, peak, tuple(outputs), task.attempt, pid))
+        write_record(
+            folder,
+            task.stage,
+            StageRecord(task.key, seconds, peak, tuple(outputs), task.attempt, pid),
+        )
         (logs / f"{task.stage}.error.txt").unlink(missing_ok=True)
-        return StageOutcome(task.subject.name, task.stage, True, seconds, peak, pid, task.attempt,
-                            resources=_ray_resources())
+        return StageOutcome(
+            task.subject.name,
+            task.stage,
+            True,
+            seconds,
+            peak,
+            pid,
+            task.attempt,
+            resources=_ray_resources(),
+        )
     except Exception as exc:  # noqa: BLE001 - any failure of a subject's stage is that subject's alone
         atomic_write_text(logs / f"{task.stage}.error.txt", traceback.format_exc())
-        return StageOutcome(task.subject.name, task.stage, False, time.perf_counter() - t0, _peak_rss(), pid,
-                            task.attempt, _one_line(exc))
+        return StageOutcome(
+            task.subject.name,
+            task.stage,
+            False,
+            time.perf_counter() - t0,
+            _peak_rss(),
+            pid,
+            task.attempt,
+            _one_line(exc),
+        )
     finally:
         with contextlib.suppress(OSError):
             (folder / RUNNING_FILE).unlink()

@@ -5,6 +5,7 @@ and only after that stage's outputs are in place, so a record means the outputs 
 carries the stage's ``key``: a digest of everything the stage's result depends on (its options, its
 input files' sizes and modification times, the keys of the stages before it). A stage is done when its
 record exists with the key it would have now and its outputs are still there."""
+
 from __future__ import annotations
 
 import hashlib
@@ -52,7 +53,12 @@ def read_state(folder) -> SubjectState:
         d = json.loads(p.read_text())
         if d.get("schema") != STATE_SCHEMA:
             return SubjectState()
-        return SubjectState({k: StageRecord(**{**v, "outputs": tuple(v["outputs"])}) for k, v in d["stages"].items()})
+        return SubjectState(
+            {
+                k: StageRecord(**{**v, "outputs": tuple(v["outputs"])})
+                for k, v in d["stages"].items()
+            }
+        )
     except (OSError, ValueError, KeyError, TypeError):
         return SubjectState()
 
@@ -63,11 +69,15 @@ def write_record(folder, stage: str, record: StageRecord) -> None:
 
     folder = Path(folder)
     st = read_state(folder)
-    later = STAGES[STAGES.index(stage) + 1:]
+    later = STAGES[STAGES.index(stage) + 1 :]
     stages = {k: v for k, v in st.stages.items() if k not in later}
     stages[stage] = record
-    atomic_write_text(folder / STATE_FILE, json.dumps(
-        {"schema": STATE_SCHEMA, "stages": {k: asdict(v) for k, v in stages.items()}}, indent=2))
+    atomic_write_text(
+        folder / STATE_FILE,
+        json.dumps(
+            {"schema": STATE_SCHEMA, "stages": {k: asdict(v) for k, v in stages.items()}}, indent=2
+        ),
+    )
 
 
 def input_signature(path) -> list:

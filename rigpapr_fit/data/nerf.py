@@ -14,6 +14,7 @@ Every problem a user can cause (missing file, schema mismatch, images of the wro
 no alpha channel, a view without foreground) raises ``InputError`` / ``FormatError`` naming
 the file and the field, before anything expensive runs.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -79,11 +80,15 @@ def read_rgba(path) -> np.ndarray:
         with Image.open(path) as im:
             mode = im.mode
             if mode in ("I;16", "I;16B", "I"):
-                raise InputError(f"{path}: single-channel image; RGBA expected (masks come from alpha)")
+                raise InputError(
+                    f"{path}: single-channel image; RGBA expected (masks come from alpha)"
+                )
             has_alpha = mode in ("RGBA", "LA", "PA") or (mode == "P" and "transparency" in im.info)
             if not has_alpha:
-                raise InputError(f"{path}: image mode {mode} has no alpha channel; RGBA expected "
-                                 "(the masks for carving and the background compositing come from alpha)")
+                raise InputError(
+                    f"{path}: image mode {mode} has no alpha channel; RGBA expected "
+                    "(the masks for carving and the background compositing come from alpha)"
+                )
             arr = np.asarray(im.convert("RGBA"))
     except InputError:
         raise
@@ -112,9 +117,17 @@ def _downscale(rgba: np.ndarray, f: int) -> np.ndarray:
     return np.concatenate([rgb, a], axis=-1).astype(np.float32)
 
 
-def load_views(root, split: str = "train", *, background=(1.0, 1.0, 1.0), downscale: int = 1,
-               mask_threshold: float = 0.5, require_foreground: bool = True, max_views: int | None = None,
-               progress: bool = False) -> MultiViewData:
+def load_views(
+    root,
+    split: str = "train",
+    *,
+    background=(1.0, 1.0, 1.0),
+    downscale: int = 1,
+    mask_threshold: float = 0.5,
+    require_foreground: bool = True,
+    max_views: int | None = None,
+    progress: bool = False,
+) -> MultiViewData:
     """Read one split of a NeRF-synthetic folder.
 
     root: the folder (``transforms_<split>.json`` inside) or the JSON file itself.
@@ -124,11 +137,15 @@ def load_views(root, split: str = "train", *, background=(1.0, 1.0, 1.0), downsc
     """
     path = split_path(root, split)
     if not path.exists():
-        raise InputError(f"{path}: transforms file does not exist (expected a NeRF-synthetic folder with "
-                         f"transforms_{split}.json)")
+        raise InputError(
+            f"{path}: transforms file does not exist (expected a NeRF-synthetic folder with "
+            f"transforms_{split}.json)"
+        )
     if not (isinstance(downscale, int) and downscale >= 1):
         raise InputError(f"downscale: expected an integer >= 1, got {downscale!r}")
-    entries = load_nerf_transforms(path)  # FormatError (schema, missing image without w/h) names the field
+    entries = load_nerf_transforms(
+        path
+    )  # FormatError (schema, missing image without w/h) names the field
     if max_views is not None and len(entries) > max_views:
         sel = np.unique(np.linspace(0, len(entries) - 1, max_views).round().astype(int))
         entries = [entries[i] for i in sel]
@@ -144,13 +161,19 @@ def load_views(root, split: str = "train", *, background=(1.0, 1.0, 1.0), downsc
         except Exception as exc:  # noqa: BLE001
             raise InputError(f"{img}: cannot read image ({type(exc).__name__}: {exc})") from None
         if size != (cam.width, cam.height):
-            raise InputError(f"{img}: image is {size[0]}x{size[1]} but {path.name} [frames/{i}] says "
-                             f"{cam.width}x{cam.height}")
+            raise InputError(
+                f"{img}: image is {size[0]}x{size[1]} but {path.name} [frames/{i}] says "
+                f"{cam.width}x{cam.height}"
+            )
         if (cam.width, cam.height) != (entries[0][0].width, entries[0][0].height):
-            raise InputError(f"{img}: image is {cam.width}x{cam.height}, the first view is "
-                             f"{entries[0][0].width}x{entries[0][0].height}; all views of a split must share one size")
+            raise InputError(
+                f"{img}: image is {cam.width}x{cam.height}, the first view is "
+                f"{entries[0][0].width}x{entries[0][0].height}; all views of a split must share one size"
+            )
         if cam.width % downscale or cam.height % downscale:
-            raise InputError(f"downscale {downscale} does not divide the image size {cam.width}x{cam.height}")
+            raise InputError(
+                f"downscale {downscale} does not divide the image size {cam.width}x{cam.height}"
+            )
     it = entries
     if progress:
         from tqdm import tqdm
@@ -172,13 +195,18 @@ def load_views(root, split: str = "train", *, background=(1.0, 1.0, 1.0), downsc
     if require_foreground:
         empty = [str(paths[i]) for i in range(len(paths)) if not masks[i].any()]
         if empty:
-            raise InputError(f"{len(empty)} view(s) of {path.name} have no foreground in their alpha mask "
-                             f"(alpha >= {mask_threshold}), e.g. {empty[0]}; the subject must be visible in every view")
-    return MultiViewData(cams, np.stack(rgbs), alpha, masks, paths, tuple(float(c) for c in background), path)
+            raise InputError(
+                f"{len(empty)} view(s) of {path.name} have no foreground in their alpha mask "
+                f"(alpha >= {mask_threshold}), e.g. {empty[0]}; the subject must be visible in every view"
+            )
+    return MultiViewData(
+        cams, np.stack(rgbs), alpha, masks, paths, tuple(float(c) for c in background), path
+    )
 
 
 def check_same_subject(train: MultiViewData, test: MultiViewData) -> None:
     """The held-out split must be readable alongside the training split (same background)."""
     if tuple(train.background) != tuple(test.background):
-        raise InputError(f"{test.source}: composited on {test.background}, training on {train.background}")
-
+        raise InputError(
+            f"{test.source}: composited on {test.background}, training on {train.background}"
+        )

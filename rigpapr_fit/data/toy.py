@@ -4,6 +4,7 @@ Two overlapping spheres (a body and a head) with a smooth procedural colour, ren
 exactly by ray-sphere intersection (2x2 supersampling per pixel for the alpha edge) from
 a ring of cameras. Needs nothing but numpy and PIL, runs in a fraction of a second.
 """
+
 from __future__ import annotations
 
 import math
@@ -27,15 +28,27 @@ def toy_colour(p: np.ndarray) -> np.ndarray:
     return np.clip(np.stack([r, g, b], -1), 0.0, 1.0)
 
 
-def ring_cameras(n: int, size: int, *, radius: float = 4.0, elevations=(0.35, -0.15), fov_x: float = 0.75,
-                 phase: float = 0.0, target=(0.15, 0.1, 0.0)) -> list[Camera]:
+def ring_cameras(
+    n: int,
+    size: int,
+    *,
+    radius: float = 4.0,
+    elevations=(0.35, -0.15),
+    fov_x: float = 0.75,
+    phase: float = 0.0,
+    target=(0.15, 0.1, 0.0),
+) -> list[Camera]:
     """``n`` cameras on rings around ``target`` alternating between ``elevations`` (radians)."""
     cams = []
     for i in range(n):
         az = phase + 2 * math.pi * i / n
         el = elevations[i % len(elevations)]
-        eye = np.asarray(target) + radius * np.array([math.cos(el) * math.sin(az), math.sin(el), math.cos(el) * math.cos(az)])
-        cams.append(Camera.from_fov(Camera.look_at(eye, target), size, size, fov_x, name=f"view_{i:03d}"))
+        eye = np.asarray(target) + radius * np.array(
+            [math.cos(el) * math.sin(az), math.sin(el), math.cos(el) * math.cos(az)]
+        )
+        cams.append(
+            Camera.from_fov(Camera.look_at(eye, target), size, size, fov_x, name=f"view_{i:03d}")
+        )
     return cams
 
 
@@ -72,11 +85,15 @@ def write_toy_dataset(root, *, size: int = 32, n_train: int = 12, n_test: int = 
     root = Path(root)
     for split, n, phase in (("train", n_train, 0.0), ("test", n_test, math.pi / max(n_train, 1))):
         (root / split).mkdir(parents=True, exist_ok=True)
-        cams = ring_cameras(n, size, phase=phase, elevations=(0.35, -0.15) if split == "train" else (0.1,))
+        cams = ring_cameras(
+            n, size, phase=phase, elevations=(0.35, -0.15) if split == "train" else (0.1,)
+        )
         names = []
         for i, cam in enumerate(cams):
             rgba = render_toy(cam)
-            Image.fromarray(np.round(rgba * 255).astype(np.uint8), "RGBA").save(root / split / f"r_{i}.png")
+            Image.fromarray(np.round(rgba * 255).astype(np.uint8), "RGBA").save(
+                root / split / f"r_{i}.png"
+            )
             names.append(f"./{split}/r_{i}")
         save_nerf_transforms(root / f"transforms_{split}.json", cams, names)
     return root

@@ -19,10 +19,12 @@ Which motion drives the asset:
   ground-truth frame f - the asset was fitted to this video;
 - ``mode="repose"``: the ground truth's clip (an unseen clip, e.g. the Fox's Run for an asset fitted
   on Walk) is mapped onto the asset's skeleton **by joint names** (matched joints follow
-  the GT's world-space change from a reference pose, by default the GT's frame 0; other joints keep the asset's rest). This is meaningful only for
+  the GT's world-space change from a reference pose, by default the GT's frame 0; other joints keep
+  the asset's rest). This is meaningful only for
   assets rigged with the ground-truth skeleton (bring-your-own rig): an auto-rigged skeleton has
   its own joints and names, and then no names match (a clear error says so).
 """
+
 from __future__ import annotations
 
 import csv
@@ -39,8 +41,15 @@ from rigpapr_io.errors import FormatError, InputError
 
 from .metrics import ChamferResult, LpipsMetric, bbox_diagonal, chamfer, image_metrics
 
-__all__ = ["ViewScores", "EvalReport", "GroundTruth", "load_ground_truth", "evaluate", "clip_from_ground_truth",
-           "reference_from_ground_truth"]
+__all__ = [
+    "ViewScores",
+    "EvalReport",
+    "GroundTruth",
+    "load_ground_truth",
+    "evaluate",
+    "clip_from_ground_truth",
+    "reference_from_ground_truth",
+]
 
 
 @dataclass
@@ -57,8 +66,11 @@ class ViewScores:
     perceptual: np.ndarray | None = None
 
     def mean(self) -> tuple[float, float, float | None]:
-        return (float(np.mean(self.psnr)), float(np.nanmean(self.ssim)) if np.isfinite(self.ssim).any() else math.nan,
-                None if self.lpips is None else float(np.mean(self.lpips)))
+        return (
+            float(np.mean(self.psnr)),
+            float(np.nanmean(self.ssim)) if np.isfinite(self.ssim).any() else math.nan,
+            None if self.lpips is None else float(np.mean(self.lpips)),
+        )
 
 
 @dataclass
@@ -89,12 +101,16 @@ class EvalReport:
     # ------------------------------------------------------------------ summaries
     def summary(self) -> list[dict]:
         """Rows of the paper-style table: training view, novel views (mean over cameras and frames), Chamfer."""
+
         def agg(vs):
             ps = np.concatenate([v.psnr for v in vs])
             ss = np.concatenate([v.ssim for v in vs])
             lp = None if any(v.lpips is None for v in vs) else np.concatenate([v.lpips for v in vs])
-            return float(ps.mean()), float(np.nanmean(ss)) if np.isfinite(ss).any() else math.nan, \
-                None if lp is None else float(lp.mean())
+            return (
+                float(ps.mean()),
+                float(np.nanmean(ss)) if np.isfinite(ss).any() else math.nan,
+                None if lp is None else float(lp.mean()),
+            )
 
         rows = []
         train = [v for v in self.views if v.kind == "train"]
@@ -102,9 +118,21 @@ class EvalReport:
         for label, vs in (("training view", train), ("novel views", novel)):
             if vs:
                 p, s, l = agg(vs)
-                pc = (float(np.concatenate([v.perceptual for v in vs]).mean())
-                      if all(v.perceptual is not None for v in vs) else None)
-                rows.append({"set": label, "cameras": len(vs), "psnr": p, "ssim": s, "lpips": l, "perceptual": pc})
+                pc = (
+                    float(np.concatenate([v.perceptual for v in vs]).mean())
+                    if all(v.perceptual is not None for v in vs)
+                    else None
+                )
+                rows.append(
+                    {
+                        "set": label,
+                        "cameras": len(vs),
+                        "psnr": p,
+                        "ssim": s,
+                        "lpips": l,
+                        "perceptual": pc,
+                    }
+                )
         return rows
 
     @property
@@ -113,27 +141,46 @@ class EvalReport:
 
     def to_markdown(self) -> str:
         lp = "LPIPS ↓" if "available" in self.lpips_status else "LPIPS (absent)"
-        pname = self.perceptual_name.split(" ")[0] if not self.perceptual_name.startswith("none") else "perceptual"
-        out = [f"# Evaluation of `{self.asset_name}` against `{self.gt_dir}`", "",
-               f"mode: **{self.mode}**, clip `{self.clip}`, {self.frames} frames; LPIPS: {self.lpips_status}; "
-               f"perceptual: {self.perceptual_name}", "",
-               f"| set | cameras | PSNR ↑ | SSIM ↑ | {lp} | {pname} ↓ | Chamfer ×1e3 ↓ | mean dist (%D) ↓ |",
-               "|---|---|---|---|---|---|---|---|"]
+        pname = (
+            self.perceptual_name.split(" ")[0]
+            if not self.perceptual_name.startswith("none")
+            else "perceptual"
+        )
+        out = [
+            f"# Evaluation of `{self.asset_name}` against `{self.gt_dir}`",
+            "",
+            f"mode: **{self.mode}**, clip `{self.clip}`, {self.frames} frames; LPIPS: {self.lpips_status}; "
+            f"perceptual: {self.perceptual_name}",
+            "",
+            f"| set | cameras | PSNR ↑ | SSIM ↑ | {lp} | {pname} ↓ | Chamfer ×1e3 ↓ | mean dist (%D) ↓ |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         rows = self.summary()
         for i, r in enumerate(rows):
             l = "—" if r["lpips"] is None else f"{r['lpips']:.3f}"
             pc = "—" if r.get("perceptual") is None else f"{r['perceptual']:.4f}"
             cd = f"{1e3 * self.chamfer_mean:.3f}" if i == 0 else ""
             md = f"{100 * float(np.mean(self.mean_distance)):.3f}" if i == 0 else ""
-            out.append(f"| {r['set']} | {r['cameras']} | {r['psnr']:.2f} | {r['ssim']:.4f} | {l} | {pc} | {cd} | {md} |")
-        out += ["", "Chamfer: mean squared nearest-neighbour distance, both directions summed, lengths in units of "
-                f"D = {self.scale:.4g} (GT bounding-box diagonal at frame 0); mean dist: symmetric mean unsquared "
-                "NN distance in % of D.", "", "## Per frame", "",
-                "| frame | " + " | ".join(f"PSNR {v.name}" for v in self.views) + " | Chamfer ×1e3 |",
-                "|---|" + "---|" * (len(self.views) + 1)]
+            out.append(
+                f"| {r['set']} | {r['cameras']} | {r['psnr']:.2f} | {r['ssim']:.4f} | {l} | {pc} | {cd} | {md} |"
+            )
+        out += [
+            "",
+            "Chamfer: mean squared nearest-neighbour distance, both directions summed, lengths in units of "
+            f"D = {self.scale:.4g} (GT bounding-box diagonal at frame 0); mean dist: symmetric mean unsquared "
+            "NN distance in % of D.",
+            "",
+            "## Per frame",
+            "",
+            "| frame | " + " | ".join(f"PSNR {v.name}" for v in self.views) + " | Chamfer ×1e3 |",
+            "|---|" + "---|" * (len(self.views) + 1),
+        ]
         for f in range(self.frames):
-            out.append(f"| {f} | " + " | ".join(f"{v.psnr[f]:.2f}" for v in self.views) +
-                       f" | {1e3 * self.chamfer[f]:.3f} |")
+            out.append(
+                f"| {f} | "
+                + " | ".join(f"{v.psnr[f]:.2f}" for v in self.views)
+                + f" | {1e3 * self.chamfer[f]:.3f} |"
+            )
         if self.images:
             out += ["", "## Images", ""] + [f"- `{p}`" for p in self.images]
         return "\n".join(out) + "\n"
@@ -142,27 +189,81 @@ class EvalReport:
         """One row per (view, frame) with psnr, ssim, lpips, plus chamfer rows (view ``surface``)."""
         buf = io.StringIO()
         w = csv.writer(buf)
-        w.writerow(["mode", "clip", "view", "kind", "frame", "psnr", "ssim", "lpips", "chamfer", "mean_distance",
-                    "perceptual"])
+        w.writerow(
+            [
+                "mode",
+                "clip",
+                "view",
+                "kind",
+                "frame",
+                "psnr",
+                "ssim",
+                "lpips",
+                "chamfer",
+                "mean_distance",
+                "perceptual",
+            ]
+        )
         for v in self.views:
             for f in range(self.frames):
-                w.writerow([self.mode, self.clip, v.name, v.kind, f, f"{v.psnr[f]:.6f}", f"{v.ssim[f]:.6f}",
-                            "" if v.lpips is None else f"{v.lpips[f]:.6f}", "", "",
-                            "" if v.perceptual is None else f"{v.perceptual[f]:.6f}"])
+                w.writerow(
+                    [
+                        self.mode,
+                        self.clip,
+                        v.name,
+                        v.kind,
+                        f,
+                        f"{v.psnr[f]:.6f}",
+                        f"{v.ssim[f]:.6f}",
+                        "" if v.lpips is None else f"{v.lpips[f]:.6f}",
+                        "",
+                        "",
+                        "" if v.perceptual is None else f"{v.perceptual[f]:.6f}",
+                    ]
+                )
         for f in range(self.frames):
-            w.writerow([self.mode, self.clip, "surface", "chamfer", f, "", "", "", f"{self.chamfer[f]:.9g}",
-                        f"{self.mean_distance[f]:.9g}", ""])
+            w.writerow(
+                [
+                    self.mode,
+                    self.clip,
+                    "surface",
+                    "chamfer",
+                    f,
+                    "",
+                    "",
+                    "",
+                    f"{self.chamfer[f]:.9g}",
+                    f"{self.mean_distance[f]:.9g}",
+                    "",
+                ]
+            )
         return buf.getvalue()
 
     def to_json(self) -> dict:
-        return {"mode": self.mode, "clip": self.clip, "frames": self.frames, "scale": self.scale,
-                "lpips_status": self.lpips_status, "perceptual_name": self.perceptual_name,
-                "summary": self.summary(), "chamfer_mean": self.chamfer_mean,
-                "mean_distance_mean": float(np.mean(self.mean_distance)),
-                "views": [{"name": v.name, "kind": v.kind, "psnr": v.psnr.tolist(), "ssim": v.ssim.tolist(),
-                           "lpips": None if v.lpips is None else v.lpips.tolist(),
-                           "perceptual": None if v.perceptual is None else v.perceptual.tolist()} for v in self.views],
-                "chamfer": self.chamfer.tolist(), "mean_distance": self.mean_distance.tolist()}
+        return {
+            "mode": self.mode,
+            "clip": self.clip,
+            "frames": self.frames,
+            "scale": self.scale,
+            "lpips_status": self.lpips_status,
+            "perceptual_name": self.perceptual_name,
+            "summary": self.summary(),
+            "chamfer_mean": self.chamfer_mean,
+            "mean_distance_mean": float(np.mean(self.mean_distance)),
+            "views": [
+                {
+                    "name": v.name,
+                    "kind": v.kind,
+                    "psnr": v.psnr.tolist(),
+                    "ssim": v.ssim.tolist(),
+                    "lpips": None if v.lpips is None else v.lpips.tolist(),
+                    "perceptual": None if v.perceptual is None else v.perceptual.tolist(),
+                }
+                for v in self.views
+            ],
+            "chamfer": self.chamfer.tolist(),
+            "mean_distance": self.mean_distance.tolist(),
+        }
 
 
 # ----------------------------------------------------------------------------- ground truth
@@ -224,11 +325,17 @@ def load_ground_truth(gt_dir) -> GroundTruth:
             raise FormatError(surf_p, "missing array 'samples' [T, S, 3]", field="samples")
         samples = z["samples"].astype(np.float64)
     if samples.ndim != 3 or samples.shape[2] != 3 or samples.shape[1] == 0:
-        raise FormatError(surf_p, f"expected samples [T, S, 3], got {list(samples.shape)}", field="samples")
+        raise FormatError(
+            surf_p, f"expected samples [T, S, 3], got {list(samples.shape)}", field="samples"
+        )
     if frames is None:
         frames = samples.shape[0]
     if samples.shape[0] != frames:
-        raise FormatError(surf_p, f"{samples.shape[0]} frames of samples, the manifest says {frames}", field="samples")
+        raise FormatError(
+            surf_p,
+            f"{samples.shape[0]} frames of samples, the manifest says {frames}",
+            field="samples",
+        )
     vf = root / "video" / "frames"
     if not (vf / f"{frames - 1:04d}.png").exists():
         raise FormatError(vf, f"expected {frames} video frames 0000.png..{frames - 1:04d}.png")
@@ -270,10 +377,12 @@ def clip_from_ground_truth(gt: GroundTruth, asset, reference_world: np.ndarray |
     sk = asset.skeleton
     matched = {a: idx[n] for a, n in enumerate(sk.names) if n in idx}
     if not matched:
-        raise InputError(f"re-posing by joint names: none of the asset's joints ({sk.names[:4]}...) is in the "
-                         f"ground truth's skeleton ({names[:4]}...). Re-posing evaluation needs an asset rigged with "
-                         "the ground-truth skeleton (bring-your-own rig); auto-rigged skeletons have other joints.")
-    w_gt = j["world_matrices"][:gt.frames].astype(np.float64)  # [T, G, 4, 4]
+        raise InputError(
+            f"re-posing by joint names: none of the asset's joints ({sk.names[:4]}...) is in the "
+            f"ground truth's skeleton ({names[:4]}...). Re-posing evaluation needs an asset rigged with "
+            "the ground-truth skeleton (bring-your-own rig); auto-rigged skeletons have other joints."
+        )
+    w_gt = j["world_matrices"][: gt.frames].astype(np.float64)  # [T, G, 4, 4]
     bind = sk.bind_matrices.astype(np.float64)
     w_ref = _reference_pose(gt, w_gt, bind, matched, reference_world)
     t = gt.frames
@@ -317,22 +426,30 @@ def _reference_pose(gt, w_gt, bind, matched, given):
     if given is not None:
         w = np.asarray(given, np.float64)
         if w.shape != w_gt.shape[1:]:
-            raise InputError(f"re-posing: the reference pose has shape {list(w.shape)}, the ground truth's joints "
-                             f"{list(w_gt.shape[1:])}")
+            raise InputError(
+                f"re-posing: the reference pose has shape {list(w.shape)}, the ground truth's joints "
+                f"{list(w_gt.shape[1:])}"
+            )
         if err(w) > tol:
-            raise InputError(f"re-posing: the asset's joints are not in the reference pose (max joint offset "
-                             f"{err(w):.3g} > {tol:.3g}); pass the pose the asset was bound in")
+            raise InputError(
+                f"re-posing: the asset's joints are not in the reference pose (max joint offset "
+                f"{err(w):.3g} > {tol:.3g}); pass the pose the asset was bound in"
+            )
         return w
     cands = [("frame 0", w_gt[0])]
     if "inverse_bind_matrices" in gt.joints:
-        cands.insert(0, ("bind pose", np.linalg.inv(gt.joints["inverse_bind_matrices"].astype(np.float64))))
+        cands.insert(
+            0, ("bind pose", np.linalg.inv(gt.joints["inverse_bind_matrices"].astype(np.float64)))
+        )
     for _, w in cands:
         if err(w) <= tol:
             return w
-    raise InputError(f"re-posing: the asset's joints match neither the ground truth's bind pose nor its frame 0 "
-                     f"({', '.join(f'{n}: max offset {err(w):.3g}' for n, w in cands)}; tolerance {tol:.3g}). Pass the "
-                     "pose the asset was bound in: rigpapr eval --reference SYNTH_DIR:FRAME (e.g. the driving clip's "
-                     "folder, frame 0)")
+    raise InputError(
+        f"re-posing: the asset's joints match neither the ground truth's bind pose nor its frame 0 "
+        f"({', '.join(f'{n}: max offset {err(w):.3g}' for n, w in cands)}; tolerance {tol:.3g}). Pass the "
+        "pose the asset was bound in: rigpapr eval --reference SYNTH_DIR:FRAME (e.g. the driving clip's "
+        "folder, frame 0)"
+    )
 
 
 def reference_from_ground_truth(gt_dir, frame: int = 0) -> np.ndarray:
@@ -343,10 +460,14 @@ def reference_from_ground_truth(gt_dir, frame: int = 0) -> np.ndarray:
         raise FormatError(jp, "ground-truth joints are missing")
     with np.load(jp, allow_pickle=False) as z:
         if "world_matrices" not in z.files:
-            raise FormatError(jp, "missing array 'world_matrices' [T, G, 4, 4]", field="world_matrices")
+            raise FormatError(
+                jp, "missing array 'world_matrices' [T, G, 4, 4]", field="world_matrices"
+            )
         w = z["world_matrices"]
     if not 0 <= frame < w.shape[0]:
-        raise FormatError(jp, f"reference frame {frame} outside 0..{w.shape[0] - 1}", field="world_matrices")
+        raise FormatError(
+            jp, f"reference frame {frame} outside 0..{w.shape[0] - 1}", field="world_matrices"
+        )
     return w[frame].astype(np.float64)
 
 
@@ -357,11 +478,23 @@ def _side_by_side(gt_img: np.ndarray, pred: np.ndarray) -> np.ndarray:
     return np.concatenate([gt_img, sep, pred], axis=1)
 
 
-def evaluate(asset, gt_dir, renderer=None, *, mode: str = "fit", clip: int | str = 0, out_dir=None,
-             device=None, max_novel: int | None = None, lpips: bool = True, perceptual: bool = True,
-             batch_rays: int = 16384,
-             progress: bool = False, reference_world: np.ndarray | None = None,
-             max_frames: int | None = None) -> EvalReport:
+def evaluate(
+    asset,
+    gt_dir,
+    renderer=None,
+    *,
+    mode: str = "fit",
+    clip: int | str = 0,
+    out_dir=None,
+    device=None,
+    max_novel: int | None = None,
+    lpips: bool = True,
+    perceptual: bool = True,
+    batch_rays: int = 16384,
+    progress: bool = False,
+    reference_world: np.ndarray | None = None,
+    max_frames: int | None = None,
+) -> EvalReport:
     """Render and score ``asset`` against the ground truth in ``gt_dir`` (see the module docstring).
 
     renderer: a PAPRRenderer (default: rebuilt from ``asset.renderer``); device: torch device for
@@ -384,15 +517,19 @@ def evaluate(asset, gt_dir, renderer=None, *, mode: str = "fit", clip: int | str
     if mode == "fit":
         anim = asset.clip(clip)
         if anim.num_frames < t_len:
-            raise InputError(f"evaluate: the asset's clip '{anim.name}' has {anim.num_frames} frames, the ground "
-                             f"truth {t_len}")
+            raise InputError(
+                f"evaluate: the asset's clip '{anim.name}' has {anim.num_frames} frames, the ground "
+                f"truth {t_len}"
+            )
         clip_name = anim.name
         pose = lambda f: asset.pose(f, clip)  # noqa: E731
     else:
         anim = clip_from_ground_truth(gt, asset, reference_world)
         from dataclasses import replace
 
-        posed = replace(asset, animations=[anim] + [a for a in asset.animations if a.name != anim.name])
+        posed = replace(
+            asset, animations=[anim] + [a for a in asset.animations if a.name != anim.name]
+        )
         clip_name = anim.name
         pose = lambda f: posed.pose(f, 0)  # noqa: E731
     if renderer is None:
@@ -406,8 +543,10 @@ def evaluate(asset, gt_dir, renderer=None, *, mode: str = "fit", clip: int | str
     renderer = renderer.to(device).eval()
     feats = torch.as_tensor(asset.points.features, device=device)
     infl = torch.as_tensor(asset.points.influence, device=device)
-    cams = [("train", "driving", gt.camera, None)] + [("novel", n, c, k) for k, (n, c, _) in
-                                                     enumerate(gt.novel[:max_novel] if max_novel is not None else gt.novel)]
+    cams = [("train", "driving", gt.camera, None)] + [
+        ("novel", n, c, k)
+        for k, (n, c, _) in enumerate(gt.novel[:max_novel] if max_novel is not None else gt.novel)
+    ]
     lp = LpipsMetric(device=device) if lpips else None
     lp_status = lp.status if lp is not None else "absent: disabled (--no-lpips)"
     if lp is not None and not lp.available:
@@ -440,8 +579,11 @@ def evaluate(asset, gt_dir, renderer=None, *, mode: str = "fit", clip: int | str
             img = img.clamp(0, 1).float()
             tgt = gt.video_frame(f) if kind == "train" else gt.novel_frame(k, f)
             if tgt.shape[:2] != (cam.height, cam.width):
-                raise FormatError(gt.root, f"ground-truth image of {name} frame {f} is {tgt.shape[1]}x{tgt.shape[0]}, "
-                                           f"its camera {cam.width}x{cam.height}")
+                raise FormatError(
+                    gt.root,
+                    f"ground-truth image of {name} frame {f} is {tgt.shape[1]}x{tgt.shape[0]}, "
+                    f"its camera {cam.width}x{cam.height}",
+                )
             m = image_metrics(img, torch.as_tensor(tgt, device=device), lp)
             scores[name][0].append(m.psnr)
             scores[name][1].append(m.ssim)
@@ -450,11 +592,30 @@ def evaluate(asset, gt_dir, renderer=None, *, mode: str = "fit", clip: int | str
                 scores[name][3].append(pm.distance(img.cpu().numpy(), tgt))
             if out is not None:
                 sheets[name].append(_side_by_side(tgt, img.cpu().numpy()))
-    views = [ViewScores(n, kind, np.array(scores[n][0]), np.array(scores[n][1]),
-                        None if lp is None else np.array(scores[n][2], dtype=np.float64),
-                        None if pm is None else np.array(scores[n][3], dtype=np.float64)) for kind, n, _, _ in cams]
-    rep = EvalReport(views, np.array(chamf), np.array(mdist), scale, lp_status, mode, clip_name, t_len,
-                     getattr(asset, "name", "asset"), str(gt.root), perceptual_name=pm_name)
+    views = [
+        ViewScores(
+            n,
+            kind,
+            np.array(scores[n][0]),
+            np.array(scores[n][1]),
+            None if lp is None else np.array(scores[n][2], dtype=np.float64),
+            None if pm is None else np.array(scores[n][3], dtype=np.float64),
+        )
+        for kind, n, _, _ in cams
+    ]
+    rep = EvalReport(
+        views,
+        np.array(chamf),
+        np.array(mdist),
+        scale,
+        lp_status,
+        mode,
+        clip_name,
+        t_len,
+        getattr(asset, "name", "asset"),
+        str(gt.root),
+        perceptual_name=pm_name,
+    )
     if out is not None:
         write_outputs(rep, out, sheets)
     return rep
@@ -475,9 +636,19 @@ def write_outputs(rep: EvalReport, out: Path, sheets: dict) -> None:
             p = out / "images" / name / f"{f:04d}.png"
             save_png(p, im)
         files.append(f"images/{name}/%04d.png (GT | render)")
-        rows.append(np.concatenate(ims, axis=1) if len(ims) <= 8 else
-                    np.concatenate([np.concatenate(ims[i:i + 8] + [np.ones_like(ims[0])] * max(0, i + 8 - len(ims)), 1)
-                                    for i in range(0, len(ims), 8)], 0))
+        rows.append(
+            np.concatenate(ims, axis=1)
+            if len(ims) <= 8
+            else np.concatenate(
+                [
+                    np.concatenate(
+                        ims[i : i + 8] + [np.ones_like(ims[0])] * max(0, i + 8 - len(ims)), 1
+                    )
+                    for i in range(0, len(ims), 8)
+                ],
+                0,
+            )
+        )
     if rows:
         w = max(r.shape[1] for r in rows)
         rows = [np.pad(r, ((0, 4), (0, w - r.shape[1]), (0, 0)), constant_values=1.0) for r in rows]

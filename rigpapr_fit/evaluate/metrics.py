@@ -13,6 +13,7 @@ samples. Reported beside it, for reading in plain terms, the symmetric mean *uns
 ``0.5 (mean_x min_y |x - y| + mean_y min_x |x - y|) / D`` ("mean surface distance, fraction of D").
 Nearest neighbours are exact (k-d tree in float64).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -22,7 +23,14 @@ import torch
 
 from rigpapr_io.errors import InputError
 
-__all__ = ["ChamferResult", "chamfer", "bbox_diagonal", "image_metrics", "ImageMetrics", "LpipsMetric"]
+__all__ = [
+    "ChamferResult",
+    "chamfer",
+    "bbox_diagonal",
+    "image_metrics",
+    "ImageMetrics",
+    "LpipsMetric",
+]
 
 
 @dataclass
@@ -56,14 +64,16 @@ def chamfer(pred, gt, scale: float) -> ChamferResult:
     y = np.asarray(gt, dtype=np.float64)
     for name, a in (("pred", x), ("gt", y)):
         if a.ndim != 2 or a.shape[1] != 3 or len(a) == 0:
-            raise InputError(f"chamfer: {name} must be a non-empty [N, 3] array, got {list(a.shape)}")
+            raise InputError(
+                f"chamfer: {name} must be a non-empty [N, 3] array, got {list(a.shape)}"
+            )
         if not np.all(np.isfinite(a)):
             raise InputError(f"chamfer: {name} contains non-finite values")
     if not (np.isfinite(scale) and scale > 0):
         raise InputError(f"chamfer: scale must be > 0, got {scale}")
     dxy = _nn_dist(x, y) / scale
     dyx = _nn_dist(y, x) / scale
-    a, b = float(np.mean(dxy ** 2)), float(np.mean(dyx ** 2))
+    a, b = float(np.mean(dxy**2)), float(np.mean(dyx**2))
     return ChamferResult(a + b, 0.5 * (float(dxy.mean()) + float(dyx.mean())), a, b)
 
 
@@ -108,8 +118,10 @@ def image_metrics(pred, target, lpips: LpipsMetric | None = None) -> ImageMetric
     p = torch.as_tensor(np.asarray(pred) if not isinstance(pred, torch.Tensor) else pred)
     t = torch.as_tensor(np.asarray(target) if not isinstance(target, torch.Tensor) else target)
     if p.shape != t.shape or p.ndim != 3 or p.shape[-1] != 3:
-        raise InputError(f"image_metrics: expected two [H, W, 3] images of the same shape, got {list(p.shape)} "
-                         f"and {list(t.shape)}")
+        raise InputError(
+            f"image_metrics: expected two [H, W, 3] images of the same shape, got {list(p.shape)} "
+            f"and {list(t.shape)}"
+        )
     t = t.to(device=p.device, dtype=p.dtype if p.is_floating_point() else torch.float32)
     p = p.to(t.dtype)
     with torch.no_grad():

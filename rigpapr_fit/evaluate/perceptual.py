@@ -22,6 +22,7 @@ channel first):
 which) or None. Distances are computed on RGB images [H, W, 3] in [0, 1]; 0 for identical
 images, larger is more different.
 """
+
 from __future__ import annotations
 
 import os
@@ -33,8 +34,14 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-__all__ = ["PerceptualMetric", "perceptual_metric", "lpips_dir", "stlpips_weights_path", "AlexFeatures",
-           "PerceptualNet"]
+__all__ = [
+    "PerceptualMetric",
+    "perceptual_metric",
+    "lpips_dir",
+    "stlpips_weights_path",
+    "AlexFeatures",
+    "PerceptualNet",
+]
 
 _SHIFT = (-0.030, -0.088, -0.188)
 _SCALE = (0.458, 0.448, 0.450)
@@ -73,7 +80,9 @@ class _BlurDown(nn.Module):
         self.register_buffer("filt", k[None, None].repeat(channels, 1, 1, 1))
 
     def forward(self, x):
-        return F.conv2d(F.pad(x, (2, 2, 2, 2), mode="reflect"), self.filt, stride=2, groups=x.shape[1])
+        return F.conv2d(
+            F.pad(x, (2, 2, 2, 2), mode="reflect"), self.filt, stride=2, groups=x.shape[1]
+        )
 
 
 class AlexFeatures(nn.Module):
@@ -82,9 +91,15 @@ class AlexFeatures(nn.Module):
     def __init__(self, shift_tolerant: bool):
         super().__init__()
         self.shift_tolerant = shift_tolerant
-        self.conv = nn.ModuleList([nn.Conv2d(3, 64, 11, stride=1 if shift_tolerant else 4, padding=2),
-                                   nn.Conv2d(64, 192, 5, padding=2), nn.Conv2d(192, 384, 3, padding=1),
-                                   nn.Conv2d(384, 256, 3, padding=1), nn.Conv2d(256, 256, 3, padding=1)])
+        self.conv = nn.ModuleList(
+            [
+                nn.Conv2d(3, 64, 11, stride=1 if shift_tolerant else 4, padding=2),
+                nn.Conv2d(64, 192, 5, padding=2),
+                nn.Conv2d(192, 384, 3, padding=1),
+                nn.Conv2d(384, 256, 3, padding=1),
+                nn.Conv2d(256, 256, 3, padding=1),
+            ]
+        )
         if shift_tolerant:
             self.down = nn.ModuleList([_BlurDown(64), _BlurDown(64), _BlurDown(192)])
 
@@ -199,7 +214,11 @@ def perceptual_metric(prefer_lpips: bool = True) -> PerceptualMetric | None:
     """LPIPS if its two weight files are in ``lpips_dir()`` (and ``prefer_lpips``), else ST-LPIPS
     if ``stlpips-pytorch`` is installed, else None (``pip install -e ".[metrics]"``)."""
     folder = lpips_dir()
-    if prefer_lpips and (folder / "alex.pth").is_file() and (folder / _TORCHVISION_ALEXNET).is_file():
+    if (
+        prefer_lpips
+        and (folder / "alex.pth").is_file()
+        and (folder / _TORCHVISION_ALEXNET).is_file()
+    ):
         key = ("lpips", str(folder))
         if key not in _CACHE:
             _CACHE[key] = PerceptualMetric("LPIPS (AlexNet, v0.1)", str(folder), _lpips_net(folder))
@@ -209,11 +228,15 @@ def perceptual_metric(prefer_lpips: bool = True) -> PerceptualMetric | None:
         return None
     key = ("stlpips", str(p))
     if key not in _CACHE:
-        _CACHE[key] = PerceptualMetric("ST-LPIPS (AlexNet)", "stlpips-pytorch " + p.name, _stlpips_net(p))
+        _CACHE[key] = PerceptualMetric(
+            "ST-LPIPS (AlexNet)", "stlpips-pytorch " + p.name, _stlpips_net(p)
+        )
     return _CACHE[key]
 
 
 def missing_hint() -> str:
     """One line saying how to get a perceptual metric."""
-    return ('no perceptual metric: pip install -e ".[metrics]" (ST-LPIPS), or put LPIPS\'s alex.pth and '
-            f"{_TORCHVISION_ALEXNET} in {lpips_dir()}")
+    return (
+        'no perceptual metric: pip install -e ".[metrics]" (ST-LPIPS), or put LPIPS\'s alex.pth and '
+        f"{_TORCHVISION_ALEXNET} in {lpips_dir()}"
+    )

@@ -6,6 +6,7 @@ and fits the rig to them by least squares in 3D, with no images. ``fit_pose`` fi
 weights (Phase 2's: softmax of logits). Adam with step-wise learning-rate decay, float32 or float64 as
 the inputs are.
 """
+
 from __future__ import annotations
 
 import torch
@@ -41,7 +42,10 @@ def fit_pose_and_weights(rig, p0, w0, targets, omegas, roots, iterations=1500):
                 g["lr"] *= 0.3
         opt.zero_grad(set_to_none=True)
         w = torch.softmax(logits, 1)
-        loss = sum((rig.deform(p0, w, om[i], rt[i]) - x).square().sum(-1).mean() for i, x in enumerate(targets))
+        loss = sum(
+            (rig.deform(p0, w, om[i], rt[i]) - x).square().sum(-1).mean()
+            for i, x in enumerate(targets)
+        )
         loss.backward()
         opt.step()
     return om.detach(), rt.detach(), torch.softmax(logits.detach(), 1)

@@ -10,10 +10,23 @@ Public API::
 
 Submodules are light to import; torch-heavy work happens only when ``fit`` runs.
 """
+
 from .settings import ABLATIONS, PRESETS, FitSettings, Phase1Settings, Phase2Settings, ablation
 from .inputs import VideoInputs, load_video_inputs, validate_inputs
 from .model import TorchRig
 from .api import FitResult, fit
 
-__all__ = ["ABLATIONS", "PRESETS", "FitSettings", "Phase1Settings", "Phase2Settings", "ablation", "VideoInputs",
-           "load_video_inputs", "validate_inputs", "TorchRig", "FitResult", "fit"]
+__all__ = [
+    "ABLATIONS",
+    "PRESETS",
+    "FitSettings",
+    "Phase1Settings",
+    "Phase2Settings",
+    "ablation",
+    "VideoInputs",
+    "load_video_inputs",
+    "validate_inputs",
+    "TorchRig",
+    "FitResult",
+    "fit",
+]

@@ -2,6 +2,7 @@
 resumes from its last checkpoint and, because every random stream is keyed by (phase, frame,
 iteration) and the optimiser state is saved with the parameters, ends where an uninterrupted
 fit would."""
+
 from __future__ import annotations
 
 import contextlib
@@ -52,11 +53,15 @@ class Checkpointer:
         except InputError as exc:
             raise InputError(f"--resume: {exc}") from None
         if st.get("version") != CHECKPOINT_VERSION:
-            raise InputError(f"--resume: {self.path} is a fit checkpoint of version {st.get('version')!r}, this "
-                             f"version of rigpapr reads version {CHECKPOINT_VERSION}: delete it (or use a new --out)")
+            raise InputError(
+                f"--resume: {self.path} is a fit checkpoint of version {st.get('version')!r}, this "
+                f"version of rigpapr reads version {CHECKPOINT_VERSION}: delete it (or use a new --out)"
+            )
         if st.get("fingerprint") != self.fingerprint:
-            raise InputError(f"--resume: checkpoint {self.path} belongs to a fit with other inputs or settings; "
-                             "use the same cloud, rig, video, priors and settings (or a new --out)")
+            raise InputError(
+                f"--resume: checkpoint {self.path} belongs to a fit with other inputs or settings; "
+                "use the same cloud, rig, video, priors and settings (or a new --out)"
+            )
         self.state = st
         return True
 

@@ -6,6 +6,7 @@ cos(2^(L-1) x)]`` (L = 11: 23 dims, the renderer's positional-encoding layout); 
 The corrections are taken relative to the binding frame (``δ(t) − δ(t_bind)``) so the binding
 frame stays exactly the bind pose.
 """
+
 from __future__ import annotations
 
 import torch
@@ -21,8 +22,12 @@ class CorrectionMLP(nn.Module):
         super().__init__()
         self.num_joints = int(num_joints)
         self.frequencies = int(frequencies)
-        self.body = nn.Sequential(nn.Linear(2 * self.frequencies + 1, hidden), nn.ReLU(),
-                                  nn.Linear(hidden, hidden), nn.ReLU())
+        self.body = nn.Sequential(
+            nn.Linear(2 * self.frequencies + 1, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+        )
         self.head = nn.Linear(hidden, 3 * self.num_joints)
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
@@ -37,7 +42,9 @@ class CorrectionMLP(nn.Module):
         return self.head(self.body(self.encode(times))).reshape(times.shape[0], self.num_joints, 3)
 
 
-def build_correction_mlp(num_joints: int, frequencies: int, hidden: int, seed: int, device) -> CorrectionMLP:
+def build_correction_mlp(
+    num_joints: int, frequencies: int, hidden: int, seed: int, device
+) -> CorrectionMLP:
     """A CorrectionMLP whose initial weights depend only on ``seed`` (built on the CPU, then moved)."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seed))

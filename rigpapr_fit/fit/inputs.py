@@ -6,6 +6,7 @@ Everything is plain numpy in the project's conventions (docs/conventions.md): fr
 ``[T, H, W]`` float32 z-depth of any scale (0 = no surface), tracks in CoTracker's layout
 (pixel coordinates with centres at +0.5).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -24,8 +25,14 @@ declaring more is refused before it is decoded (a decompression bomb is a few KB
 MAX_ARRAY_BYTES = 8 << 30
 """Largest .npy/.npz array read, in bytes of its declared shape x dtype (default 8 GiB)."""
 
-_IMAGE_MAGIC = {b"\x89PNG\r\n\x1a\n": "PNG", b"\xff\xd8\xff": "JPEG", b"BM": "BMP", b"II*\x00": "TIFF",
-                b"MM\x00*": "TIFF", b"v/1\x01": "OpenEXR"}
+_IMAGE_MAGIC = {
+    b"\x89PNG\r\n\x1a\n": "PNG",
+    b"\xff\xd8\xff": "JPEG",
+    b"BM": "BMP",
+    b"II*\x00": "TIFF",
+    b"MM\x00*": "TIFF",
+    b"v/1\x01": "OpenEXR",
+}
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".exr")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".gif")
@@ -37,7 +44,8 @@ class VideoInputs:
 
     frames [T, H, W, 3] float32 in [0, 1]; camera: the one fixed camera (its size = the frames');
     masks [T, H, W] bool or None (derived from the background colour when None); depth [T, H, W]
-    float32 (any scale, 0 where no surface) or None; tracks: ``rigpapr_fit.priors.tracking.Tracks`` or None; fps: frame rate;
+    float32 (any scale, 0 where no surface) or None; tracks: ``rigpapr_fit.priors.tracking.Tracks``
+    or None; fps: frame rate;
     sources: (role, path) of every file read (hashed into the asset's provenance)."""
 
     frames: np.ndarray
@@ -54,14 +62,18 @@ class VideoInputs:
         if f.ndim != 4 or f.shape[-1] not in (3, 4):
             raise InputError(f"video: frames must be [T, H, W, 3], got {list(f.shape)}")
         if f.shape[-1] == 4:
-            raise InputError("video: RGBA frames must be composited first (load_video_inputs does it)")
+            raise InputError(
+                "video: RGBA frames must be composited first (load_video_inputs does it)"
+            )
         if f.dtype == np.uint8:
             f = f.astype(np.float32) / 255.0
         self.frames = np.ascontiguousarray(f, dtype=np.float32)
         if not np.all(np.isfinite(self.frames)):
             raise InputError("video: frames contain non-finite values")
         if not isinstance(self.camera, Camera):
-            raise InputError(f"camera: expected a rigpapr_io.camera.Camera, got {type(self.camera).__name__}")
+            raise InputError(
+                f"camera: expected a rigpapr_io.camera.Camera, got {type(self.camera).__name__}"
+            )
         if self.masks is not None:
             self.masks = np.asarray(self.masks).astype(bool)
         if self.depth is not None:
@@ -84,14 +96,25 @@ class VideoInputs:
         tr = None
         if self.tracks is not None:
             tr = _truncate_tracks(self.tracks, n)
-        return VideoInputs(self.frames[:n], self.camera, None if self.masks is None else self.masks[:n],
-                           None if self.depth is None else self.depth[:n], tr, self.fps, list(self.sources),
-                           self.mask_source)
+        return VideoInputs(
+            self.frames[:n],
+            self.camera,
+            None if self.masks is None else self.masks[:n],
+            None if self.depth is None else self.depth[:n],
+            tr,
+            self.fps,
+            list(self.sources),
+            self.mask_source,
+        )
 
 
 # ----------------------------------------------------------------------------- readers
 def _sorted_files(folder: Path, suffixes) -> list[Path]:
-    files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in suffixes and not p.name.startswith(".")]
+    files = [
+        p
+        for p in folder.iterdir()
+        if p.is_file() and p.suffix.lower() in suffixes and not p.name.startswith(".")
+    ]
     return sorted(files, key=lambda p: (len(p.stem), p.stem))
 
 
@@ -110,8 +133,12 @@ def _read_image(path: Path) -> np.ndarray:
             im = Image.open(path)
         with im:
             if im.size[0] * im.size[1] > MAX_IMAGE_PIXELS:
-                raise FormatError(path, f"the image declares {im.size[0]}x{im.size[1]} pixels, more than the limit of "
-                                        f"{MAX_IMAGE_PIXELS} (rigpapr_fit.fit.inputs.MAX_IMAGE_PIXELS)", field="size")
+                raise FormatError(
+                    path,
+                    f"the image declares {im.size[0]}x{im.size[1]} pixels, more than the limit of "
+                    f"{MAX_IMAGE_PIXELS} (rigpapr_fit.fit.inputs.MAX_IMAGE_PIXELS)",
+                    field="size",
+                )
             if im.mode in ("I;16", "I;16B", "I"):
                 a = np.asarray(im, dtype=np.float32) / 65535.0
             else:
@@ -137,20 +164,31 @@ def load_npy(path, what: str) -> np.ndarray:
                 shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
             header = fh.tell()
     except Exception as exc:  # noqa: BLE001 -- numpy raises ValueError/EOFError/SyntaxError on garbage headers
-        raise FormatError(path, f"not a .npy array file ({type(exc).__name__}: {exc})", field=what) from None
+        raise FormatError(
+            path, f"not a .npy array file ({type(exc).__name__}: {exc})", field=what
+        ) from None
     if dtype.hasobject:
-        raise FormatError(path, f"holds Python objects (dtype {dtype}); expected a numeric array (never unpickled)",
-                          field=what)
+        raise FormatError(
+            path,
+            f"holds Python objects (dtype {dtype}); expected a numeric array (never unpickled)",
+            field=what,
+        )
     if any(int(n) < 0 for n in shape):
         raise FormatError(path, f"declares a negative shape {list(shape)}", field=what)
     nbytes = int(np.prod([int(n) for n in shape], dtype=object)) * dtype.itemsize
     if nbytes > MAX_ARRAY_BYTES or header + nbytes > size:
-        raise FormatError(path, f"declares a {list(shape)} {dtype} array ({nbytes} bytes) but the file holds "
-                                f"{size - header} bytes of data (limit {MAX_ARRAY_BYTES})", field=what)
+        raise FormatError(
+            path,
+            f"declares a {list(shape)} {dtype} array ({nbytes} bytes) but the file holds "
+            f"{size - header} bytes of data (limit {MAX_ARRAY_BYTES})",
+            field=what,
+        )
     try:
         return np.load(path, allow_pickle=False)
     except Exception as exc:  # noqa: BLE001
-        raise FormatError(path, f"not a readable .npy array ({type(exc).__name__}: {exc})", field=what) from None
+        raise FormatError(
+            path, f"not a readable .npy array ({type(exc).__name__}: {exc})", field=what
+        ) from None
 
 
 def load_npz_array(path, what: str, keys) -> np.ndarray:
@@ -161,19 +199,30 @@ def load_npz_array(path, what: str, keys) -> np.ndarray:
     check_regular_file(path, f"{what} file")
     try:
         with zipfile.ZipFile(path) as zf:
-            infos = {i.filename[:-4] if i.filename.endswith(".npy") else i.filename: i for i in zf.infolist()}
+            infos = {
+                i.filename[:-4] if i.filename.endswith(".npy") else i.filename: i
+                for i in zf.infolist()
+            }
         key = next((k for k in keys if k in infos), None)
         if key is None:
-            raise FormatError(path, f"no array named {what!r} (arrays: {sorted(infos)})", field=what)
+            raise FormatError(
+                path, f"no array named {what!r} (arrays: {sorted(infos)})", field=what
+            )
         if infos[key].file_size > MAX_ARRAY_BYTES:
-            raise FormatError(path, f"array {key!r} is {infos[key].file_size} bytes uncompressed, more than the "
-                                    f"limit of {MAX_ARRAY_BYTES}", field=what)
+            raise FormatError(
+                path,
+                f"array {key!r} is {infos[key].file_size} bytes uncompressed, more than the "
+                f"limit of {MAX_ARRAY_BYTES}",
+                field=what,
+            )
         with np.load(path, allow_pickle=False) as z:
             return np.asarray(z[key])
     except FormatError:
         raise
     except Exception as exc:  # noqa: BLE001 -- zip and npy errors of any kind
-        raise FormatError(path, f"not a readable .npz ({type(exc).__name__}: {exc})", field=what) from None
+        raise FormatError(
+            path, f"not a readable .npz ({type(exc).__name__}: {exc})", field=what
+        ) from None
 
 
 def _image_magic(path: Path) -> str | None:
@@ -223,13 +272,17 @@ def read_frames(video, max_frames: int | None = None) -> tuple[np.ndarray, float
         if len(shapes) != 1:
             first = imgs[0].shape
             bad = next(i for i, im in enumerate(imgs) if im.shape != first)
-            raise InputError(f"video: frame {files[bad].name} is {imgs[bad].shape[1]}x{imgs[bad].shape[0]}, "
-                             f"frame {files[0].name} is {first[1]}x{first[0]}; all frames must have one size")
+            raise InputError(
+                f"video: frame {files[bad].name} is {imgs[bad].shape[1]}x{imgs[bad].shape[0]}, "
+                f"frame {files[0].name} is {first[1]}x{first[0]}; all frames must have one size"
+            )
         return np.stack(imgs), None
     check_regular_file(video, "video")
     kind = _image_magic(video)
     if kind is not None:
-        raise FormatError(video, f"is a {kind} image, not a video; give a video file or a folder of frames")
+        raise FormatError(
+            video, f"is a {kind} image, not a video; give a video file or a folder of frames"
+        )
     import cv2
 
     cap = cv2.VideoCapture(str(video))
@@ -237,13 +290,20 @@ def read_frames(video, max_frames: int | None = None) -> tuple[np.ndarray, float
         raise FormatError(video, "OpenCV cannot open this video")
     if cap.getBackendName() == "CV_IMAGES":
         cap.release()
-        raise FormatError(video, "OpenCV reads this file as an image sequence, not a video; give a video file "
-                                 "or a folder of frames")
+        raise FormatError(
+            video,
+            "OpenCV reads this file as an image sequence, not a video; give a video file "
+            "or a folder of frames",
+        )
     w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
     if w * h > MAX_IMAGE_PIXELS:
         cap.release()
-        raise FormatError(video, f"frames of {w}x{h} pixels are more than the limit of {MAX_IMAGE_PIXELS} "
-                                 "(rigpapr_fit.fit.inputs.MAX_IMAGE_PIXELS)", field="size")
+        raise FormatError(
+            video,
+            f"frames of {w}x{h} pixels are more than the limit of {MAX_IMAGE_PIXELS} "
+            "(rigpapr_fit.fit.inputs.MAX_IMAGE_PIXELS)",
+            field="size",
+        )
     fps = cap.get(cv2.CAP_PROP_FPS) or None
     frames = []
     while max_frames is None or len(frames) < max_frames:
@@ -275,7 +335,9 @@ def _read_stack(path, what: str, max_frames: int | None) -> np.ndarray:
             if a.ndim == 3:
                 a = a[..., 3] if (what == "masks" and a.shape[-1] == 4) else a[..., 0]
             if a.ndim != 2:
-                raise InputError(f"{what}: {p.name} is not a single-channel image (shape {list(a.shape)})")
+                raise InputError(
+                    f"{what}: {p.name} is not a single-channel image (shape {list(a.shape)})"
+                )
             out.append(a)
         shapes = {a.shape for a in out}
         if len(shapes) != 1:
@@ -286,21 +348,29 @@ def _read_stack(path, what: str, max_frames: int | None) -> np.ndarray:
     elif path.suffix == ".npz":
         a = load_npz_array(path, what, (what, "depth", "masks", "arr_0"))
     else:
-        raise InputError(f"{what}: expected a folder of per-frame files or a .npy/.npz stack, got {path}")
+        raise InputError(
+            f"{what}: expected a folder of per-frame files or a .npy/.npz stack, got {path}"
+        )
     if a.dtype.kind not in "biuf":
         raise FormatError(path, f"expected a numeric array, got dtype {a.dtype}", field=what)
     a = np.asarray(a, dtype=np.float32)
     if a.ndim == 4 and a.shape[-1] == 1:
         a = a[..., 0]
     if a.ndim != 3:
-        raise FormatError(path, f"expected a [T, H, W] stack, got shape {list(a.shape)}", field=what)
+        raise FormatError(
+            path, f"expected a [T, H, W] stack, got shape {list(a.shape)}", field=what
+        )
     return a[:max_frames] if max_frames is not None else a
 
 
 def _truncate_tracks(tr: Tracks, n: int) -> Tracks:
     keep = tr.queries[:, 0] < n
-    return Tracks(tr.tracks[:n, keep], tr.visibility[:n, keep], tr.queries[keep],
-                  None if tr.point_ids is None else tr.point_ids[keep])
+    return Tracks(
+        tr.tracks[:n, keep],
+        tr.visibility[:n, keep],
+        tr.queries[keep],
+        None if tr.point_ids is None else tr.point_ids[keep],
+    )
 
 
 def derive_masks(frames: np.ndarray, background, threshold: float) -> np.ndarray:
@@ -309,8 +379,16 @@ def derive_masks(frames: np.ndarray, background, threshold: float) -> np.ndarray
     return np.abs(frames - bg).max(-1) > threshold
 
 
-def load_video_inputs(video, camera, masks=None, depth=None, tracks=None, fps: float | None = None,
-                      max_frames: int | None = None, background=(1.0, 1.0, 1.0)) -> VideoInputs:
+def load_video_inputs(
+    video,
+    camera,
+    masks=None,
+    depth=None,
+    tracks=None,
+    fps: float | None = None,
+    max_frames: int | None = None,
+    background=(1.0, 1.0, 1.0),
+) -> VideoInputs:
     """Read a driving video and its priors from files.
 
     video: a video file (OpenCV) or a folder of frames (RGBA frames are composited on ``background`` and
@@ -319,8 +397,10 @@ def load_video_inputs(video, camera, masks=None, depth=None, tracks=None, fps: f
     sources = []
     frames, vfps = read_frames(video, max_frames)
     if max_frames is not None and len(frames) < max_frames:
-        raise InputError(f"video: {video} has {len(frames)} frame(s), fewer than the {max_frames} asked for "
-                         "(--frames / max_frames)")
+        raise InputError(
+            f"video: {video} has {len(frames)} frame(s), fewer than the {max_frames} asked for "
+            "(--frames / max_frames)"
+        )
     sources.append(("video", str(video)))
     alpha = None
     if frames.shape[-1] == 4:
@@ -357,8 +437,12 @@ def load_video_inputs(video, camera, masks=None, depth=None, tracks=None, fps: f
 
 
 # ----------------------------------------------------------------------------- validation
-def validate_inputs(video: VideoInputs, positions: np.ndarray, binding_frame: int = 0,
-                    min_visible_fraction: float = 0.5) -> None:
+def validate_inputs(
+    video: VideoInputs,
+    positions: np.ndarray,
+    binding_frame: int = 0,
+    min_visible_fraction: float = 0.5,
+) -> None:
     """Check everything the fit relies on, cheaply, before any optimisation; InputError otherwise.
 
     positions [N, 3]: the canonical cloud (bind pose = the binding frame)."""
@@ -367,29 +451,41 @@ def validate_inputs(video: VideoInputs, positions: np.ndarray, binding_frame: in
     if t < 1:
         raise InputError("video: no frames")
     if (cam.width, cam.height) != (w, h):
-        raise InputError(f"camera: the camera is {cam.width}x{cam.height} but the video frames are {w}x{h} "
-                         "(resize the camera with Camera.resized or the frames)")
+        raise InputError(
+            f"camera: the camera is {cam.width}x{cam.height} but the video frames are {w}x{h} "
+            "(resize the camera with Camera.resized or the frames)"
+        )
     if not 0 <= binding_frame < t:
         raise InputError(f"binding_frame: {binding_frame} is outside the video's frames 0..{t - 1}")
     if video.masks is not None:
         if video.masks.shape != (t, h, w):
-            raise InputError(f"masks: expected [T={t}, H={h}, W={w}] to match the video, got {list(video.masks.shape)}")
+            raise InputError(
+                f"masks: expected [T={t}, H={h}, W={w}] to match the video, got {list(video.masks.shape)}"
+            )
         counts = video.masks.reshape(t, -1).sum(1)
         empty = np.flatnonzero(counts == 0)
         if len(empty):
-            raise InputError(f"masks: the foreground mask of frame {int(empty[0])} is empty "
-                             f"({len(empty)} empty frame(s)); every frame must show the subject")
+            raise InputError(
+                f"masks: the foreground mask of frame {int(empty[0])} is empty "
+                f"({len(empty)} empty frame(s)); every frame must show the subject"
+            )
     if video.depth is not None:
         if video.depth.shape != (t, h, w):
-            raise InputError(f"depth: expected [T={t}, H={h}, W={w}] to match the video, got {list(video.depth.shape)}")
+            raise InputError(
+                f"depth: expected [T={t}, H={h}, W={w}] to match the video, got {list(video.depth.shape)}"
+            )
         if video.masks is not None:
             for f in range(t):
                 dm = video.depth[f][video.masks[f]]
                 if not np.all(np.isfinite(dm)):
-                    raise InputError(f"depth: frame {f} has non-finite depth inside the foreground mask "
-                                     f"({int((~np.isfinite(dm)).sum())} pixels)")
+                    raise InputError(
+                        f"depth: frame {f} has non-finite depth inside the foreground mask "
+                        f"({int((~np.isfinite(dm)).sum())} pixels)"
+                    )
                 if not np.any(dm > 0):
-                    raise InputError(f"depth: frame {f} has no positive depth inside the foreground mask")
+                    raise InputError(
+                        f"depth: frame {f} has no positive depth inside the foreground mask"
+                    )
         elif not np.all(np.isfinite(video.depth)):
             raise InputError("depth: contains non-finite values")
     if video.tracks is not None:
@@ -407,14 +503,18 @@ def validate_inputs(video: VideoInputs, positions: np.ndarray, binding_frame: in
     frac = float(inside.mean())
     if frac < min_visible_fraction:
         behind = float((z <= cam.near).mean())
-        raise InputError(f"camera: only {100 * frac:.1f}% of the cloud's points project inside the {w}x{h} image "
-                         f"in front of the camera ({100 * behind:.1f}% behind it); the camera does not see the "
-                         f"cloud at the binding frame (need >= {100 * min_visible_fraction:.0f}%)")
+        raise InputError(
+            f"camera: only {100 * frac:.1f}% of the cloud's points project inside the {w}x{h} image "
+            f"in front of the camera ({100 * behind:.1f}% behind it); the camera does not see the "
+            f"cloud at the binding frame (need >= {100 * min_visible_fraction:.0f}%)"
+        )
     if video.masks is not None:
         m = video.masks[binding_frame]
         ui = np.clip(uv[inside, 0].astype(int), 0, w - 1)
         vi = np.clip(uv[inside, 1].astype(int), 0, h - 1)
         on = float(m[vi, ui].mean()) if len(ui) else 0.0
         if on < 0.25:
-            raise InputError(f"masks: only {100 * on:.1f}% of the cloud's visible points fall inside the foreground "
-                             f"mask of the binding frame {binding_frame}; is the binding frame (or the camera) right?")
+            raise InputError(
+                f"masks: only {100 * on:.1f}% of the cloud's visible points fall inside the foreground "
+                f"mask of the binding frame {binding_frame}; is the binding frame (or the camera) right?"
+            )

@@ -17,6 +17,7 @@ Pose parametrisation (the fit's one definition):
 The written clip stores the full local rotation ``base_R · exp(ω) · exp(δ)`` as a quaternion, so
 ``RiggedPointAsset.pose`` reproduces the fitted positions.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -26,7 +27,12 @@ import torch
 
 from rigpapr_io.asset import Skeleton
 from rigpapr_io.errors import InputError
-from rigpapr_io.kinematics import axis_angle_to_matrix, forward_kinematics, lbs_dense, matrix_to_quat
+from rigpapr_io.kinematics import (
+    axis_angle_to_matrix,
+    forward_kinematics,
+    lbs_dense,
+    matrix_to_quat,
+)
 
 __all__ = ["TorchRig", "rotation_alphas"]
 
@@ -68,19 +74,31 @@ class TorchRig:
         rot = u @ vt
         flip = np.linalg.det(rot) < 0
         if np.any(flip):
-            raise InputError(f"rig: joint {int(np.flatnonzero(flip)[0])} has a mirrored bind transform; "
-                             "the fit needs proper rotations")
+            raise InputError(
+                f"rig: joint {int(np.flatnonzero(flip)[0])} has a mirrored bind transform; "
+                "the fit needs proper rotations"
+            )
         err = np.abs(rot * s[:, None, :] - local[:, :3, :3]).max(axis=(1, 2))
         if np.any(err > 1e-4 * max(1.0, float(np.abs(local[:, :3, :3]).max()))):
             j = int(np.argmax(err))
-            raise InputError(f"rig: the bind transform of joint {j} ('{skeleton.names[j]}') is not reachable by a "
-                             f"rotation with the joint's rest scale (error {err[j]:.3g}); shear is not supported")
+            raise InputError(
+                f"rig: the bind transform of joint {j} ('{skeleton.names[j]}') is not reachable by a "
+                f"rotation with the joint's rest scale (error {err[j]:.3g}); shear is not supported"
+            )
         t = lambda a: torch.as_tensor(a, dtype=dtype, device=device)  # noqa: E731
-        return cls([int(p) for p in par], t(local[:, :3, 3]), t(rot), t(s), t(np.linalg.inv(bind)),
-                   t(rotation_alphas(skeleton)))
+        return cls(
+            [int(p) for p in par],
+            t(local[:, :3, 3]),
+            t(rot),
+            t(s),
+            t(np.linalg.inv(bind)),
+            t(rotation_alphas(skeleton)),
+        )
 
     # ------------------------------------------------------------------ pose -> matrices
-    def local_rotations(self, omega: torch.Tensor, delta: torch.Tensor | None = None) -> torch.Tensor:
+    def local_rotations(
+        self, omega: torch.Tensor, delta: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """omega: [..., B, 3] (and delta [..., B, 3] or None) -> local rotations [..., B, 3, 3]."""
         self._check(omega, "omega")
         r = self.base_R @ axis_angle_to_matrix(omega)
@@ -89,10 +107,14 @@ class TorchRig:
             r = r @ axis_angle_to_matrix(delta)
         return r
 
-    def world(self, omega: torch.Tensor, root_t: torch.Tensor, delta: torch.Tensor | None = None) -> torch.Tensor:
+    def world(
+        self, omega: torch.Tensor, root_t: torch.Tensor, delta: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """World joint transforms [..., B, 4, 4]. omega: [..., B, 3]; root_t: [..., 3]; delta: [..., B, 3] | None."""
         if root_t.shape[-1] != 3 or root_t.shape[:-1] != omega.shape[:-2]:
-            raise ValueError(f"root_t: expected shape {list(omega.shape[:-2]) + [3]}, got {list(root_t.shape)}")
+            raise ValueError(
+                f"root_t: expected shape {list(omega.shape[:-2]) + [3]}, got {list(root_t.shape)}"
+            )
         r = self.local_rotations(omega, delta) * self.scales[..., None, :]
         t = self.base_t.expand(omega.shape).clone()
         t[..., 0, :] = root_t
@@ -101,12 +123,20 @@ class TorchRig:
         bottom[..., 0, 3] = 1
         return forward_kinematics(self.parents, torch.cat([top, bottom], dim=-2))
 
-    def skinning(self, omega: torch.Tensor, root_t: torch.Tensor, delta: torch.Tensor | None = None) -> torch.Tensor:
+    def skinning(
+        self, omega: torch.Tensor, root_t: torch.Tensor, delta: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Skinning matrices A_b = world_b @ inv(bind_b): [..., B, 4, 4]."""
         return self.world(omega, root_t, delta) @ self.inv_bind
 
-    def deform(self, points: torch.Tensor, weights: torch.Tensor, omega: torch.Tensor, root_t: torch.Tensor,
-               delta: torch.Tensor | None = None) -> torch.Tensor:
+    def deform(
+        self,
+        points: torch.Tensor,
+        weights: torch.Tensor,
+        omega: torch.Tensor,
+        root_t: torch.Tensor,
+        delta: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """LBS of canonical points [N, 3] with dense weights [N, B] -> [..., N, 3]."""
         return lbs_dense(points, weights, self.skinning(omega, root_t, delta))
 
@@ -116,4 +146,6 @@ class TorchRig:
 
     def _check(self, x: torch.Tensor, name: str) -> None:
         if x.dim() < 2 or x.shape[-2:] != (self.num_joints, 3):
-            raise ValueError(f"{name}: expected shape [..., B={self.num_joints}, 3], got {list(x.shape)}")
+            raise ValueError(
+                f"{name}: expected shape [..., B={self.num_joints}, 3], got {list(x.shape)}"
+            )

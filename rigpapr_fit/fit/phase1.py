@@ -11,6 +11,7 @@ Adam, cosine-annealed learning rate, loss
   + w_depth · relative depth (closed-form per-frame scale, held fixed)
   + w_rot · (1/B) Σ_b α_b ||ω_b||²  (+ optional temporal term to the neighbour's solution).
 """
+
 from __future__ import annotations
 
 import time
@@ -58,8 +59,16 @@ def sweep_order(order: list[tuple[int, int]], num_frames: int) -> list[tuple[int
     return [(f, 2 * f - nb) for f, nb in reversed(order) if 0 <= 2 * f - nb < num_frames]
 
 
-def warm_start_init(omega_all: torch.Tensor, root_all: torch.Tensor, frame: int, neighbour: int, bind: int,
-                    done, warm_start: bool = True, velocity: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+def warm_start_init(
+    omega_all: torch.Tensor,
+    root_all: torch.Tensor,
+    frame: int,
+    neighbour: int,
+    bind: int,
+    done,
+    warm_start: bool = True,
+    velocity: float = 0.0,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Initial (omega (B,3), root (3,)) of ``frame``: the rest pose without ``warm_start``, else the solved
     ``neighbour``'s, plus ``velocity`` x the neighbour's step from its own solved neighbour (the frame one
     further from ``frame`` on the same side) when that one is solved."""
@@ -73,8 +82,14 @@ def warm_start_init(omega_all: torch.Tensor, root_all: torch.Tensor, frame: int,
     return om, rt
 
 
-def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt | None = None,
-               progress: bool = True, callback=None, tracks=None) -> Phase1Result:
+def run_phase1(
+    prob: FitProblem,
+    ckpt: Checkpointer | None,
+    interrupt: Interrupt | None = None,
+    progress: bool = True,
+    callback=None,
+    tracks=None,
+) -> Phase1Result:
     """Fit every frame's pose; ``tracks``: a phase2.TrackBinding used by ``w_track`` (None: no track term)."""
     s = prob.settings.phase1
     seed = prob.settings.seed
@@ -84,8 +99,14 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
     base_root = prob.rig.base_t[0].detach()
     st = ckpt.state.setdefault("phase1", {}) if ckpt is not None else {}
     if "omega" not in st:
-        st.update(omega=torch.zeros(t_len, b, 3), root_t=base_root.cpu().repeat(t_len, 1), done=[bind],
-                  per_frame={}, current=None, seconds=0.0)
+        st.update(
+            omega=torch.zeros(t_len, b, 3),
+            root_t=base_root.cpu().repeat(t_len, 1),
+            done=[bind],
+            per_frame={},
+            current=None,
+            seconds=0.0,
+        )
     omega_all, root_all = st["omega"], st["root_t"]
     order = frame_order(t_len, bind)
     todo = [(f, nb) for f, nb in order if f not in st["done"]]
@@ -105,8 +126,9 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
     tscale = s.translation_lr_scale * prob.extent
     hw_norm = float(max(prob.width, prob.height))
     # whether the boost also multiplies the track-depth term (fixed for the run: it depends on the tracks' source)
-    boost_depth = s.track_boost_depth is True or (s.track_boost_depth == "given" and tracks is not None
-                                                   and tracks.given)
+    boost_depth = s.track_boost_depth is True or (
+        s.track_boost_depth == "given" and tracks is not None and tracks.given
+    )
 
     def frame_loss(f, it, omega, tau, prev, phase=PHASE1):
         """(loss, info, psnr) of frame f at iteration it (its own random stream) for the pose (omega, tau);
@@ -118,7 +140,9 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
         loss, parts, psnr = prob.image_terms(pts, f, idx, s.w_l1, s.w_ssim, s.w_lpips, s.w_mask)
         info = {"image": float(loss.detach()), "psnr": psnr, **parts}
         if s.w_depth > 0 and prob.depth is not None:
-            dl, scale, cnt = prob.depth_terms(pts, f, gen, s.depth_points, s.depth_cell, s.depth_scale)
+            dl, scale, cnt = prob.depth_terms(
+                pts, f, gen, s.depth_points, s.depth_cell, s.depth_scale
+            )
             loss = loss + s.w_depth * dl
             info.update(depth=float(dl.detach()), depth_scale=scale, depth_points=cnt)
         if s.w_silhouette > 0:
@@ -126,16 +150,26 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
             loss = loss + s.w_silhouette * sl
             info["silhouette"] = float(sl.detach())
         if tracks is not None and s.w_track > 0:
-            boost = track_boost(it, s.iterations, s.track_boost, s.track_boost_end) if phase == PHASE1 else 1.0
+            boost = (
+                track_boost(it, s.iterations, s.track_boost, s.track_boost_end)
+                if phase == PHASE1
+                else 1.0
+            )
             sel = tracks.sample(gen, s.track_points)
             uv, zt = prob.project(pts[tracks.point_ids[sel]])
             tl = terms.track_loss(uv, tracks.tracks[f, sel], tracks.visibility[f, sel], hw_norm)
             loss = loss + boost * s.w_track * tl
             info["track_px"] = float(tl.detach()) * hw_norm
             if s.w_track_depth > 0 and prob.depth is not None:
-                td = terms.track_depth_loss(zt, tracks.tracks[f, sel], tracks.visibility[f, sel],
-                                            prob.depth[f], prob.masks[f], "median",
-                                            prob.settings.track_depth_truncation)
+                td = terms.track_depth_loss(
+                    zt,
+                    tracks.tracks[f, sel],
+                    tracks.visibility[f, sel],
+                    prob.depth[f],
+                    prob.masks[f],
+                    "median",
+                    prob.settings.track_depth_truncation,
+                )
                 loss = loss + (boost if boost_depth else 1.0) * s.w_track_depth * td
                 info["track_depth"] = float(td.detach())
         if s.w_rot_reg > 0:
@@ -178,18 +212,37 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                 start = cur["it"]
             else:
                 cur = None
-                om0, rt0 = warm_start_init(omega_all, root_all, f, nb, bind, st["done"], s.warm_start,
-                                           s.warm_start_velocity)
-                if s.warm_start and s.warm_start_select and not (torch.equal(om0, omega_all[nb])
-                                                              and torch.equal(rt0, root_all[nb])):
+                om0, rt0 = warm_start_init(
+                    omega_all,
+                    root_all,
+                    f,
+                    nb,
+                    bind,
+                    st["done"],
+                    s.warm_start,
+                    s.warm_start_velocity,
+                )
+                if (
+                    s.warm_start
+                    and s.warm_start_select
+                    and not (torch.equal(om0, omega_all[nb]) and torch.equal(rt0, root_all[nb]))
+                ):
                     # keep the extrapolation only where it starts lower than the neighbour's own pose (the
                     # same loss the first iterations see, over their random samples)
                     prev_nb = omega_all[nb].to(dev)
                     with torch.no_grad():
                         cand = [(om0, rt0), (omega_all[nb], root_all[nb])]
-                        scores = [sum(float(frame_loss(f, it, o.to(dev), (r.to(dev) - base_root) / tscale,
-                                                       prev_nb)[0]) for it in range(min(3, s.iterations)))
-                                  for o, r in cand]
+                        scores = [
+                            sum(
+                                float(
+                                    frame_loss(
+                                        f, it, o.to(dev), (r.to(dev) - base_root) / tscale, prev_nb
+                                    )[0]
+                                )
+                                for it in range(min(3, s.iterations))
+                            )
+                            for o, r in cand
+                        ]
                     om0, rt0 = cand[int(scores[1] < scores[0])]
                     om0, rt0 = om0.clone(), rt0.clone()
                 omega = om0.to(dev).requires_grad_(True)
@@ -202,11 +255,20 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                 nxt = it + 1
 
                 def snapshot(nxt=nxt, f=f, omega=omega, tau=tau, opt=opt):
-                    st["current"] = {"frame": f, "it": nxt, "omega": omega.detach().cpu().clone(),
-                                     "tau": tau.detach().cpu().clone(), "opt": to_cpu(opt.state_dict())}
+                    st["current"] = {
+                        "frame": f,
+                        "it": nxt,
+                        "omega": omega.detach().cpu().clone(),
+                        "tau": tau.detach().cpu().clone(),
+                        "opt": to_cpu(opt.state_dict()),
+                    }
                     st["seconds"] = st.get("seconds", 0.0) + (time.perf_counter() - t0)
 
-                if ckpt is not None and nxt < s.iterations and nxt % prob.settings.checkpoint_every == 0:
+                if (
+                    ckpt is not None
+                    and nxt < s.iterations
+                    and nxt % prob.settings.checkpoint_every == 0
+                ):
                     snapshot()
                     ckpt.save()
                     t0 = time.perf_counter()
@@ -215,8 +277,17 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                 if interrupt is not None and nxt < s.iterations:
                     interrupt.check(ckpt, snapshot)
 
-            info = descend(f, omega, tau, prev, PHASE1, start, s.iterations, cur["opt"] if cur is not None else None,
-                           after_step)
+            info = descend(
+                f,
+                omega,
+                tau,
+                prev,
+                PHASE1,
+                start,
+                s.iterations,
+                cur["opt"] if cur is not None else None,
+                after_step,
+            )
             omega_all[f] = omega.detach().cpu()
             root_all[f] = (base_root + tscale * tau).detach().cpu()
             st["per_frame"][int(f)] = info
@@ -236,8 +307,19 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
 
             def score(om, rt, f=f, prev=prev):
                 with torch.no_grad():
-                    return sum(float(frame_loss(f, j, om.to(dev), (rt.to(dev) - base_root) / tscale, prev,
-                                                PHASE1_SCORE)[0]) for j in range(s.sweep_score_samples))
+                    return sum(
+                        float(
+                            frame_loss(
+                                f,
+                                j,
+                                om.to(dev),
+                                (rt.to(dev) - base_root) / tscale,
+                                prev,
+                                PHASE1_SCORE,
+                            )[0]
+                        )
+                        for j in range(s.sweep_score_samples)
+                    )
 
             first = score(omega_all[f], root_all[f])
             omega = omega_all[other].clone().to(dev).requires_grad_(True)
@@ -249,15 +331,30 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
                 if interrupt is not None and it + 1 < s.sweep_back_iterations:
                     interrupt.check(ckpt)
 
-            descend(f, omega, tau, prev, PHASE1_SWEEP, 0, s.sweep_back_iterations, None, after_sweep_step,
-                    sweep="back")
+            descend(
+                f,
+                omega,
+                tau,
+                prev,
+                PHASE1_SWEEP,
+                0,
+                s.sweep_back_iterations,
+                None,
+                after_sweep_step,
+                sweep="back",
+            )
             om_new = omega.detach().cpu()
             rt_new = (base_root + tscale * tau).detach().cpu()
             second = score(om_new, rt_new)
             kept = second < first
             if kept:
                 omega_all[f], root_all[f] = om_new, rt_new
-            swept[int(f)] = {"from": int(other), "first_pass": first, "re_fit": second, "kept": bool(kept)}
+            swept[int(f)] = {
+                "from": int(other),
+                "first_pass": first,
+                "re_fit": second,
+                "kept": bool(kept),
+            }
             st["seconds"] = st.get("seconds", 0.0) + (time.perf_counter() - t0)
             t0 = time.perf_counter()
             if ckpt is not None:
@@ -265,5 +362,10 @@ def run_phase1(prob: FitProblem, ckpt: Checkpointer | None, interrupt: Interrupt
     finally:
         if bar is not None:
             bar.close()
-    return Phase1Result(omega_all.numpy().copy(), root_all.numpy().copy(), dict(st["per_frame"]),
-                        float(st.get("seconds", 0.0)), dict(swept))
+    return Phase1Result(
+        omega_all.numpy().copy(),
+        root_all.numpy().copy(),
+        dict(st["per_frame"]),
+        float(st.get("seconds", 0.0)),
+        dict(swept),
+    )

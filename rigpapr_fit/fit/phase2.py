@@ -9,6 +9,7 @@ One random frame per iteration (the binding frame excluded when there are others
   + w_arap · ARAP over canonical kNN + w_smooth · skin smoothness + w_sparsity · entropy
   + w_correction · (1/TB) Σ ||δ||² + w_composed · (1/TB) Σ α_b ||R_b R_b^c − I||_F²
 """
+
 from __future__ import annotations
 
 import time
@@ -86,9 +87,16 @@ def decay(it: int, total: int, end_fraction: float) -> float:
     return max(0.0, 1.0 - it / max(1.0, end_fraction * total))
 
 
-def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: TrackBinding | None,
-               ckpt: Checkpointer | None, interrupt: Interrupt | None = None, progress: bool = True,
-               callback=None) -> Phase2Result:
+def run_phase2(
+    prob: FitProblem,
+    omega1: np.ndarray,
+    root1: np.ndarray,
+    tracks: TrackBinding | None,
+    ckpt: Checkpointer | None,
+    interrupt: Interrupt | None = None,
+    progress: bool = True,
+    callback=None,
+) -> Phase2Result:
     s = prob.settings.phase2
     seed = prob.settings.seed
     dev = prob.device
@@ -122,8 +130,14 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
         if opt is not None:
             opt.load_state_dict(st["opt"])
     # support_from: from this iteration on, each point's weights live on its top_k joints of that moment
-    switch = int(round(s.support_from * s.iterations)) if s.refine_weights and s.support_from > 0 else None
-    support_idx = st["support"].to(dev) if st.get("support") is not None else None  # [N, top_k] joint indices
+    switch = (
+        int(round(s.support_from * s.iterations))
+        if s.refine_weights and s.support_from > 0
+        else None
+    )
+    support_idx = (
+        st["support"].to(dev) if st.get("support") is not None else None
+    )  # [N, top_k] joint indices
     support = None  # [N, B] bool, derived from support_idx
 
     def mask_of(idx):
@@ -152,7 +166,7 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
         if not s.correction_mlp:
             return torch.zeros(t_len, b, 3, device=dev)
         d = mlp(times)
-        return d - d[bind:bind + 1]
+        return d - d[bind : bind + 1]
 
     try:
         for it in range(start, s.iterations):
@@ -174,8 +188,9 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
             info = {"it": it, "frame": f, "image": float(loss.detach()), "psnr": psnr, **parts}
             k = s.prior_floor + (1.0 - s.prior_floor) * decay(it, s.iterations, s.prior_decay_end)
             if s.w_depth > 0 and prob.depth is not None and k > 0:
-                dl, scale, cnt = prob.depth_terms(pts, f, gen, s.depth_points, prob.settings.phase1.depth_cell,
-                                                    s.depth_scale)
+                dl, scale, cnt = prob.depth_terms(
+                    pts, f, gen, s.depth_points, prob.settings.phase1.depth_cell, s.depth_scale
+                )
                 loss = loss + k * s.w_depth * dl
                 info.update(depth=float(dl.detach()), depth_scale=scale)
             if s.w_silhouette > 0:
@@ -207,8 +222,9 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
             if s.correction_mlp and s.w_correction > 0:
                 loss = loss + s.w_correction * terms.correction_regularizer(delta)
             if s.correction_mlp and s.w_composed > 0:
-                loss = loss + s.w_composed * terms.composed_rotation_penalty(r1, axis_angle_to_matrix(delta),
-                                                                              prob.rig.alpha)
+                loss = loss + s.w_composed * terms.composed_rotation_penalty(
+                    r1, axis_angle_to_matrix(delta), prob.rig.alpha
+                )
             info["loss"] = float(loss.detach())
             if opt is not None:
                 loss.backward()
@@ -221,12 +237,20 @@ def run_phase2(prob: FitProblem, omega1: np.ndarray, root1: np.ndarray, tracks: 
             nxt = it + 1
 
             def snapshot(nxt=nxt, info=info):
-                st.update(it=nxt, mlp=to_cpu(mlp.state_dict()), logits=logits.detach().cpu().clone(),
-                          support=None if support_idx is None else support_idx.cpu(),
-                          opt=to_cpu(opt.state_dict()) if opt is not None else None, history=list(history),
-                          last=dict(info), seconds=seconds + time.perf_counter() - t0)
+                st.update(
+                    it=nxt,
+                    mlp=to_cpu(mlp.state_dict()),
+                    logits=logits.detach().cpu().clone(),
+                    support=None if support_idx is None else support_idx.cpu(),
+                    opt=to_cpu(opt.state_dict()) if opt is not None else None,
+                    history=list(history),
+                    last=dict(info),
+                    seconds=seconds + time.perf_counter() - t0,
+                )
 
-            if ckpt is not None and (nxt % prob.settings.checkpoint_every == 0 or nxt == s.iterations):
+            if ckpt is not None and (
+                nxt % prob.settings.checkpoint_every == 0 or nxt == s.iterations
+            ):
                 snapshot()
                 ckpt.save()
             if callback is not None:

@@ -2,6 +2,7 @@
 from deterministic per-(phase, frame, iteration) random streams, image/depth/track evaluation
 and whole-frame rendering.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,7 +20,9 @@ PHASE1, PHASE2, SEEDING, PHASE1_SWEEP, PHASE1_SCORE = 1, 2, 3, 4, 5
 
 def stream(seed: int, phase: int, frame: int, it: int) -> torch.Generator:
     """A CPU generator for one (phase, frame, iteration): the same numbers on every run and resume."""
-    state = np.random.SeedSequence([int(seed), int(phase), int(frame) + 1, int(it)]).generate_state(2, np.uint64)
+    state = np.random.SeedSequence([int(seed), int(phase), int(frame) + 1, int(it)]).generate_state(
+        2, np.uint64
+    )
     g = torch.Generator(device="cpu")
     g.manual_seed(int(state[0] >> np.uint64(1)))
     return g
@@ -43,19 +46,34 @@ class FitProblem:
     points0 [N, 3] canonical positions; features [N, D]; influence [N]; weights0 [N, B] the rig's dense
     weights; rig: TorchRig; video: VideoInputs (masks required: given or derived before)."""
 
-    def __init__(self, points0: np.ndarray, features: np.ndarray, influence: np.ndarray, weights0: np.ndarray,
-                 rig: TorchRig, video: VideoInputs, settings: FitSettings, renderer, device, lpips_fn=None):
+    def __init__(
+        self,
+        points0: np.ndarray,
+        features: np.ndarray,
+        influence: np.ndarray,
+        weights0: np.ndarray,
+        rig: TorchRig,
+        video: VideoInputs,
+        settings: FitSettings,
+        renderer,
+        device,
+        lpips_fn=None,
+    ):
         self.device = torch.device(device)
         dev = self.device
         f32 = torch.float32
         n = len(points0)
         if weights0.shape != (n, rig.num_joints):
-            raise InputError(f"rig: dense weights must be [N={n}, B={rig.num_joints}], got {list(weights0.shape)}")
+            raise InputError(
+                f"rig: dense weights must be [N={n}, B={rig.num_joints}], got {list(weights0.shape)}"
+            )
         self.points0 = torch.as_tensor(points0, dtype=f32, device=dev)
         self.features = torch.as_tensor(features, dtype=f32, device=dev)
         self.influence = torch.as_tensor(influence, dtype=f32, device=dev)
         self.weights0 = torch.as_tensor(weights0, dtype=f32, device=dev)
-        self.dominant = self.weights0.argmax(dim=1)  # [N] each point's dominant joint (prior balancing)
+        self.dominant = self.weights0.argmax(
+            dim=1
+        )  # [N] each point's dominant joint (prior balancing)
         self.rig = rig
         self.video = video
         self.settings = settings
@@ -71,7 +89,9 @@ class FitProblem:
         self.masks = torch.as_tensor(video.masks.reshape(t, self.height, self.width), device=dev)
         self.depth = None
         if video.depth is not None and settings.use_depth:
-            self.depth = torch.as_tensor(np.nan_to_num(video.depth, nan=0.0, posinf=0.0), dtype=f32, device=dev)
+            self.depth = torch.as_tensor(
+                np.nan_to_num(video.depth, nan=0.0, posinf=0.0), dtype=f32, device=dev
+            )
         o, d = cam.rays(device=dev, dtype=f32)
         self.origins, self.dirs = o, d
         w2c = cam.world_to_cam
@@ -88,15 +108,23 @@ class FitProblem:
             m = cv2.dilate(video.masks[f].astype(np.uint8), ker, iterations=1).reshape(-1)
             self.fg_pixels.append(np.flatnonzero(m).astype(np.int64))
         # silhouette Chamfer: the distance transform of each mask and its foreground pixel centres
-        self.mask_dt = torch.as_tensor(np.stack([terms.mask_distance_transform(video.masks[f]) for f in range(t)]),
-                                       dtype=f32, device=dev)
+        self.mask_dt = torch.as_tensor(
+            np.stack([terms.mask_distance_transform(video.masks[f]) for f in range(t)]),
+            dtype=f32,
+            device=dev,
+        )
         self.mask_uv = []
         for f in range(t):
             vv, uu = np.nonzero(video.masks[f])
-            self.mask_uv.append(torch.as_tensor(np.stack([uu + 0.5, vv + 0.5], -1), dtype=f32, device=dev))
+            self.mask_uv.append(
+                torch.as_tensor(np.stack([uu + 0.5, vv + 0.5], -1), dtype=f32, device=dev)
+            )
         # depth_scale "binding": measured once, here, so a binding frame that shows no cloud fails before fitting
         self.binding_scale = None
-        if self.depth is not None and "binding" in (settings.phase1.depth_scale, settings.phase2.depth_scale):
+        if self.depth is not None and "binding" in (
+            settings.phase1.depth_scale,
+            settings.phase2.depth_scale,
+        ):
             self.binding_scale = self._binding_depth_scale(settings.phase1.depth_cell)
 
     # ------------------------------------------------------------------ geometry
@@ -110,7 +138,9 @@ class FitProblem:
         return torch.stack([u, v], -1), z
 
     # ------------------------------------------------------------------ sampling
-    def sample_patches(self, gen: torch.Generator, frame: int, n: int, size: int, fraction: float) -> torch.Tensor:
+    def sample_patches(
+        self, gen: torch.Generator, frame: int, n: int, size: int, fraction: float
+    ) -> torch.Tensor:
         """[n, size, size] long flat pixel indices of random square patches (row-major inside a patch)."""
         w, h = self.width, self.height
         size = min(size, w, h)
@@ -131,10 +161,20 @@ class FitProblem:
     def render_rays(self, points: torch.Tensor, idx: torch.Tensor):
         """Render the rays of flat pixel indices idx [...] with deformed points [N, 3]; RenderResult."""
         flat = idx.reshape(-1)
-        return self.renderer.render_rays(points, self.features, self.influence, self.origins[flat], self.dirs[flat])
+        return self.renderer.render_rays(
+            points, self.features, self.influence, self.origins[flat], self.dirs[flat]
+        )
 
-    def image_terms(self, points: torch.Tensor, frame: int, idx: torch.Tensor, w_l1: float, w_ssim: float,
-                    w_lpips: float, w_mask: float = 0.0):
+    def image_terms(
+        self,
+        points: torch.Tensor,
+        frame: int,
+        idx: torch.Tensor,
+        w_l1: float,
+        w_ssim: float,
+        w_lpips: float,
+        w_mask: float = 0.0,
+    ):
         """(loss, parts, psnr) of the patches idx [P, S, S] at ``frame``."""
         res = self.render_rays(points, idx)
         pred = res.rgb.reshape(idx.shape + (3,))
@@ -148,8 +188,15 @@ class FitProblem:
         mse = float((pred.detach() - target).square().mean())
         return loss, parts, (-10.0 * np.log10(max(mse, 1e-12)))
 
-    def depth_terms(self, points: torch.Tensor, frame: int, gen: torch.Generator, n: int, cell: int,
-                    scale: str = "median"):
+    def depth_terms(
+        self,
+        points: torch.Tensor,
+        frame: int,
+        gen: torch.Generator,
+        n: int,
+        cell: int,
+        scale: str = "median",
+    ):
         """(loss, scale, count) of the relative-depth term on ``n`` random points (None when no depth).
         ``scale="binding"``: the scale of the binding frame, where the pose is known (:meth:`_binding_depth_scale`),
         held for every frame."""
@@ -157,15 +204,28 @@ class FitProblem:
             return None
         if scale == "binding":
             scale = self.binding_scale
-        sel = torch.randint(0, points.shape[0], (min(n, points.shape[0]),), generator=gen).to(self.device)
+        sel = torch.randint(0, points.shape[0], (min(n, points.shape[0]),), generator=gen).to(
+            self.device
+        )
         # one projection of every point: occlusion is decided against all of them, the subsample is scored
         uv_all, z_all = self.project(points)
         front = terms.visible_front(uv_all, z_all, self.width, self.height, cell, self.camera.near)
         p = points[sel]
-        return terms.depth_loss(p, uv_all[sel], z_all[sel], self.depth[frame], self.masks[frame], self.width, self.height, cell,
-                                self.camera.near, scale, front=front[sel],
-                                groups=self.dominant[sel] if self.settings.depth_balance == "joint" else None,
-                                truncate=self.settings.depth_truncation)
+        return terms.depth_loss(
+            p,
+            uv_all[sel],
+            z_all[sel],
+            self.depth[frame],
+            self.masks[frame],
+            self.width,
+            self.height,
+            cell,
+            self.camera.near,
+            scale,
+            front=front[sel],
+            groups=self.dominant[sel] if self.settings.depth_balance == "joint" else None,
+            truncate=self.settings.depth_truncation,
+        )
 
     def _binding_depth_scale(self, cell: int) -> float:
         """Median of z / d over all canonical points visible at the binding frame (its pose is the bind pose, so
@@ -173,15 +233,34 @@ class FitProblem:
         f = self.settings.binding_frame
         with torch.no_grad():
             uv, z = self.project(self.points0)
-            _, s, n = terms.depth_loss(self.points0, uv, z, self.depth[f], self.masks[f], self.width, self.height,
-                                       cell, self.camera.near, "median")
+            _, s, n = terms.depth_loss(
+                self.points0,
+                uv,
+                z,
+                self.depth[f],
+                self.masks[f],
+                self.width,
+                self.height,
+                cell,
+                self.camera.near,
+                "median",
+            )
         if n == 0:
-            raise InputError(f"depth_scale 'binding': no cloud point is visible inside the mask and the depth of the "
-                             f"binding frame {f}; use depth_scale 'median'")
+            raise InputError(
+                f"depth_scale 'binding': no cloud point is visible inside the mask and the depth of the "
+                f"binding frame {f}; use depth_scale 'median'"
+            )
         return s
 
-    def silhouette_terms(self, points: torch.Tensor, frame: int, gen: torch.Generator, n_points: int,
-                         n_pixels: int, slack: float = 1.0) -> torch.Tensor:
+    def silhouette_terms(
+        self,
+        points: torch.Tensor,
+        frame: int,
+        gen: torch.Generator,
+        n_points: int,
+        n_pixels: int,
+        slack: float = 1.0,
+    ) -> torch.Tensor:
         """2D Chamfer between ``n_points`` random projected points and ``n_pixels`` random foreground pixels
         (:func:`terms.silhouette_chamfer`, in units of max(W, H))."""
         n = points.shape[0]
@@ -191,17 +270,26 @@ class FitProblem:
         q = fg.shape[0]
         if q > n_pixels:
             fg = fg[torch.randint(0, q, (n_pixels,), generator=gen).to(self.device)]
-        return terms.silhouette_chamfer(uv, self.mask_dt[frame], fg, float(max(self.width, self.height)), slack)
+        return terms.silhouette_chamfer(
+            uv, self.mask_dt[frame], fg, float(max(self.width, self.height)), slack
+        )
 
     @torch.no_grad()
-    def render_full(self, points: torch.Tensor, batch: int | None = None, keep_attention: bool = False):
+    def render_full(
+        self, points: torch.Tensor, batch: int | None = None, keep_attention: bool = False
+    ):
         """Render every pixel: (rgb [H, W, 3] numpy, alpha [H, W] numpy, result fields for seeding or None)."""
         batch = batch or self.settings.render_batch
         hw = self.width * self.height
         rgb, alpha, idx, wts = [], [], [], []
         for s in range(0, hw, batch):
-            r = self.renderer.render_rays(points, self.features, self.influence, self.origins[s:s + batch],
-                                          self.dirs[s:s + batch])
+            r = self.renderer.render_rays(
+                points,
+                self.features,
+                self.influence,
+                self.origins[s : s + batch],
+                self.dirs[s : s + batch],
+            )
             rgb.append(r.rgb.float().cpu())
             alpha.append(r.alpha.float().cpu())
             if keep_attention:

@@ -4,6 +4,7 @@ Every loss term is a weight here (0 switches it off), so each is measurable by a
 the named ablations of the issue are presets built on top (:func:`ablation`). JSON round
 trip is strict: unknown or missing keys raise ``InputError`` naming the key.
 """
+
 from __future__ import annotations
 
 import json
@@ -395,7 +396,9 @@ class FitSettings:
             try:
                 node[parts[-1]] = json.loads(val)
             except json.JSONDecodeError as exc:
-                raise InputError(f"{where} {kv}: the value is not JSON ({exc}); strings need quotes") from None
+                raise InputError(
+                    f"{where} {kv}: the value is not JSON ({exc}); strings need quotes"
+                ) from None
         return FitSettings.from_dict(d, where)
 
     @classmethod
@@ -413,7 +416,11 @@ class FitSettings:
             raise InputError(f"{where}.{name}: {msg}")
 
         def num(name, v, lo=None, lo_open=False, integer=False):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or (integer and not isinstance(v, int))
+            ):
                 bad(name, f"expected {'an integer' if integer else 'a number'}, got {v!r}")
             if not math.isfinite(v):
                 bad(name, f"must be finite, got {v!r}")
@@ -426,17 +433,30 @@ class FitSettings:
                 name = f"{prefix}.{f.name}"
                 if f.name == "track_boost_depth":
                     if not (isinstance(v, bool) or v == "given"):
-                        bad(name, f"expected true, false or \"given\", got {v!r}")
+                        bad(name, f'expected true, false or "given", got {v!r}')
                 elif isinstance(f.default, bool):
                     if not isinstance(v, bool):
                         bad(name, f"expected true/false, got {v!r}")
                 elif isinstance(f.default, int):
-                    num(name, v, 0 if f.name in ("iterations", "sweep_back_iterations") else 1, integer=True)
+                    num(
+                        name,
+                        v,
+                        0 if f.name in ("iterations", "sweep_back_iterations") else 1,
+                        integer=True,
+                    )
                 elif isinstance(f.default, float):
-                    num(name, v, 0.0, lo_open=f.name.startswith("lr") or f.name.endswith("temperature"))
+                    num(
+                        name,
+                        v,
+                        0.0,
+                        lo_open=f.name.startswith("lr") or f.name.endswith("temperature"),
+                    )
         for ph, p in ((self.phase1, "phase1"), (self.phase2, "phase2")):
             if ph.depth_scale not in ("median", "least_squares", "binding"):
-                bad(f"{p}.depth_scale", f"must be 'median', 'least_squares' or 'binding', got {ph.depth_scale!r}")
+                bad(
+                    f"{p}.depth_scale",
+                    f"must be 'median', 'least_squares' or 'binding', got {ph.depth_scale!r}",
+                )
         for n in ("foreground_fraction",):
             for ph, p in ((self.phase1, "phase1"), (self.phase2, "phase2")):
                 if not 0 <= getattr(ph, n) <= 1:
@@ -495,10 +515,18 @@ def _strict(cls, d: dict, where: str, nested: dict | None = None) -> dict:
     if missing:
         # a settings file written by an older version, before these settings existed: run it with this
         # version's defaults for them (new terms and schedules are added off by default) and say so
-        shown = ", ".join(f"{n}={_default(cls, n)!r}" if not is_dataclass(_default(cls, n)) else f"{n} (all defaults)"
-                          for n in missing)
-        warnings.warn(f"{where}: missing setting{'s' if len(missing) > 1 else ''} {', '.join(missing)}; using "
-                      f"this version's default{'s' if len(missing) > 1 else ''}: {shown}", UserWarning, stacklevel=4)
+        shown = ", ".join(
+            f"{n}={_default(cls, n)!r}"
+            if not is_dataclass(_default(cls, n))
+            else f"{n} (all defaults)"
+            for n in missing
+        )
+        warnings.warn(
+            f"{where}: missing setting{'s' if len(missing) > 1 else ''} {', '.join(missing)}; using "
+            f"this version's default{'s' if len(missing) > 1 else ''}: {shown}",
+            UserWarning,
+            stacklevel=4,
+        )
     kw = dict(d)
     for k, sub in (nested or {}).items():
         if k in d:
@@ -540,19 +568,55 @@ def quick() -> FitSettings:
 
     The measurements behind each choice are in benchmarks/fit_results.md."""
     return FitSettings(
-        phase1=Phase1Settings(iterations=400, lr_start=1e-2, lr_end=1e-3, patches=8, patch_size=16,
-                              depth_points=2048, w_track=0.5, track_points=512, w_depth=1.0, w_track_depth=1.0,
-                              track_boost=9.0, track_boost_depth="given", sweep_back_iterations=100),
-        track_balance="joint", depth_balance="joint", depth_truncation=0.02,
-        phase2=Phase2Settings(iterations=2400, lr_mlp=1e-3, lr_logits=0.1, lr_end=1e-4, patches=8, patch_size=16,
-                              depth_points=2048, track_points=512, arap_points=1024, correction_mlp=False,
-                              support_from=0.5, w_smooth=0.01, w_sparsity=0.002),
-        preset="quick", checkpoint_every=25)
+        phase1=Phase1Settings(
+            iterations=400,
+            lr_start=1e-2,
+            lr_end=1e-3,
+            patches=8,
+            patch_size=16,
+            depth_points=2048,
+            w_track=0.5,
+            track_points=512,
+            w_depth=1.0,
+            w_track_depth=1.0,
+            track_boost=9.0,
+            track_boost_depth="given",
+            sweep_back_iterations=100,
+        ),
+        track_balance="joint",
+        depth_balance="joint",
+        depth_truncation=0.02,
+        phase2=Phase2Settings(
+            iterations=2400,
+            lr_mlp=1e-3,
+            lr_logits=0.1,
+            lr_end=1e-4,
+            patches=8,
+            patch_size=16,
+            depth_points=2048,
+            track_points=512,
+            arap_points=1024,
+            correction_mlp=False,
+            support_from=0.5,
+            w_smooth=0.01,
+            w_sparsity=0.002,
+        ),
+        preset="quick",
+        checkpoint_every=25,
+    )
 
 
 PRESETS = {"paper": paper, "quick": quick}
 
-ABLATIONS = ("full", "phase1_only", "no_depth", "no_tracks", "no_correction_mlp", "no_weight_refinement", "no_priors")
+ABLATIONS = (
+    "full",
+    "phase1_only",
+    "no_depth",
+    "no_tracks",
+    "no_correction_mlp",
+    "no_weight_refinement",
+    "no_priors",
+)
 
 
 def ablation(settings: FitSettings, name: str) -> FitSettings:

@@ -3,6 +3,7 @@
 Every term is a function of tensors with documented shapes, so it can be tested against a
 float64 brute-force twin; the weights live in the settings.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -10,9 +11,24 @@ import torch
 
 from rigpapr_fit import losses
 
-__all__ = ["image_loss", "depth_loss", "rotation_regularizer", "arap_loss", "skin_smoothness", "weight_entropy",
-           "correction_regularizer", "composed_rotation_penalty", "track_loss", "cosine_lr", "front_most",
-           "mask_distance_transform", "sample_map", "silhouette_chamfer", "track_depth_loss", "weighted_median"]
+__all__ = [
+    "image_loss",
+    "depth_loss",
+    "rotation_regularizer",
+    "arap_loss",
+    "skin_smoothness",
+    "weight_entropy",
+    "correction_regularizer",
+    "composed_rotation_penalty",
+    "track_loss",
+    "cosine_lr",
+    "front_most",
+    "mask_distance_transform",
+    "sample_map",
+    "silhouette_chamfer",
+    "track_depth_loss",
+    "weighted_median",
+]
 
 
 def cosine_lr(start: float, end: float, it: int, total: int) -> float:
@@ -25,12 +41,20 @@ def cosine_lr(start: float, end: float, it: int, total: int) -> float:
     return end + 0.5 * (start - end) * (1.0 + math.cos(math.pi * x))
 
 
-def image_loss(pred: torch.Tensor, target: torch.Tensor, w_l1: float, w_ssim: float,
-               lpips_fn=None, w_lpips: float = 0.0) -> tuple[torch.Tensor, dict]:
+def image_loss(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    w_l1: float,
+    w_ssim: float,
+    lpips_fn=None,
+    w_lpips: float = 0.0,
+) -> tuple[torch.Tensor, dict]:
     """pred, target: [P, S, S, 3] patches. Returns (w_l1·L1 + w_ssim·(1 − SSIM) + w_lpips·LPIPS, parts)."""
     if pred.shape != target.shape or pred.dim() != 4 or pred.shape[-1] != 3:
-        raise ValueError(f"image_loss: expected pred and target [P, S, S, 3], got {list(pred.shape)} and "
-                         f"{list(target.shape)}")
+        raise ValueError(
+            f"image_loss: expected pred and target [P, S, S, 3], got {list(pred.shape)} and "
+            f"{list(target.shape)}"
+        )
     parts = {}
     l1 = losses.l1(pred, target)
     total = w_l1 * l1
@@ -57,8 +81,9 @@ def front_most(cell: torch.Tensor, z: torch.Tensor, num_cells: int) -> torch.Ten
     return z <= zmin[cell]
 
 
-def visible_front(uv: torch.Tensor, z: torch.Tensor, width: int, height: int, cell: int = 2,
-                  near: float = 1e-3) -> torch.Tensor:
+def visible_front(
+    uv: torch.Tensor, z: torch.Tensor, width: int, height: int, cell: int = 2, near: float = 1e-3
+) -> torch.Tensor:
     """[M] bool: the points (all of a cloud's, projected: uv [M, 2], z [M]) in front of the camera, inside the
     image and nearest in their ``cell`` x ``cell`` screen cell -- the coarse z-buffer of :func:`depth_loss`,
     made over the whole cloud so that a subsample can be scored without its occluded points."""
@@ -80,10 +105,21 @@ def weighted_median(x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     return x[order[min(k, len(x) - 1)]]
 
 
-def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor,
-               width: int, height: int, cell: int = 2, near: float = 1e-3,
-               scale: str | float = "median", front: torch.Tensor | None = None,
-               groups: torch.Tensor | None = None, truncate: float = 0.0) -> tuple[torch.Tensor, float, int]:
+def depth_loss(
+    points: torch.Tensor,
+    uv: torch.Tensor,
+    z: torch.Tensor,
+    depth: torch.Tensor,
+    mask: torch.Tensor,
+    width: int,
+    height: int,
+    cell: int = 2,
+    near: float = 1e-3,
+    scale: str | float = "median",
+    front: torch.Tensor | None = None,
+    groups: torch.Tensor | None = None,
+    truncate: float = 0.0,
+) -> tuple[torch.Tensor, float, int]:
     """Relative-depth term on a subsample of deformed points.
 
     points: unused shape anchor [M, 3]; uv: [M, 2] projections (pixel coords, centres at +0.5); z: [M] camera
@@ -112,7 +148,9 @@ def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: t
     to move it.
     Returns (loss, s, number of points used)."""
     if uv.shape != (points.shape[0], 2) or z.shape != (points.shape[0],):
-        raise ValueError(f"depth_loss: uv [M, 2] and z [M] expected, got {list(uv.shape)} and {list(z.shape)}")
+        raise ValueError(
+            f"depth_loss: uv [M, 2] and z [M] expected, got {list(uv.shape)} and {list(z.shape)}"
+        )
     if depth.shape != (height, width) or mask.shape != (height, width):
         raise ValueError(f"depth_loss: depth and mask must be [H={height}, W={width}]")
     with torch.no_grad():
@@ -147,7 +185,9 @@ def depth_loss(points: torch.Tensor, uv: torch.Tensor, z: torch.Tensor, depth: t
         elif scale == "least_squares":
             s = (dz.detach() * dd).sum() / (dd * dd).sum().clamp_min(1e-12)
         else:
-            raise ValueError(f"depth_loss: scale must be 'median' or 'least_squares', got {scale!r}")
+            raise ValueError(
+                f"depth_loss: scale must be 'median' or 'least_squares', got {scale!r}"
+            )
         zmean = dz.detach().mean().clamp_min(1e-12)
     res = (dz - s * dd).abs()
     g = groups[ok] if groups is not None else None
@@ -172,7 +212,9 @@ def rotation_regularizer(omega: torch.Tensor, alpha: torch.Tensor) -> torch.Tens
     return (alpha * omega.square().sum(-1)).mean()
 
 
-def arap_loss(p: torch.Tensor, p_nbr: torch.Tensor, p0: torch.Tensor, p0_nbr: torch.Tensor) -> torch.Tensor:
+def arap_loss(
+    p: torch.Tensor, p_nbr: torch.Tensor, p0: torch.Tensor, p0_nbr: torch.Tensor
+) -> torch.Tensor:
     """Distance preservation to canonical neighbours: Σ (|p_i − p_j| − |p0_i − p0_j|)² / Σ |p0_i − p0_j|².
 
     p, p0: [S, 3] deformed / canonical points; p_nbr, p0_nbr: [S, k, 3] their neighbours."""
@@ -196,24 +238,37 @@ def correction_regularizer(delta: torch.Tensor) -> torch.Tensor:
     return delta.square().sum(-1).mean()
 
 
-def composed_rotation_penalty(r_phase1: torch.Tensor, r_corr: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+def composed_rotation_penalty(
+    r_phase1: torch.Tensor, r_corr: torch.Tensor, alpha: torch.Tensor
+) -> torch.Tensor:
     """(1/TB) Σ_t Σ_b α_b ||R_b^t R_b^(c,t) − I||_F². r_phase1, r_corr: [T, B, 3, 3]; alpha: [B]."""
     eye = torch.eye(3, dtype=r_corr.dtype, device=r_corr.device)
     return (alpha * (r_phase1 @ r_corr - eye).square().sum((-1, -2))).mean()
 
 
-def track_loss(uv: torch.Tensor, target: torch.Tensor, vis: torch.Tensor, norm: float) -> torch.Tensor:
+def track_loss(
+    uv: torch.Tensor, target: torch.Tensor, vis: torch.Tensor, norm: float
+) -> torch.Tensor:
     """Visibility-weighted mean pixel distance / ``norm``. uv, target: [M, 2]; vis: [M] weights in [0, 1]."""
     if uv.shape != target.shape or vis.shape != uv.shape[:1]:
-        raise ValueError(f"track_loss: uv {list(uv.shape)}, target {list(target.shape)}, vis {list(vis.shape)}")
+        raise ValueError(
+            f"track_loss: uv {list(uv.shape)}, target {list(target.shape)}, vis {list(vis.shape)}"
+        )
     den = vis.sum()
     if float(den) <= 0:
         return uv.sum() * 0.0
     return (vis * (uv - target).norm(dim=-1)).sum() / den / norm
 
 
-def track_depth_loss(z: torch.Tensor, target_uv: torch.Tensor, vis: torch.Tensor, depth: torch.Tensor,
-                     mask: torch.Tensor, scale: float | str = "median", truncate: float = 0.0) -> torch.Tensor:
+def track_depth_loss(
+    z: torch.Tensor,
+    target_uv: torch.Tensor,
+    vis: torch.Tensor,
+    depth: torch.Tensor,
+    mask: torch.Tensor,
+    scale: float | str = "median",
+    truncate: float = 0.0,
+) -> torch.Tensor:
     """Depth of tracked points read at their *tracks'* pixels: mean_vis |z − s·D(track)| / mean(z).
 
     z: [M] camera z of the tracked points; target_uv: [M, 2] their tracks at this frame (pixel coords); vis: [M]
@@ -274,13 +329,15 @@ def sample_map(img: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
     gx = uv[:, 0] / w * 2.0 - 1.0
     gy = uv[:, 1] / h * 2.0 - 1.0
     grid = torch.stack([gx, gy], -1).to(img.dtype)[None, None]
-    out = torch.nn.functional.grid_sample(img[None, None], grid, mode="bilinear", padding_mode="border",
-                                          align_corners=False)
+    out = torch.nn.functional.grid_sample(
+        img[None, None], grid, mode="bilinear", padding_mode="border", align_corners=False
+    )
     return out[0, 0, 0]
 
 
-def silhouette_chamfer(uv: torch.Tensor, dt: torch.Tensor, mask_uv: torch.Tensor, norm: float,
-                       slack: float = 1.0) -> torch.Tensor:
+def silhouette_chamfer(
+    uv: torch.Tensor, dt: torch.Tensor, mask_uv: torch.Tensor, norm: float, slack: float = 1.0
+) -> torch.Tensor:
     """2D Chamfer between the projected points and the foreground mask, in units of ``norm`` pixels.
 
     Every surface point projects inside the silhouette whatever the occlusion, and every silhouette pixel is

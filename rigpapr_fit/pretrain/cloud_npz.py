@@ -10,6 +10,7 @@ Layout (format ``rigpapr.cloud-npz/1``):
 - ``meta``: a JSON string with ``format``, ``name``, ``renderer_settings``, ``cameras`` (the
   project's camera JSON objects), ``provenance`` (``Provenance.to_dict()``).
 """
+
 from __future__ import annotations
 
 import json
@@ -33,10 +34,17 @@ def save_cloud_npz(asset, path) -> Path:
     if path.suffix.lower() != ".npz":
         raise FormatError(path, "save_cloud_npz writes .npz files")
     if asset.num_joints != 1:
-        raise FormatError(path, f"save_cloud_npz stores static clouds (1 joint); this asset has {asset.num_joints}")
+        raise FormatError(
+            path,
+            f"save_cloud_npz stores static clouds (1 joint); this asset has {asset.num_joints}",
+        )
     p = asset.points
-    arrays = {"positions": p.positions, "features": p.features, "influence": p.influence,
-              "radius": np.float64(p.radius)}
+    arrays = {
+        "positions": p.positions,
+        "features": p.features,
+        "influence": p.influence,
+        "radius": np.float64(p.radius),
+    }
     if p.colors is not None:
         arrays["colors"] = p.colors
     order = []
@@ -46,9 +54,16 @@ def save_cloud_npz(asset, path) -> Path:
         for k, v in asset.renderer.weights.items():
             arrays[f"renderer/{k}"] = v
             order.append(k)
-    meta = {"format": NPZ_FORMAT, "name": asset.name, "renderer_settings": rset, "renderer_weight_order": order,
-            "cameras": [c.to_json() for c in asset.cameras], "provenance": asset.provenance.to_dict(),
-            "meters_per_unit": asset.meters_per_unit, "up_axis": asset.up_axis}
+    meta = {
+        "format": NPZ_FORMAT,
+        "name": asset.name,
+        "renderer_settings": rset,
+        "renderer_weight_order": order,
+        "cameras": [c.to_json() for c in asset.cameras],
+        "provenance": asset.provenance.to_dict(),
+        "meters_per_unit": asset.meters_per_unit,
+        "up_axis": asset.up_axis,
+    }
     arrays["meta"] = np.array(json.dumps(meta))
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
@@ -73,12 +88,21 @@ def load_cloud_npz(path):
         except json.JSONDecodeError as exc:
             raise FormatError(path, f"meta is not JSON ({exc})", field="meta") from None
         if meta.get("format") != NPZ_FORMAT:
-            raise FormatError(path, f"expected format {NPZ_FORMAT!r}, got {meta.get('format')!r}", field="meta.format")
+            raise FormatError(
+                path,
+                f"expected format {NPZ_FORMAT!r}, got {meta.get('format')!r}",
+                field="meta.format",
+            )
         for k in ("positions", "features", "influence"):
             if k not in z.files:
                 raise FormatError(path, "missing array", field=k)
-        pc = PointCloud(z["positions"], z["features"], z["influence"],
-                        z["colors"] if "colors" in z.files else None, float(z["radius"]) if "radius" in z.files else 0.0)
+        pc = PointCloud(
+            z["positions"],
+            z["features"],
+            z["influence"],
+            z["colors"] if "colors" in z.files else None,
+            float(z["radius"]) if "radius" in z.files else 0.0,
+        )
         renderer = None
         if meta.get("renderer_settings") is not None:
             weights = {}
@@ -88,7 +112,10 @@ def load_cloud_npz(path):
                     raise FormatError(path, "renderer weight listed in meta but missing", field=key)
                 weights[k] = z[key]
             renderer = RendererState(meta["renderer_settings"], weights)
-        cams = [Camera.from_json(c, f"{path}:cameras[{i}]") for i, c in enumerate(meta.get("cameras", []))]
+        cams = [
+            Camera.from_json(c, f"{path}:cameras[{i}]")
+            for i, c in enumerate(meta.get("cameras", []))
+        ]
         prov = Provenance.from_dict(meta.get("provenance", {}))
     asset = static_asset(pc, renderer, cams, prov, name=meta.get("name", "cloud"))
     asset.meters_per_unit = float(meta.get("meters_per_unit", 1.0))

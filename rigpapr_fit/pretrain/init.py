@@ -8,6 +8,7 @@ subject's bounding box, a fine carve of that box gives the hull).
 
 All numpy; arrays are float64 world units unless stated.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -16,7 +17,14 @@ import numpy as np
 
 from rigpapr_io.errors import InputError
 
-__all__ = ["VoxelHull", "scene_box", "carve_visual_hull", "surface_voxels", "sample_surface_points", "initial_cloud"]
+__all__ = [
+    "VoxelHull",
+    "scene_box",
+    "carve_visual_hull",
+    "surface_voxels",
+    "sample_surface_points",
+    "initial_cloud",
+]
 
 
 @dataclass
@@ -57,7 +65,9 @@ def scene_box(cameras) -> tuple[np.ndarray, float]:
         a += p
         b += p @ o
     if np.linalg.matrix_rank(a) < 3:
-        raise InputError("cameras: all optical axes are parallel; cannot locate the subject for carving")
+        raise InputError(
+            "cameras: all optical axes are parallel; cannot locate the subject for carving"
+        )
     centre = np.linalg.solve(a, b)
     half = 0.0
     for c in cameras:
@@ -79,8 +89,16 @@ def _dilate(mask: np.ndarray, px: int) -> np.ndarray:
     return cv2.dilate(mask.astype(np.uint8), k) > 0
 
 
-def carve_visual_hull(cameras, masks: np.ndarray, lo, hi, resolution: int, *, dilate_px: int = 0,
-                      min_views: int | None = None) -> VoxelHull:
+def carve_visual_hull(
+    cameras,
+    masks: np.ndarray,
+    lo,
+    hi,
+    resolution: int,
+    *,
+    dilate_px: int = 0,
+    min_views: int | None = None,
+) -> VoxelHull:
     """Carve the box [lo, hi] at ``resolution`` voxels along its longest side.
 
     masks: [V, H, W] bool. A voxel is kept when its centre is in front of, and inside the
@@ -137,14 +155,26 @@ def sample_surface_points(hull: VoxelHull, n: int, rng: np.random.Generator) -> 
     return hull.centres(surf[pick]) + (rng.random((n, 3)) - 0.5) * hull.voxel
 
 
-def initial_cloud(cameras, masks, n_points: int, rng: np.random.Generator, *, resolution: int = 96,
-                  coarse_resolution: int = 48, dilate_px: int = 0) -> tuple[np.ndarray, VoxelHull]:
+def initial_cloud(
+    cameras,
+    masks,
+    n_points: int,
+    rng: np.random.Generator,
+    *,
+    resolution: int = 96,
+    coarse_resolution: int = 48,
+    dilate_px: int = 0,
+) -> tuple[np.ndarray, VoxelHull]:
     """Points [n_points, 3] float64 on the carved visual hull's surface, and the fine hull."""
     centre, half = scene_box(cameras)
-    coarse = carve_visual_hull(cameras, masks, centre - half, centre + half, coarse_resolution, dilate_px=dilate_px)
+    coarse = carve_visual_hull(
+        cameras, masks, centre - half, centre + half, coarse_resolution, dilate_px=dilate_px
+    )
     if not coarse.occupied.any():
-        raise InputError("visual hull is empty: no voxel projects inside every mask "
-                         "(masks and cameras disagree: check transform_matrix convention, OpenGL -Z forward)")
+        raise InputError(
+            "visual hull is empty: no voxel projects inside every mask "
+            "(masks and cameras disagree: check transform_matrix convention, OpenGL -Z forward)"
+        )
     lo, hi = coarse.bounds
     pad = 1.5 * coarse.voxel
     fine = carve_visual_hull(cameras, masks, lo - pad, hi + pad, resolution, dilate_px=dilate_px)

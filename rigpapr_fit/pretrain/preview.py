@@ -1,4 +1,5 @@
 """Pictures of a training run: ground truth | render | |difference|, and a PSNR curve (PIL only)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -10,13 +11,17 @@ from rigpapr_io.atomic import atomic_path
 __all__ = ["comparison_image", "write_comparison_png", "write_curve_png"]
 
 
-def comparison_image(gt: np.ndarray, pred: np.ndarray, diff_gain: float = 4.0, scale: int = 1) -> np.ndarray:
+def comparison_image(
+    gt: np.ndarray, pred: np.ndarray, diff_gain: float = 4.0, scale: int = 1
+) -> np.ndarray:
     """[H, W*3, 3] uint8: gt [H, W, 3] | pred [H, W, 3] | clip(|gt - pred| * diff_gain) (gain 4 by
     default so that small errors are visible), each upscaled ``scale``x (nearest)."""
     gt = np.clip(np.asarray(gt, np.float32), 0, 1)
     pred = np.clip(np.asarray(pred, np.float32), 0, 1)
     if gt.shape != pred.shape or gt.ndim != 3 or gt.shape[2] != 3:
-        raise ValueError(f"comparison_image: gt {gt.shape} and pred {pred.shape} must both be [H, W, 3]")
+        raise ValueError(
+            f"comparison_image: gt {gt.shape} and pred {pred.shape} must both be [H, W, 3]"
+        )
     diff = np.clip(np.abs(gt - pred) * diff_gain, 0, 1)
     row = np.concatenate([gt, pred, diff], axis=1)
     if scale > 1:
@@ -38,8 +43,17 @@ def write_comparison_png(path, pairs, diff_gain: float = 4.0, scale: int = 1) ->
     return path
 
 
-def write_curve_png(path, xs, ys, *, title: str = "", xlabel: str = "", ylabel: str = "",
-                    points=None, size=(640, 360)) -> Path:
+def write_curve_png(
+    path,
+    xs,
+    ys,
+    *,
+    title: str = "",
+    xlabel: str = "",
+    ylabel: str = "",
+    points=None,
+    size=(640, 360),
+) -> Path:
     """A line plot of ys against xs (plus optional (x, y) markers) as PNG, drawn with PIL."""
     from PIL import Image, ImageDraw
 
@@ -77,7 +91,9 @@ def write_curve_png(path, xs, ys, *, title: str = "", xlabel: str = "", ylabel: 
             dr.text((tx(xv) - 12, h - mb + 6), f"{xv:.0f}", fill="black")
         good = np.isfinite(ys)
         if good.sum() >= 2:
-            dr.line([(tx(x), ty(y)) for x, y in zip(xs[good], ys[good])], fill=(30, 90, 200), width=2)
+            dr.line(
+                [(tx(x), ty(y)) for x, y in zip(xs[good], ys[good])], fill=(30, 90, 200), width=2
+            )
         for x, y in points or []:
             dr.ellipse([tx(x) - 4, ty(y) - 4, tx(x) + 4, ty(y) + 4], fill=(220, 50, 40))
     dr.text((ml, 8), title, fill="black")

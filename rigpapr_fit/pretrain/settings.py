@@ -1,4 +1,5 @@
 """Settings of static PAPR training: one dataclass, a docstring per field, named presets."""
+
 from __future__ import annotations
 
 import math
@@ -175,24 +176,68 @@ class PretrainSettings:
         def bad(name, msg):
             raise InputError(f"pretrain settings.{name}: {msg}")
 
-        for n in ("num_points", "carve_resolution", "iters", "patch_size", "patches_per_step", "max_points",
-                  "grow_knn", "render_batch_rays", "downscale"):
+        for n in (
+            "num_points",
+            "carve_resolution",
+            "iters",
+            "patch_size",
+            "patches_per_step",
+            "max_points",
+            "grow_knn",
+            "render_batch_rays",
+            "downscale",
+        ):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 bad(n, f"expected an integer >= 1, got {v!r}")
-        for n in ("prune_every", "prune_start", "prune_end", "grow_every", "grow_start", "grow_end", "grow_count",
-                  "checkpoint_every", "eval_every", "warmup_networks", "seed", "torch_threads"):
+        for n in (
+            "prune_every",
+            "prune_start",
+            "prune_end",
+            "grow_every",
+            "grow_start",
+            "grow_end",
+            "grow_count",
+            "checkpoint_every",
+            "eval_every",
+            "warmup_networks",
+            "seed",
+            "torch_threads",
+        ):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 bad(n, f"expected an integer >= 0, got {v!r}")
-        for n in ("subject_extent", "feature_init_std", "tau_init", "l1_weight", "mse_weight", "ssim_weight",
-                  "lpips_weight", "lr_points", "lr_features", "lr_tau", "lr_networks", "lr_final_ratio",
-                  "foreground_patch_fraction", "prune_tau_threshold"):
+        for n in (
+            "subject_extent",
+            "feature_init_std",
+            "tau_init",
+            "l1_weight",
+            "mse_weight",
+            "ssim_weight",
+            "lpips_weight",
+            "lr_points",
+            "lr_features",
+            "lr_tau",
+            "lr_networks",
+            "lr_final_ratio",
+            "foreground_patch_fraction",
+            "prune_tau_threshold",
+        ):
             v = getattr(self, n)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 bad(n, f"expected a finite number, got {v!r}")
-        for n in ("l1_weight", "mse_weight", "ssim_weight", "lpips_weight", "lr_points", "lr_features", "lr_tau",
-                  "lr_networks", "lr_final_ratio", "feature_init_std"):
+        for n in (
+            "l1_weight",
+            "mse_weight",
+            "ssim_weight",
+            "lpips_weight",
+            "lr_points",
+            "lr_features",
+            "lr_tau",
+            "lr_networks",
+            "lr_final_ratio",
+            "feature_init_std",
+        ):
             if getattr(self, n) < 0:
                 bad(n, f"must be >= 0, got {getattr(self, n)}")
         if self.subject_extent <= 0:
@@ -216,28 +261,105 @@ class PretrainSettings:
 PRESETS: dict[str, dict] = {
     # The published recipe (GPU): 250k steps, one 160x160 patch, MSE (+0.01 LPIPS if present),
     # official learning rates and pruning/growing schedules, official networks.
-    "paper": dict(renderer_preset="paper", num_points=10_000, carve_resolution=128, feature_init_std=1.0,
-                  tau_init=0.0, iters=250_000, patch_size=160, patches_per_step=1, foreground_patch_fraction=0.0,
-                  l1_weight=0.0, mse_weight=1.0, ssim_weight=0.0, lpips_weight=0.01,
-                  lr_points=2e-3, lr_features=1e-3, lr_tau=1e-3, lr_networks=3e-4, warmup_networks=10_000,
-                  lr_final_ratio=0.0, prune_every=500, prune_start=10_000, prune_end=150_000,
-                  grow_every=1000, grow_start=20_000, grow_end=70_000, grow_count=500, max_points=30_000,
-                  checkpoint_every=5000, eval_every=10_000, render_batch_rays=16384, max_test_views=None),
+    "paper": dict(
+        renderer_preset="paper",
+        num_points=10_000,
+        carve_resolution=128,
+        feature_init_std=1.0,
+        tau_init=0.0,
+        iters=250_000,
+        patch_size=160,
+        patches_per_step=1,
+        foreground_patch_fraction=0.0,
+        l1_weight=0.0,
+        mse_weight=1.0,
+        ssim_weight=0.0,
+        lpips_weight=0.01,
+        lr_points=2e-3,
+        lr_features=1e-3,
+        lr_tau=1e-3,
+        lr_networks=3e-4,
+        warmup_networks=10_000,
+        lr_final_ratio=0.0,
+        prune_every=500,
+        prune_start=10_000,
+        prune_end=150_000,
+        grow_every=1000,
+        grow_start=20_000,
+        grow_end=70_000,
+        grow_count=500,
+        max_points=30_000,
+        checkpoint_every=5000,
+        eval_every=10_000,
+        render_batch_rays=16384,
+        max_test_views=None,
+    ),
     # A 2-core CPU in minutes: small networks, a carved surface start, larger learning rates
     # for the few thousand steps, short schedules.
-    "quick": dict(renderer_preset="cpu", renderer_overrides={"K": 12}, num_points=4000, carve_resolution=96, feature_init_std=0.1,
-                  tau_init=0.0, iters=3000, patch_size=32, patches_per_step=2, foreground_patch_fraction=0.8,
-                  l1_weight=0.0, mse_weight=1.0, ssim_weight=0.2, lpips_weight=0.0,
-                  lr_points=2e-3, lr_features=1e-2, lr_tau=1e-2, lr_networks=2e-3, warmup_networks=100,
-                  lr_final_ratio=0.05, prune_every=250, prune_start=500, prune_end=2500,
-                  grow_every=250, grow_start=750, grow_end=2000, grow_count=200, max_points=8000,
-                  checkpoint_every=500, eval_every=0, render_batch_rays=8192, max_test_views=8),
+    "quick": dict(
+        renderer_preset="cpu",
+        renderer_overrides={"K": 12},
+        num_points=4000,
+        carve_resolution=96,
+        feature_init_std=0.1,
+        tau_init=0.0,
+        iters=3000,
+        patch_size=32,
+        patches_per_step=2,
+        foreground_patch_fraction=0.8,
+        l1_weight=0.0,
+        mse_weight=1.0,
+        ssim_weight=0.2,
+        lpips_weight=0.0,
+        lr_points=2e-3,
+        lr_features=1e-2,
+        lr_tau=1e-2,
+        lr_networks=2e-3,
+        warmup_networks=100,
+        lr_final_ratio=0.05,
+        prune_every=250,
+        prune_start=500,
+        prune_end=2500,
+        grow_every=250,
+        grow_start=750,
+        grow_end=2000,
+        grow_count=200,
+        max_points=8000,
+        checkpoint_every=500,
+        eval_every=0,
+        render_batch_rays=8192,
+        max_test_views=8,
+    ),
     # Seconds: unit tests and smoke runs on tiny images.
-    "tiny": dict(renderer_preset="cpu", renderer_overrides={"K": 8, "feature_dim": 8}, num_points=600,
-                 carve_resolution=40, feature_init_std=0.1, tau_init=0.0, iters=60, patch_size=16,
-                 patches_per_step=2, foreground_patch_fraction=0.8, ssim_weight=0.2,
-                 lr_points=2e-3, lr_features=1e-2, lr_tau=1e-2, lr_networks=2e-3, warmup_networks=10,
-                 lr_final_ratio=0.1, prune_every=20, prune_start=20, prune_end=50, grow_every=20,
-                 grow_start=20, grow_end=50, grow_count=50, max_points=2000, checkpoint_every=0,
-                 render_batch_rays=4096, max_test_views=2, torch_threads=1),
+    "tiny": dict(
+        renderer_preset="cpu",
+        renderer_overrides={"K": 8, "feature_dim": 8},
+        num_points=600,
+        carve_resolution=40,
+        feature_init_std=0.1,
+        tau_init=0.0,
+        iters=60,
+        patch_size=16,
+        patches_per_step=2,
+        foreground_patch_fraction=0.8,
+        ssim_weight=0.2,
+        lr_points=2e-3,
+        lr_features=1e-2,
+        lr_tau=1e-2,
+        lr_networks=2e-3,
+        warmup_networks=10,
+        lr_final_ratio=0.1,
+        prune_every=20,
+        prune_start=20,
+        prune_end=50,
+        grow_every=20,
+        grow_start=20,
+        grow_end=50,
+        grow_count=50,
+        max_points=2000,
+        checkpoint_every=0,
+        render_batch_rays=4096,
+        max_test_views=2,
+        torch_threads=1,
+    ),
 }

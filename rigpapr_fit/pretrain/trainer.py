@@ -11,6 +11,7 @@ Positions are world units; the renderer multiplies by ``coord_scale`` internally
 position learning rate of the settings (network units, as in the official recipe) is divided
 by ``coord_scale``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -28,8 +29,15 @@ from ..data.nerf import MultiViewData
 from .init import initial_cloud
 from .settings import PretrainSettings
 
-__all__ = ["PretrainTrainer", "StepStats", "EvalResult", "renderer_settings_for", "lr_factor",
-           "grow_candidates", "CHECKPOINT_FORMAT"]
+__all__ = [
+    "PretrainTrainer",
+    "StepStats",
+    "EvalResult",
+    "renderer_settings_for",
+    "lr_factor",
+    "grow_candidates",
+    "CHECKPOINT_FORMAT",
+]
 
 CHECKPOINT_FORMAT = "rigpapr.pretrain-checkpoint/2"  # 2: tensors and plain values only (state_io)
 GROUPS = ("points", "features", "tau", "networks")
@@ -79,7 +87,9 @@ def renderer_settings_for(settings: PretrainSettings, hull_extent: float, backgr
     names = {f.name for f in dataclasses.fields(RendererSettings)}
     unknown = sorted(set(over) - names)
     if unknown:
-        raise InputError(f"pretrain settings.renderer_overrides: unknown renderer setting {unknown[0]!r}")
+        raise InputError(
+            f"pretrain settings.renderer_overrides: unknown renderer setting {unknown[0]!r}"
+        )
     if "coord_scale" not in over:
         over["coord_scale"] = float(settings.subject_extent / hull_extent)
     over.setdefault("bkg_colour", tuple(float(c) for c in background))
@@ -108,24 +118,38 @@ class PretrainTrainer:
     """Trains one static cloud. Build with ``PretrainTrainer(settings, train, test)``; restore
     with ``PretrainTrainer.from_state(state, train, test)``."""
 
-    def __init__(self, settings: PretrainSettings, train: MultiViewData, test: MultiViewData | None = None,
-                 device=None, *, _state: dict | None = None):
+    def __init__(
+        self,
+        settings: PretrainSettings,
+        train: MultiViewData,
+        test: MultiViewData | None = None,
+        device=None,
+        *,
+        _state: dict | None = None,
+    ):
         from rigpapr_io.render import PAPRRenderer, RendererSettings
 
         settings.validate()
         self.settings = settings
         self.train_data = train
         self.test_data = test
-        self.device = torch.device(device) if device is not None else \
-            torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        self.device = (
+            torch.device(device)
+            if device is not None
+            else torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        )
         s = settings
         h, w = train.height, train.width
         if s.patch_size > min(h, w):
-            raise InputError(f"pretrain settings.patch_size: {s.patch_size} exceeds the training image size {w}x{h}")
+            raise InputError(
+                f"pretrain settings.patch_size: {s.patch_size} exceeds the training image size {w}x{h}"
+            )
         self._prepare_data()
         if _state is None:
             rng = np.random.default_rng(s.seed)
-            pts, hull = initial_cloud(train.cameras, train.masks, s.num_points, rng, resolution=s.carve_resolution)
+            pts, hull = initial_cloud(
+                train.cameras, train.masks, s.num_points, rng, resolution=s.carve_resolution
+            )
             lo, hi = hull.bounds
             self.hull_extent = float((hi - lo).max())
             rset = renderer_settings_for(s, self.hull_extent, train.background)
@@ -159,22 +183,36 @@ class PretrainTrainer:
 
     def _init_params(self, pts, feats, tau):
         dev = self.device
-        self.points = torch.tensor(np.asarray(pts, np.float32), device=dev, requires_grad=True)  # [N, 3]
-        self.features = torch.tensor(np.asarray(feats, np.float32), device=dev, requires_grad=True)  # [N, D]
+        self.points = torch.tensor(
+            np.asarray(pts, np.float32), device=dev, requires_grad=True
+        )  # [N, 3]
+        self.features = torch.tensor(
+            np.asarray(feats, np.float32), device=dev, requires_grad=True
+        )  # [N, D]
         self.tau = torch.tensor(np.asarray(tau, np.float32), device=dev, requires_grad=True)  # [N]
         self.hits = torch.zeros(len(pts), dtype=torch.int64, device=dev)
 
     def _base_lrs(self):
         s = self.settings
-        return {"points": s.lr_points / self.renderer.settings.coord_scale, "features": s.lr_features,
-                "tau": s.lr_tau, "networks": s.lr_networks}
+        return {
+            "points": s.lr_points / self.renderer.settings.coord_scale,
+            "features": s.lr_features,
+            "tau": s.lr_tau,
+            "networks": s.lr_networks,
+        }
 
     def _build_optimizer(self):
         base = self._base_lrs()
-        groups = [{"params": [self.points], "lr": base["points"], "name": "points"},
-                  {"params": [self.features], "lr": base["features"], "name": "features"},
-                  {"params": [self.tau], "lr": base["tau"], "name": "tau"},
-                  {"params": list(self.renderer.parameters()), "lr": base["networks"], "name": "networks"}]
+        groups = [
+            {"params": [self.points], "lr": base["points"], "name": "points"},
+            {"params": [self.features], "lr": base["features"], "name": "features"},
+            {"params": [self.tau], "lr": base["tau"], "name": "tau"},
+            {
+                "params": list(self.renderer.parameters()),
+                "lr": base["networks"],
+                "name": "networks",
+            },
+        ]
         self.optimizer = torch.optim.Adam(groups, betas=(0.9, 0.999), eps=1e-8)
         self._apply_lr()
 
@@ -228,7 +266,9 @@ class PretrainTrainer:
             total = total + s.ssim_weight * (1.0 - terms["ssim"])
         if s.lpips_weight > 0 and self._lpips is not None:
             ps = s.patch_size
-            terms["lpips"] = self._lpips(pred.reshape(-1, ps, ps, 3), target.reshape(-1, ps, ps, 3)).mean()
+            terms["lpips"] = self._lpips(
+                pred.reshape(-1, ps, ps, 3), target.reshape(-1, ps, ps, 3)
+            ).mean()
             total = total + s.lpips_weight * terms["lpips"]
         return total, terms
 
@@ -301,7 +341,9 @@ class PretrainTrainer:
             setattr(self, name, p)
         hits = self.hits if keep is None else self.hits[keep]
         if new is not None:
-            hits = torch.cat([hits, torch.zeros(len(new["points"]), dtype=hits.dtype, device=hits.device)])
+            hits = torch.cat(
+                [hits, torch.zeros(len(new["points"]), dtype=hits.dtype, device=hits.device)]
+            )
         self.hits = hits
 
     def prune(self) -> int:
@@ -331,14 +373,18 @@ class PretrainTrainer:
         wt = torch.as_tensor(w, dtype=self.points.dtype, device=self.device)  # [M, 3]
         nbt = torch.as_tensor(nb, device=self.device)
         with torch.no_grad():
-            new = {"points": (wt[..., None] * self.points[nbt]).sum(1),
-                   "features": (wt[..., None] * self.features[nbt]).sum(1),
-                   "tau": (wt * self.tau[nbt]).sum(1)}
+            new = {
+                "points": (wt[..., None] * self.points[nbt]).sum(1),
+                "features": (wt[..., None] * self.features[nbt]).sum(1),
+                "tau": (wt * self.tau[nbt]).sum(1),
+            }
         self._edit_points(None, new)
         return len(src)
 
     # ------------------------------------------------------------------ loop
-    def train(self, until: int | None = None, *, progress: bool = True, on_step=None, checkpoint=None) -> None:
+    def train(
+        self, until: int | None = None, *, progress: bool = True, on_step=None, checkpoint=None
+    ) -> None:
         """Run steps up to ``until`` (default: ``settings.iters``). ``on_step(stats)`` is called after each
         step; ``checkpoint(trainer)`` every ``checkpoint_every`` steps."""
         s = self.settings
@@ -349,7 +395,9 @@ class PretrainTrainer:
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=end, initial=self.step_count, desc="pretrain", unit="step", dynamic_ncols=True)
+            bar = tqdm(
+                total=end, initial=self.step_count, desc="pretrain", unit="step", dynamic_ncols=True
+            )
         ema_loss = ema_psnr = None
         old_threads = torch.get_num_threads()
         if s.torch_threads:
@@ -362,20 +410,35 @@ class PretrainTrainer:
                 ema_psnr = st.psnr if ema_psnr is None else 0.9 * ema_psnr + 0.1 * st.psnr
                 if bar is not None:
                     bar.update(1)
-                    bar.set_postfix(loss=f"{ema_loss:.4f}", psnr=f"{ema_psnr:.2f}", pts=st.num_points, refresh=False)
+                    bar.set_postfix(
+                        loss=f"{ema_loss:.4f}",
+                        psnr=f"{ema_psnr:.2f}",
+                        pts=st.num_points,
+                        refresh=False,
+                    )
                 if on_step is not None:
                     on_step(st)
-                if s.eval_every and self.test_data is not None and self.step_count % s.eval_every == 0 \
-                        and self.step_count < s.iters:
+                if (
+                    s.eval_every
+                    and self.test_data is not None
+                    and self.step_count % s.eval_every == 0
+                    and self.step_count < s.iters
+                ):
                     self.elapsed_s += time.perf_counter() - t0
                     ev = self.evaluate()
                     t0 = time.perf_counter()
                     self.eval_history.append((self.step_count, round(self.elapsed_s, 2), ev.psnr))
                     if bar is not None:
-                        bar.write(f"step {self.step_count}: held-out PSNR {ev.psnr:.2f} dB "
-                                  f"({self.elapsed_s / 60:.1f} min of training)")
-                if checkpoint is not None and s.checkpoint_every and self.step_count % s.checkpoint_every == 0 \
-                        and self.step_count < s.iters:
+                        bar.write(
+                            f"step {self.step_count}: held-out PSNR {ev.psnr:.2f} dB "
+                            f"({self.elapsed_s / 60:.1f} min of training)"
+                        )
+                if (
+                    checkpoint is not None
+                    and s.checkpoint_every
+                    and self.step_count % s.checkpoint_every == 0
+                    and self.step_count < s.iters
+                ):
                     self.elapsed_s += time.perf_counter() - t0
                     t0 = time.perf_counter()
                     checkpoint(self)
@@ -389,12 +452,15 @@ class PretrainTrainer:
     @torch.no_grad()
     def render_view(self, camera) -> np.ndarray:
         """[H, W, 3] float32 render of one camera."""
-        out = self.renderer.render_camera(self.points, self.features, self.tau, camera,
-                                          batch_rays=self.settings.render_batch_rays)
+        out = self.renderer.render_camera(
+            self.points, self.features, self.tau, camera, batch_rays=self.settings.render_batch_rays
+        )
         return out.rgb.reshape(camera.height, camera.width, 3).clamp(0, 1).cpu().numpy()
 
     @torch.no_grad()
-    def evaluate(self, data: MultiViewData | None = None, *, lpips_fn=None, progress: bool = False) -> EvalResult:
+    def evaluate(
+        self, data: MultiViewData | None = None, *, lpips_fn=None, progress: bool = False
+    ) -> EvalResult:
         """Full-image PSNR/SSIM (and LPIPS when ``lpips_fn`` is given) over ``data`` (default: test)."""
         data = self.test_data if data is None else data
         if data is None:
@@ -415,8 +481,15 @@ class PretrainTrainer:
             if lpips_fn is not None:
                 lp.append(float(lpips_fn(pred.to(self.device), gt.to(self.device)).mean()))
             renders.append(img)
-        return EvalResult(float(np.mean(psnrs)), float(np.mean(ssims)), psnrs, float(np.mean(lp)) if lp else None,
-                          renders, [data.images[i] for i in range(data.num_views)], time.perf_counter() - t0)
+        return EvalResult(
+            float(np.mean(psnrs)),
+            float(np.mean(ssims)),
+            psnrs,
+            float(np.mean(lp)) if lp else None,
+            renders,
+            [data.images[i] for i in range(data.num_views)],
+            time.perf_counter() - t0,
+        )
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
@@ -439,19 +512,26 @@ class PretrainTrainer:
             "history": list(self.history),
             "eval_history": list(self.eval_history),
             "elapsed_s": self.elapsed_s,
-            "data": {"views": self.train_data.num_views, "size": [self.train_data.width, self.train_data.height]},
+            "data": {
+                "views": self.train_data.num_views,
+                "size": [self.train_data.width, self.train_data.height],
+            },
         }
         return st
 
     @classmethod
-    def from_state(cls, state: dict, train: MultiViewData, test: MultiViewData | None = None, device=None):
+    def from_state(
+        cls, state: dict, train: MultiViewData, test: MultiViewData | None = None, device=None
+    ):
         if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
             raise InputError(f"checkpoint: expected format {CHECKPOINT_FORMAT!r}")
         settings = PretrainSettings.from_dict(state["settings"])
         want = state["data"]
         if want["views"] != train.num_views or want["size"] != [train.width, train.height]:
-            raise InputError(f"checkpoint: trained on {want['views']} views of {want['size'][0]}x{want['size'][1]}, "
-                             f"the data has {train.num_views} views of {train.width}x{train.height}")
+            raise InputError(
+                f"checkpoint: trained on {want['views']} views of {want['size'][0]}x{want['size'][1]}, "
+                f"the data has {train.num_views} views of {train.width}x{train.height}"
+            )
         return cls(settings, train, test, device, _state=state)
 
     def _load(self, state, PAPRRenderer, RendererSettings):

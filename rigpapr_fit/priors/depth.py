@@ -14,6 +14,7 @@ chain coupling (a child's joint must stay where its parent puts it) and temporal
 stay close to the previous frame's), by robust nonlinear least squares. The result is a per-bone
 pose per frame, the skinned cloud, and per-frame pseudo-depth maps (a z-buffer of the cloud).
 """
+
 from __future__ import annotations
 
 import math
@@ -24,9 +25,20 @@ import numpy as np
 
 from rigpapr_io.errors import FormatError, InputError
 
-__all__ = ["read_depth", "write_depth", "load_depth_sequence", "validate_depth", "DepthCorruption",
-           "DEPTH_CORRUPTION_PRESETS", "corrupt_depth", "PnPSettings", "PnPPrior", "pnp_depth_prior",
-           "splat_depth", "camera_matrix_cv"]
+__all__ = [
+    "read_depth",
+    "write_depth",
+    "load_depth_sequence",
+    "validate_depth",
+    "DepthCorruption",
+    "DEPTH_CORRUPTION_PRESETS",
+    "corrupt_depth",
+    "PnPSettings",
+    "PnPPrior",
+    "pnp_depth_prior",
+    "splat_depth",
+    "camera_matrix_cv",
+]
 
 _EXR_CHANNELS = ("Z", "depth", "Y", "R", "V", "distance")
 
@@ -57,12 +69,19 @@ def read_depth(path) -> np.ndarray:
         else:
             name = next((n for n in _EXR_CHANNELS if n in ch), None)
             if name is None:
-                raise FormatError(path, f"expected one depth channel (or one named {'/'.join(_EXR_CHANNELS)}), "
-                                        f"found channels {sorted(ch)}", field="channels")
+                raise FormatError(
+                    path,
+                    f"expected one depth channel (or one named {'/'.join(_EXR_CHANNELS)}), "
+                    f"found channels {sorted(ch)}",
+                    field="channels",
+                )
             d = ch[name]
         if d.ndim == 3 and d.shape[2] > 1:
-            raise FormatError(path, f"expected a single-channel depth image, got {d.shape[2]} channels "
-                                    f"({sorted(ch)})", field="channels")
+            raise FormatError(
+                path,
+                f"expected a single-channel depth image, got {d.shape[2]} channels ({sorted(ch)})",
+                field="channels",
+            )
     else:
         raise FormatError(path, f"unsupported depth format {suf!r}: expected .exr or .npy")
     if d.ndim == 3 and d.shape[2] == 1:
@@ -101,8 +120,9 @@ def write_depth(path, depth) -> None:
             raise InputError(f"write_depth: {path}: expected a .exr or .npy suffix")
 
 
-def load_depth_sequence(paths_or_dir, num_frames: int | None = None, size: tuple[int, int] | None = None,
-                        masks=None) -> np.ndarray:
+def load_depth_sequence(
+    paths_or_dir, num_frames: int | None = None, size: tuple[int, int] | None = None, masks=None
+) -> np.ndarray:
     """Depth maps of a video: a folder (``*.exr`` or ``*.npy``, sorted by name), a list of files,
     or one ``.npy`` holding [T, H, W]. Returns [T, H, W] float32 (0 = no surface), validated
     against ``num_frames``, ``size`` (W, H) and ``masks`` [T, H, W] (finite > 0 where the mask is set)."""
@@ -125,7 +145,9 @@ def load_depth_sequence(paths_or_dir, num_frames: int | None = None, size: tuple
                 raise FormatError(folder, "no .exr or .npy depth maps in the folder")
             sufs = {f.suffix.lower() for f in files}
             if len(sufs) > 1:
-                raise FormatError(folder, f"mixed depth formats {sorted(sufs)}; keep one per folder")
+                raise FormatError(
+                    folder, f"mixed depth formats {sorted(sufs)}; keep one per folder"
+                )
         else:
             files = [Path(f) for f in p]
             where = f"{len(files)} depth files"
@@ -138,8 +160,14 @@ def load_depth_sequence(paths_or_dir, num_frames: int | None = None, size: tuple
     return d
 
 
-def validate_depth(depth, masks=None, num_frames: int | None = None, size: tuple[int, int] | None = None,
-                   where: str = "depth", min_coverage: float = 0.5) -> None:
+def validate_depth(
+    depth,
+    masks=None,
+    num_frames: int | None = None,
+    size: tuple[int, int] | None = None,
+    where: str = "depth",
+    min_coverage: float = 0.5,
+) -> None:
     """Check depth [T, H, W]: frame count, size (W, H), finite and > 0 on at least ``min_coverage``
     of each frame's mask pixels (an all-empty map inside the subject is an error, a few holes are not).
     Raises InputError naming ``where``, the field and the expectation."""
@@ -154,7 +182,9 @@ def validate_depth(depth, masks=None, num_frames: int | None = None, size: tuple
     if masks is not None:
         m = np.asarray(masks).astype(bool)
         if m.shape != d.shape:
-            raise InputError(f"{where} [masks]: expected [T={t}, H={h}, W={w}] to match the depth, got {list(m.shape)}")
+            raise InputError(
+                f"{where} [masks]: expected [T={t}, H={h}, W={w}] to match the depth, got {list(m.shape)}"
+            )
         good = np.isfinite(d) & (d > 0)
         for f in range(t):
             n = int(m[f].sum())
@@ -162,8 +192,10 @@ def validate_depth(depth, masks=None, num_frames: int | None = None, size: tuple
                 continue
             cov = float((good[f] & m[f]).sum()) / n
             if cov < min_coverage:
-                raise InputError(f"{where} [depth frame {f}]: only {cov:.0%} of the mask has a finite positive depth "
-                                 f"(expected >= {min_coverage:.0%})")
+                raise InputError(
+                    f"{where} [depth frame {f}]: only {cov:.0%} of the mask has a finite positive depth "
+                    f"(expected >= {min_coverage:.0%})"
+                )
 
 
 # ----------------------------------------------------------------------------- corruption
@@ -198,7 +230,9 @@ class DepthCorruption:
     def preset(cls, name: str) -> "DepthCorruption":
         """``"exact"`` (no corruption), ``"mild"``, ``"harsh"``."""
         if name not in DEPTH_CORRUPTION_PRESETS:
-            raise InputError(f"unknown depth corruption preset {name!r}; known: {', '.join(DEPTH_CORRUPTION_PRESETS)}")
+            raise InputError(
+                f"unknown depth corruption preset {name!r}; known: {', '.join(DEPTH_CORRUPTION_PRESETS)}"
+            )
         return cls(**DEPTH_CORRUPTION_PRESETS[name])
 
     def to_dict(self) -> dict:
@@ -228,8 +262,11 @@ def corrupt_depth(depth, masks=None, settings: DepthCorruption | None = None) ->
     rng = np.random.default_rng(s.seed)
     t = d.shape[0]
     out = np.zeros_like(d)
-    log_scale = np.concatenate([[0.0], np.cumsum(rng.normal(0.0, s.scale_drift, t - 1))]) if s.scale_drift > 0 \
+    log_scale = (
+        np.concatenate([[0.0], np.cumsum(rng.normal(0.0, s.scale_drift, t - 1))])
+        if s.scale_drift > 0
         else np.zeros(t)
+    )
     for f in range(t):
         x = d[f].copy()
         valid = x > 0
@@ -357,9 +394,21 @@ def _rt_to_mat(rvec, tvec) -> np.ndarray:
     return m
 
 
-def pnp_depth_prior(points, joint_indices, joint_weights, parents, bind_matrices, tracks, point_ids, camera,
-                    visibility=None, binding_frame: int = 0, settings: PnPSettings | None = None,
-                    depth_maps: bool = True, progress: bool = False) -> PnPPrior:
+def pnp_depth_prior(
+    points,
+    joint_indices,
+    joint_weights,
+    parents,
+    bind_matrices,
+    tracks,
+    point_ids,
+    camera,
+    visibility=None,
+    binding_frame: int = 0,
+    settings: PnPSettings | None = None,
+    depth_maps: bool = True,
+    progress: bool = False,
+) -> PnPPrior:
     """Per-bone PnP with chain and temporal coupling: the substitute for a depth prior.
 
     points: [N, 3] canonical cloud (bind space = the binding frame's world positions);
@@ -382,13 +431,17 @@ def pnp_depth_prior(points, joint_indices, joint_weights, parents, bind_matrices
     ji = np.asarray(joint_indices, dtype=np.int64)
     jw = np.asarray(joint_weights, dtype=np.float64)
     if ji.ndim != 2 or ji.shape[0] != n or jw.shape != ji.shape:
-        raise InputError(f"pnp_depth_prior: joint_indices/joint_weights must be [N={n}, K], got "
-                         f"{list(ji.shape)} / {list(jw.shape)}")
+        raise InputError(
+            f"pnp_depth_prior: joint_indices/joint_weights must be [N={n}, K], got "
+            f"{list(ji.shape)} / {list(jw.shape)}"
+        )
     par = np.asarray(parents, dtype=np.int64)
     b = len(par)
     bind = np.asarray(bind_matrices, dtype=np.float64)
     if bind.shape != (b, 4, 4):
-        raise InputError(f"pnp_depth_prior: bind_matrices must be [B={b}, 4, 4], got {list(bind.shape)}")
+        raise InputError(
+            f"pnp_depth_prior: bind_matrices must be [B={b}, 4, 4], got {list(bind.shape)}"
+        )
     if ji.max(initial=0) >= b or ji.min(initial=0) < 0:
         raise InputError(f"pnp_depth_prior: joint_indices out of range for {b} joints")
     tr = np.asarray(tracks, dtype=np.float64)
@@ -402,7 +455,9 @@ def pnp_depth_prior(points, joint_indices, joint_weights, parents, bind_matrices
         raise InputError(f"pnp_depth_prior: point_ids out of range for {n} points")
     vis = np.ones((t_len, m)) if visibility is None else np.asarray(visibility, dtype=np.float64)
     if vis.shape != (t_len, m):
-        raise InputError(f"pnp_depth_prior: visibility must be [T={t_len}, M={m}], got {list(vis.shape)}")
+        raise InputError(
+            f"pnp_depth_prior: visibility must be [T={t_len}, M={m}], got {list(vis.shape)}"
+        )
     if not 0 <= binding_frame < t_len:
         raise InputError(f"pnp_depth_prior: binding_frame {binding_frame} outside 0..{t_len - 1}")
 
@@ -453,16 +508,27 @@ def pnp_depth_prior(points, joint_indices, joint_weights, parents, bind_matrices
             rvec0 = cv2.Rodrigues(g[:3, :3])[0]
             tvec0 = g[:3, 3].reshape(3, 1).copy()
             ok, rvec, tvec, idx = cv2.solvePnPRansac(
-                xt[sel].astype(np.float64), uv[sel].astype(np.float64), kmat, None, rvec0, tvec0,
-                useExtrinsicGuess=True, iterationsCount=s.ransac_iterations, reprojectionError=s.ransac_threshold,
-                confidence=0.99, flags=cv2.SOLVEPNP_ITERATIVE)
+                xt[sel].astype(np.float64),
+                uv[sel].astype(np.float64),
+                kmat,
+                None,
+                rvec0,
+                tvec0,
+                useExtrinsicGuess=True,
+                iterationsCount=s.ransac_iterations,
+                reprojectionError=s.ransac_threshold,
+                confidence=0.99,
+                flags=cv2.SOLVEPNP_ITERATIVE,
+            )
             if not ok or idx is None or len(idx) < s.min_points:
                 continue
             idx = idx.ravel()
             cand = cv2w @ _rt_to_mat(rvec, tvec)
             # accept only a solution that puts the bone's points in front of the camera
-            z = -((xt[sel[idx]] @ cand[:3, :3].T + cand[:3, 3]) @ camera.world_to_cam[:3, :3].T
-                  + camera.world_to_cam[:3, 3])[:, 2]
+            z = -(
+                (xt[sel[idx]] @ cand[:3, :3].T + cand[:3, 3]) @ camera.world_to_cam[:3, :3].T
+                + camera.world_to_cam[:3, 3]
+            )[:, 2]
             if np.any(z <= 0):
                 continue
             keep = np.zeros(len(sel), bool)
@@ -485,7 +551,13 @@ def pnp_depth_prior(points, joint_indices, joint_weights, parents, bind_matrices
                 xw = np.einsum("ok,oki->oi", tjw[obs], xp)
                 pc = xw @ w2cv[:3, :3].T + w2cv[:3, 3]
                 zc = np.maximum(pc[:, 2], 1e-9)
-                proj = np.stack([kmat[0, 0] * pc[:, 0] / zc + kmat[0, 2], kmat[1, 1] * pc[:, 1] / zc + kmat[1, 2]], 1)
+                proj = np.stack(
+                    [
+                        kmat[0, 0] * pc[:, 0] / zc + kmat[0, 2],
+                        kmat[1, 1] * pc[:, 1] / zc + kmat[1, 2],
+                    ],
+                    1,
+                )
                 r_proj = ((proj - uv[obs]) * w_obs[:, None]).ravel()
                 # chain: child joint under own pose vs under the parent's pose
                 jc = joints0[kids]
@@ -496,9 +568,16 @@ def pnp_depth_prior(points, joint_indices, joint_weights, parents, bind_matrices
                 pj = np.einsum("bij,bj->bi", mats[:, :3, :3], joints0) + mats[:, :3, 3]
                 mp = to_mats(p_prev)
                 pjp = np.einsum("bij,bj->bi", mp[:, :3, :3], joints0) + mp[:, :3, 3]
-                rrel = (Rotation.from_matrix(mats[:, :3, :3]) * Rotation.from_matrix(mp[:, :3, :3]).inv()).as_rotvec()
-                r_temp = np.concatenate([(s.temporal_weight * px_per_unit[:, None] * (pj - pjp)).ravel(),
-                                         (s.temporal_weight * s.rotation_scale * rrel).ravel()])
+                rrel = (
+                    Rotation.from_matrix(mats[:, :3, :3])
+                    * Rotation.from_matrix(mp[:, :3, :3]).inv()
+                ).as_rotvec()
+                r_temp = np.concatenate(
+                    [
+                        (s.temporal_weight * px_per_unit[:, None] * (pj - pjp)).ravel(),
+                        (s.temporal_weight * s.rotation_scale * rrel).ravel(),
+                    ]
+                )
                 return np.concatenate([r_proj, r_chain, r_temp])
 
             n_obs = len(obs)
@@ -506,17 +585,25 @@ def pnp_depth_prior(points, joint_indices, joint_weights, parents, bind_matrices
             sp = lil_matrix((nres, 6 * b), dtype=np.int8)
             for o in range(n_obs):
                 for j in np.unique(tji[obs[o]][tjw[obs[o]] > 0]):
-                    sp[2 * o:2 * o + 2, 6 * j:6 * j + 6] = 1
+                    sp[2 * o : 2 * o + 2, 6 * j : 6 * j + 6] = 1
             base = 2 * n_obs
             for c, j in enumerate(kids):
-                sp[base + 3 * c:base + 3 * c + 3, 6 * j:6 * j + 6] = 1
-                sp[base + 3 * c:base + 3 * c + 3, 6 * par[j]:6 * par[j] + 6] = 1
+                sp[base + 3 * c : base + 3 * c + 3, 6 * j : 6 * j + 6] = 1
+                sp[base + 3 * c : base + 3 * c + 3, 6 * par[j] : 6 * par[j] + 6] = 1
             base += 3 * len(kids)
             for j in range(b):
-                sp[base + 3 * j:base + 3 * j + 3, 6 * j:6 * j + 6] = 1
-                sp[base + 3 * b + 3 * j:base + 3 * b + 3 * j + 3, 6 * j:6 * j + 6] = 1
-            res = least_squares(resid, to_params(init), jac_sparsity=sp.tocsr(), method="trf", loss="soft_l1",
-                                f_scale=s.robust_scale, max_nfev=s.max_nfev, x_scale="jac")
+                sp[base + 3 * j : base + 3 * j + 3, 6 * j : 6 * j + 6] = 1
+                sp[base + 3 * b + 3 * j : base + 3 * b + 3 * j + 3, 6 * j : 6 * j + 6] = 1
+            res = least_squares(
+                resid,
+                to_params(init),
+                jac_sparsity=sp.tocsr(),
+                method="trf",
+                loss="soft_l1",
+                f_scale=s.robust_scale,
+                max_nfev=s.max_nfev,
+                x_scale="jac",
+            )
             transforms[t] = to_mats(res.x)
         else:
             transforms[t] = init
@@ -533,7 +620,12 @@ def pnp_depth_prior(points, joint_indices, joint_weights, parents, bind_matrices
     if binding_frame is not None:
         pts[binding_frame] = x0.astype(np.float32)
     w2c = camera.world_to_cam
-    track_depth = np.stack([-(pts[t][pid].astype(np.float64) @ w2c[:3, :3].T + w2c[:3, 3])[:, 2]
-                            for t in range(t_len)]).astype(np.float32)
-    depth = np.stack([splat_depth(pts[t], camera, s.splat_fill) for t in range(t_len)]) if depth_maps else None
+    track_depth = np.stack(
+        [-(pts[t][pid].astype(np.float64) @ w2c[:3, :3].T + w2c[:3, 3])[:, 2] for t in range(t_len)]
+    ).astype(np.float32)
+    depth = (
+        np.stack([splat_depth(pts[t], camera, s.splat_fill) for t in range(t_len)])
+        if depth_maps
+        else None
+    )
     return PnPPrior(transforms, pts, depth, track_depth, solved, inl)

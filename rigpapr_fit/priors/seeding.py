@@ -10,6 +10,7 @@ The attention weights are the renderer's ``RenderResult.weights [R, K]`` as it r
 (the softmax weights of the K point slots; the background slot is not among them), with
 ``indices [R, K]`` (-1 for empty slots, whose weights are ignored).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -48,8 +49,9 @@ def _to_numpy(x, name: str) -> np.ndarray:
     return np.asarray(x)
 
 
-def seed_queries_from_attention(result, mask, width: int, height: int, threshold: float = 0.05,
-                                frame: int = 0, pixels=None) -> SeedResult:
+def seed_queries_from_attention(
+    result, mask, width: int, height: int, threshold: float = 0.05, frame: int = 0, pixels=None
+) -> SeedResult:
     """Queries for the tracker from the renderer's attention at the binding frame.
 
     result: a RenderResult with ``indices [R, K]`` (int, -1 = empty) and ``weights [R, K]``;
@@ -62,32 +64,49 @@ def seed_queries_from_attention(result, mask, width: int, height: int, threshold
     """
     width, height = int(width), int(height)
     if width <= 0 or height <= 0:
-        raise InputError(f"seed_queries_from_attention: width/height must be positive, got {width}x{height}")
+        raise InputError(
+            f"seed_queries_from_attention: width/height must be positive, got {width}x{height}"
+        )
     if not (np.isfinite(threshold) and 0.0 <= threshold <= 1.0):
-        raise InputError(f"seed_queries_from_attention: threshold must lie in [0, 1], got {threshold}")
+        raise InputError(
+            f"seed_queries_from_attention: threshold must lie in [0, 1], got {threshold}"
+        )
     idx = _to_numpy(getattr(result, "indices", None), "indices")
     w = _to_numpy(getattr(result, "weights", None), "weights")
     if idx.ndim != 2 or w.shape != idx.shape:
-        raise InputError(f"seed_queries_from_attention: expected indices and weights of the same shape [R, K], "
-                         f"got {list(idx.shape)} and {list(w.shape)}")
+        raise InputError(
+            f"seed_queries_from_attention: expected indices and weights of the same shape [R, K], "
+            f"got {list(idx.shape)} and {list(w.shape)}"
+        )
     r = idx.shape[0]
     m = _to_numpy(mask, "mask").astype(bool)
     if m.shape not in ((height, width), (height * width,)):
-        raise InputError(f"seed_queries_from_attention: mask must be [H={height}, W={width}] or [H*W={height * width}], "
-                         f"got {list(m.shape)}")
+        raise InputError(
+            f"seed_queries_from_attention: mask must be [H={height}, W={width}] or [H*W={height * width}], "
+            f"got {list(m.shape)}"
+        )
     m = m.reshape(-1)
     if pixels is None:
         if r != width * height:
-            raise InputError(f"seed_queries_from_attention: {r} rays but the image has {width}x{height} = "
-                             f"{width * height} pixels; pass pixels=[R, 2] for a partial render")
+            raise InputError(
+                f"seed_queries_from_attention: {r} rays but the image has {width}x{height} = "
+                f"{width * height} pixels; pass pixels=[R, 2] for a partial render"
+            )
         flat = np.arange(r, dtype=np.int64)
     else:
         px = _to_numpy(pixels, "pixels").astype(np.float64)
         if px.shape != (r, 2):
-            raise InputError(f"seed_queries_from_attention: pixels must be [R={r}, 2], got {list(px.shape)}")
+            raise InputError(
+                f"seed_queries_from_attention: pixels must be [R={r}, 2], got {list(px.shape)}"
+            )
         u = np.floor(px[:, 0]).astype(np.int64)
         v = np.floor(px[:, 1]).astype(np.int64)
-        if u.min(initial=0) < 0 or v.min(initial=0) < 0 or u.max(initial=0) >= width or v.max(initial=0) >= height:
+        if (
+            u.min(initial=0) < 0
+            or v.min(initial=0) < 0
+            or u.max(initial=0) >= width
+            or v.max(initial=0) >= height
+        ):
             raise InputError("seed_queries_from_attention: pixels outside the image")
         flat = v * width + u
     if idx.shape[1] == 0 or r == 0:
@@ -108,10 +127,16 @@ def seed_queries_from_attention(result, mask, width: int, height: int, threshold
     sel = order[first]
     sel = sel[np.argsort(flat[sel], kind="stable")]
     fl = flat[sel]
-    queries = np.stack([np.full(len(sel), float(frame)), (fl % width) + 0.5, (fl // width) + 0.5], axis=1)
+    queries = np.stack(
+        [np.full(len(sel), float(frame)), (fl % width) + 0.5, (fl // width) + 0.5], axis=1
+    )
     return SeedResult(queries.astype(np.float32), top_i[sel], top_w[sel].astype(np.float32), fl)
 
 
 def _empty() -> SeedResult:
-    return SeedResult(np.zeros((0, 3), np.float32), np.zeros(0, np.int64), np.zeros(0, np.float32),
-                      np.zeros(0, np.int64))
+    return SeedResult(
+        np.zeros((0, 3), np.float32),
+        np.zeros(0, np.int64),
+        np.zeros(0, np.float32),
+        np.zeros(0, np.int64),
+    )

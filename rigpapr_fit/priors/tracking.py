@@ -24,18 +24,27 @@ File format: ``.npz`` with ``tracks [T, M, 2]`` float32, ``visibility [T, M]`` (
 int64 (the cloud point each track follows, from attention seeding). CoTracker's own output has
 a leading batch axis (``[1, T, M, 2]``); the reader accepts and drops it.
 """
+
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from rigpapr_io.errors import FormatError, InputError
 
-__all__ = ["TrackerSettings", "TRACKER_PRESETS", "Tracks", "track_points", "load_tracks", "save_tracks",
-           "validate_tracks", "to_gray_uint8"]
+__all__ = [
+    "TrackerSettings",
+    "TRACKER_PRESETS",
+    "Tracks",
+    "track_points",
+    "load_tracks",
+    "save_tracks",
+    "validate_tracks",
+    "to_gray_uint8",
+]
 
 
 # ----------------------------------------------------------------------------- settings
@@ -122,31 +131,50 @@ class TrackerSettings:
                 bad(n, f"expected an odd integer >= 3, got {v!r}")
         for n in ("lk_levels", "fb_levels", "lk_iterations"):
             v = getattr(self, n)
-            if isinstance(v, bool) or not isinstance(v, int) or v < (1 if n == "lk_iterations" else 0):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int)
+                or v < (1 if n == "lk_iterations" else 0)
+            ):
                 bad(n, f"expected a non-negative integer, got {v!r}")
-        for n in ("lk_epsilon", "max_correction", "recover_radius", "fb_sigma", "min_texture", "border"):
+        for n in (
+            "lk_epsilon",
+            "max_correction",
+            "recover_radius",
+            "fb_sigma",
+            "min_texture",
+            "border",
+        ):
             v = getattr(self, n)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 bad(n, f"expected a finite number >= 0, got {v!r}")
         if self.fb_sigma <= 0:
             bad("fb_sigma", "must be > 0")
         if not -1 <= self.ncc_occluded < self.ncc_visible <= 1:
-            bad("ncc_visible", f"need -1 <= ncc_occluded < ncc_visible <= 1, got {self.ncc_occluded}, {self.ncc_visible}")
+            bad(
+                "ncc_visible",
+                f"need -1 <= ncc_occluded < ncc_visible <= 1, got {self.ncc_occluded}, {self.ncc_visible}",
+            )
 
     @classmethod
     def preset(cls, name: str) -> "TrackerSettings":
         """Named presets: ``"default"`` (DIS medium + LK re-anchoring), ``"quick"`` (DIS ultrafast),
         ``"chain"`` (chained flow only, no re-anchoring: the ablation) and ``"farneback"``."""
         if name not in TRACKER_PRESETS:
-            raise InputError(f"unknown tracker preset {name!r}; known: {', '.join(TRACKER_PRESETS)}")
+            raise InputError(
+                f"unknown tracker preset {name!r}; known: {', '.join(TRACKER_PRESETS)}"
+            )
         return cls(**TRACKER_PRESETS[name])
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-_DIS_PRESETS = {"ultrafast": "DISOPTICAL_FLOW_PRESET_ULTRAFAST", "fast": "DISOPTICAL_FLOW_PRESET_FAST",
-                "medium": "DISOPTICAL_FLOW_PRESET_MEDIUM"}
+_DIS_PRESETS = {
+    "ultrafast": "DISOPTICAL_FLOW_PRESET_ULTRAFAST",
+    "fast": "DISOPTICAL_FLOW_PRESET_FAST",
+    "medium": "DISOPTICAL_FLOW_PRESET_MEDIUM",
+}
 
 TRACKER_PRESETS: dict[str, dict] = {
     "default": {},
@@ -178,8 +206,16 @@ class Tracks:
         return self.tracks.shape[1]
 
 
-def validate_tracks(tracks, visibility, queries, point_ids=None, *, where: str = "tracks",
-                    num_frames: int | None = None, size: tuple[int, int] | None = None) -> Tracks:
+def validate_tracks(
+    tracks,
+    visibility,
+    queries,
+    point_ids=None,
+    *,
+    where: str = "tracks",
+    num_frames: int | None = None,
+    size: tuple[int, int] | None = None,
+) -> Tracks:
     """Check shapes, dtypes and values; return a :class:`Tracks` (float32 copies).
 
     Raises InputError naming ``where`` (a file), the field and the expected shape.
@@ -208,7 +244,10 @@ def validate_tracks(tracks, visibility, queries, point_ids=None, *, where: str =
     if q.shape != (m, 3):
         bad("queries", f"expected shape [M={m}, 3] (frame, x, y), got {list(q.shape)}")
     if tr.dtype.kind not in "fiu" or q.dtype.kind not in "fiu" or vis.dtype.kind not in "fiub":
-        bad("tracks", f"expected numeric arrays, got tracks {tr.dtype}, visibility {vis.dtype}, queries {q.dtype}")
+        bad(
+            "tracks",
+            f"expected numeric arrays, got tracks {tr.dtype}, visibility {vis.dtype}, queries {q.dtype}",
+        )
     tr = tr.astype(np.float32)
     q = q.astype(np.float32)
     vis = vis.astype(np.float32)
@@ -232,7 +271,10 @@ def validate_tracks(tracks, visibility, queries, point_ids=None, *, where: str =
     if point_ids is not None:
         pid = np.asarray(point_ids)
         if pid.shape != (m,) or pid.dtype.kind not in "iu":
-            bad("point_ids", f"expected an integer array of shape [M={m}], got {pid.dtype} {list(pid.shape)}")
+            bad(
+                "point_ids",
+                f"expected an integer array of shape [M={m}], got {pid.dtype} {list(pid.shape)}",
+            )
         if m and pid.min() < 0:
             bad("point_ids", "point ids must be >= 0")
         pid = pid.astype(np.int64)
@@ -247,7 +289,9 @@ def save_tracks(path, tracks: Tracks) -> None:
     path = Path(path)
     if path.suffix != ".npz":
         raise InputError(f"{path}: track files are .npz")
-    t = validate_tracks(tracks.tracks, tracks.visibility, tracks.queries, tracks.point_ids, where=str(path))
+    t = validate_tracks(
+        tracks.tracks, tracks.visibility, tracks.queries, tracks.point_ids, where=str(path)
+    )
     arrays = dict(tracks=t.tracks, visibility=t.visibility, queries=t.queries)
     if t.point_ids is not None:
         arrays["point_ids"] = t.point_ids
@@ -268,10 +312,21 @@ def load_tracks(path, num_frames: int | None = None, size: tuple[int, int] | Non
         raise FormatError(path, f"not a readable .npz ({exc})") from None
     for k in ("tracks", "visibility", "queries"):
         if k not in data:
-            raise FormatError(path, f"missing array (has: {sorted(data)}); expected tracks [T,M,2], "
-                                    "visibility [T,M], queries [M,3]", field=k)
-    return validate_tracks(data["tracks"], data["visibility"], data["queries"], data.get("point_ids"),
-                           where=str(path), num_frames=num_frames, size=size)
+            raise FormatError(
+                path,
+                f"missing array (has: {sorted(data)}); expected tracks [T,M,2], "
+                "visibility [T,M], queries [M,3]",
+                field=k,
+            )
+    return validate_tracks(
+        data["tracks"],
+        data["visibility"],
+        data["queries"],
+        data.get("point_ids"),
+        where=str(path),
+        num_frames=num_frames,
+        size=size,
+    )
 
 
 # ----------------------------------------------------------------------------- images
@@ -348,8 +403,9 @@ class _Flow:
 
 
 # ----------------------------------------------------------------------------- the tracker
-def track_points(frames, queries, settings: TrackerSettings | None = None, masks=None,
-                 progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def track_points(
+    frames, queries, settings: TrackerSettings | None = None, masks=None, progress: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """Track query points through a video.
 
     frames: [T, H, W, 3] uint8 or float in [0, 1] (or [T, H, W] grey);
@@ -379,7 +435,9 @@ def track_points(frames, queries, settings: TrackerSettings | None = None, masks
     if masks is not None:
         masks = np.asarray(masks).astype(bool)
         if masks.shape != (t_len, h, w):
-            raise InputError(f"track_points: masks must be [T={t_len}, H={h}, W={w}], got {list(masks.shape)}")
+            raise InputError(
+                f"track_points: masks must be [T={t_len}, H={h}, W={w}], got {list(masks.shape)}"
+            )
 
     tracks = np.zeros((t_len, m, 2), np.float64)
     vis = np.zeros((t_len, m), np.float64)
@@ -424,26 +482,43 @@ def track_points(frames, queries, settings: TrackerSettings | None = None, masks
                 chained = pos + _bilinear(fl, pos)[..., :2].astype(np.float64)
                 new = chained
                 if s.reanchor:
-                    lk, st, _ = cv2.calcOpticalFlowPyrLK(gray[qi], gray[t], q_cv, chained.astype(np.float32).copy(),
-                                                         winSize=win, maxLevel=s.lk_levels, criteria=crit,
-                                                         flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+                    lk, st, _ = cv2.calcOpticalFlowPyrLK(
+                        gray[qi],
+                        gray[t],
+                        q_cv,
+                        chained.astype(np.float32).copy(),
+                        winSize=win,
+                        maxLevel=s.lk_levels,
+                        criteria=crit,
+                        flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                    )
                     lk = lk.astype(np.float64)
                     ok = (st[:, 0] == 1) & np.all(np.isfinite(lk), axis=1)
                     corr = np.linalg.norm(lk - chained, axis=1)
                     small = ok & (corr <= s.max_correction)
                     far = ok & ~small & (corr <= s.recover_radius)
                     if np.any(far):  # large corrections only when the patch there matches the point
-                        nc, inf = _ncc(_patches(gray_f[t], lk[far].astype(np.float32), s.patch_size), tmpl[far],
-                                       s.min_texture)
+                        nc, inf = _ncc(
+                            _patches(gray_f[t], lk[far].astype(np.float32), s.patch_size),
+                            tmpl[far],
+                            s.min_texture,
+                        )
                         acc = np.zeros(len(sel), bool)
                         acc[np.flatnonzero(far)[inf & (nc >= s.recover_ncc)]] = True
                         small |= acc
                     new = np.where(small[:, None], lk, chained)
                 pos = new
                 # visibility: forward-backward + photometric consistency
-                back, st_b, _ = cv2.calcOpticalFlowPyrLK(gray[t], gray[qi], pos.astype(np.float32), q_cv.copy(),
-                                                         winSize=win, maxLevel=s.fb_levels, criteria=crit,
-                                                         flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+                back, st_b, _ = cv2.calcOpticalFlowPyrLK(
+                    gray[t],
+                    gray[qi],
+                    pos.astype(np.float32),
+                    q_cv.copy(),
+                    winSize=win,
+                    maxLevel=s.fb_levels,
+                    criteria=crit,
+                    flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                )
                 fb = np.linalg.norm(back.astype(np.float64) - q_cv, axis=1)
                 fb = np.where((st_b[:, 0] == 1) & np.isfinite(fb), fb, np.inf)
                 w_fb = np.exp(-0.5 * (fb / s.fb_sigma) ** 2)
@@ -454,8 +529,12 @@ def track_points(frames, queries, settings: TrackerSettings | None = None, masks
                 upd = inf & (nc >= s.update_ncc) & (w_fb > 0.5)
                 tmpl[upd] = cur[upd]
                 xy = pos + 0.5  # back to pixel-centre-at-+0.5 coordinates
-                inside = (xy[:, 0] >= s.border) & (xy[:, 0] <= w - s.border) & \
-                         (xy[:, 1] >= s.border) & (xy[:, 1] <= h - s.border)
+                inside = (
+                    (xy[:, 0] >= s.border)
+                    & (xy[:, 0] <= w - s.border)
+                    & (xy[:, 1] >= s.border)
+                    & (xy[:, 1] <= h - s.border)
+                )
                 v = w_fb * w_ph * inside
                 if masks is not None and s.mask_visibility:
                     ui = np.clip(np.floor(xy[:, 0]).astype(np.int64), 0, w - 1)

@@ -7,6 +7,7 @@ cloud's features, influence scores, renderer and cameras.
 These are classical, offline stand-ins for the paper's learned components (OffsetOPT meshing,
 Puppeteer rigging): a voxel-closing proxy, ``skeletonize`` curve skeleton and bone-heat weights.
 """
+
 from __future__ import annotations
 
 import time
@@ -18,11 +19,13 @@ from rigpapr_io.errors import InputError
 
 from .proxy import Proxy, build_proxy, check_points
 from .settings import RigSettings
-from .skeleton import SkeletonTree, extract_skeleton
+from .skeleton import extract_skeleton
 from .weights import point_weights
 
-METHOD = ("classical stand-in for OffsetOPT + Puppeteer: voxel-closing proxy, skimage skeletonize curve "
-          "skeleton, bone-heat skinning (Baran & Popovic 2007)")
+METHOD = (
+    "classical stand-in for OffsetOPT + Puppeteer: voxel-closing proxy, skimage skeletonize curve "
+    "skeleton, bone-heat skinning (Baran & Popovic 2007)"
+)
 
 
 @dataclass
@@ -72,7 +75,9 @@ class RigResult:
     def logits(self) -> np.ndarray:
         """[N, J] float32 log(w + eps): the dense parametrisation the fit refines (softmax gives back
         the weights up to eps)."""
-        return np.log(self.weights_dense.astype(np.float64) + self.settings.logit_eps).astype(np.float32)
+        return np.log(self.weights_dense.astype(np.float64) + self.settings.logit_eps).astype(
+            np.float32
+        )
 
     def logits_tensor(self, device=None, dtype=None):
         """``logits`` as a torch tensor on ``device`` (default CPU) with ``dtype`` (default float32)."""
@@ -116,19 +121,35 @@ def autorig(points, settings: RigSettings | None = None, *, progress: bool = Fal
     t3 = time.perf_counter()
     bar.update(1)
     bar.close()
-    return RigResult(list(tree.names), tree.parents.copy(), tree.positions.copy(), wj.astype(np.float32),
-                     proxy.vertices, proxy.faces, list(tree.kind), proxy.inliers.copy(),
-                     settings, {"proxy": t1 - t0, "skeleton": t2 - t1, "weights": t3 - t2, "total": t3 - t0})
+    return RigResult(
+        list(tree.names),
+        tree.parents.copy(),
+        tree.positions.copy(),
+        wj.astype(np.float32),
+        proxy.vertices,
+        proxy.faces,
+        list(tree.kind),
+        proxy.inliers.copy(),
+        settings,
+        {"proxy": t1 - t0, "skeleton": t2 - t1, "weights": t3 - t2, "total": t3 - t0},
+    )
 
 
-def skin_tree(points: np.ndarray, joint_positions: np.ndarray, parents: np.ndarray, proxy: Proxy | None,
-              settings: RigSettings) -> np.ndarray:
+def skin_tree(
+    points: np.ndarray,
+    joint_positions: np.ndarray,
+    parents: np.ndarray,
+    proxy: Proxy | None,
+    settings: RigSettings,
+) -> np.ndarray:
     """Per-joint weights [N, J] for a given joint tree (positions [J, 3], parents [J])."""
     mask = proxy.inliers if proxy is not None else None
     return point_weights(points, joint_positions, parents, proxy, settings, solve_mask=mask)
 
 
-def skin_skeleton(points, joint_positions, parents, settings: RigSettings | None = None) -> np.ndarray:
+def skin_skeleton(
+    points, joint_positions, parents, settings: RigSettings | None = None
+) -> np.ndarray:
     """Bone-heat per-JOINT weights [N, J] float32 for a skeleton you bring (e.g. an artist's
     joints without weights). points [N, 3]; joint_positions [J, 3]; parents [J] (root first)."""
     settings = settings or RigSettings()
@@ -136,9 +157,13 @@ def skin_skeleton(points, joint_positions, parents, settings: RigSettings | None
     jp = np.asarray(joint_positions, np.float64)
     par = np.asarray(parents, np.int64)
     if jp.ndim != 2 or jp.shape[1] != 3 or len(par) != len(jp):
-        raise InputError(f"joint_positions: expected [J, 3] with J = len(parents) = {len(par)}, got {list(jp.shape)}")
+        raise InputError(
+            f"joint_positions: expected [J, 3] with J = len(parents) = {len(par)}, got {list(jp.shape)}"
+        )
     if len(par) < 2 or par[0] != -1 or any(not 0 <= par[j] < j for j in range(1, len(par))):
-        raise InputError("parents: expected the root first (-1) and parents before children, with >= 2 joints")
+        raise InputError(
+            "parents: expected the root first (-1) and parents before children, with >= 2 joints"
+        )
     proxy = build_proxy(p, settings)
     return skin_tree(p, jp, par, proxy, settings).astype(np.float32)
 
@@ -160,8 +185,13 @@ def _progress(enabled: bool, total: int):
 
 
 # ----------------------------------------------------------------------------- assets
-def rig_asset(cloud, settings: RigSettings | None = None, *, result: RigResult | None = None,
-              progress: bool = False):
+def rig_asset(
+    cloud,
+    settings: RigSettings | None = None,
+    *,
+    result: RigResult | None = None,
+    progress: bool = False,
+):
     """A rest-pose RiggedPointAsset from a cloud.
 
     cloud: a RiggedPointAsset (a trained static cloud: its features, influence, colours, renderer,
@@ -181,23 +211,40 @@ def rig_asset(cloud, settings: RigSettings | None = None, *, result: RigResult |
     if result is None:
         result = autorig(pc.positions, settings, progress=progress)
     if result.weights_dense.shape[0] != pc.num_points:
-        raise InputError(f"result: weights for {result.weights_dense.shape[0]} points, the cloud has {pc.num_points}")
+        raise InputError(
+            f"result: weights for {result.weights_dense.shape[0]} points, the cloud has {pc.num_points}"
+        )
     skel = result.skeleton()
     skin = result.skin(settings.top_k)
     fps = src_asset.animations[0].fps if src_asset is not None and src_asset.animations else 30.0
     b = skel.num_joints
-    anim = Animation.from_rotations("bind", fps, skel, np.tile(np.array([1, 0, 0, 0], np.float32), (1, b, 1)),
-                                    skel.rest_translations[:1].copy(), binding_frame=0)
+    anim = Animation.from_rotations(
+        "bind",
+        fps,
+        skel,
+        np.tile(np.array([1, 0, 0, 0], np.float32), (1, b, 1)),
+        skel.rest_translations[:1].copy(),
+        binding_frame=0,
+    )
     if src_asset is not None:
         prov = Provenance.from_dict(src_asset.provenance.to_dict())
     else:
         prov = Provenance()
     prov.settings = {**prov.settings, "rig": settings.to_dict()}
     prov.notes = {**prov.notes, "rig_method": METHOD}
-    prov.metrics = {**prov.metrics, "rig_joints": b, "rig_limbs": result.num_limbs,
-                    "rig_seconds": round(float(result.timings.get("total", 0.0)), 3)}
+    prov.metrics = {
+        **prov.metrics,
+        "rig_joints": b,
+        "rig_limbs": result.num_limbs,
+        "rig_seconds": round(float(result.timings.get("total", 0.0)), 3),
+    }
     kwargs = {}
     if src_asset is not None:
-        kwargs = dict(renderer=src_asset.renderer, cameras=list(src_asset.cameras), name=src_asset.name,
-                      up_axis=src_asset.up_axis, meters_per_unit=src_asset.meters_per_unit)
+        kwargs = dict(
+            renderer=src_asset.renderer,
+            cameras=list(src_asset.cameras),
+            name=src_asset.name,
+            up_axis=src_asset.up_axis,
+            meters_per_unit=src_asset.meters_per_unit,
+        )
     return RiggedPointAsset(pc, skel, skin, [anim], provenance=prov, **kwargs)

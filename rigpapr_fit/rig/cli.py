@@ -5,6 +5,7 @@ a static cloud is an asset with one joint), or a plain point cloud (.ply, .npy o
 Writes RIGGED (format by suffix), a PNG of the skeleton over the cloud from three sides, and
 optionally the rig as a RigNet text file.
 """
+
 from __future__ import annotations
 
 import json
@@ -20,17 +21,51 @@ ASSET_SUFFIXES = (".usdc", ".usda", ".usdz", ".usd", ".glb", ".gltf")
 def add_arguments(parser) -> None:
     from .settings import PRESETS
 
-    parser.add_argument("cloud", help="trained cloud / asset (.usd*, .glb, .gltf) or point cloud (.ply, .npy [N,3])")
-    parser.add_argument("--out", required=True, help="rigged asset to write (.usdc/.usda/.usdz/.glb/.gltf)")
-    parser.add_argument("--preset", default="default", choices=sorted(PRESETS), help="settings preset (default: %(default)s)")
-    parser.add_argument("--bones", type=int, default=None, help="target number of bones (joints - 1); default: automatic")
-    parser.add_argument("--k", type=int, default=None, help="influences per point kept in the skin (top-K)")
-    parser.add_argument("--grid", type=int, default=None, help="proxy voxels along the longest side")
-    parser.add_argument("--weights", choices=("points", "proxy"), default=None,
-                        help="bone heat solved on the points, or on the proxy mesh + k-NN IDW transfer")
-    parser.add_argument("--rig", default=None, help="bring your own rig: RigNet text (.txt) or a skinned .glb/.gltf/.usd*")
-    parser.add_argument("--rig-mesh", default=None, help="the mesh (.obj/.ply) whose vertices a RigNet file's skin indexes")
-    parser.add_argument("--image", default=None, help="PNG of the skeleton over the cloud (default: OUT with _rig.png)")
+    parser.add_argument(
+        "cloud", help="trained cloud / asset (.usd*, .glb, .gltf) or point cloud (.ply, .npy [N,3])"
+    )
+    parser.add_argument(
+        "--out", required=True, help="rigged asset to write (.usdc/.usda/.usdz/.glb/.gltf)"
+    )
+    parser.add_argument(
+        "--preset",
+        default="default",
+        choices=sorted(PRESETS),
+        help="settings preset (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--bones",
+        type=int,
+        default=None,
+        help="target number of bones (joints - 1); default: automatic",
+    )
+    parser.add_argument(
+        "--k", type=int, default=None, help="influences per point kept in the skin (top-K)"
+    )
+    parser.add_argument(
+        "--grid", type=int, default=None, help="proxy voxels along the longest side"
+    )
+    parser.add_argument(
+        "--weights",
+        choices=("points", "proxy"),
+        default=None,
+        help="bone heat solved on the points, or on the proxy mesh + k-NN IDW transfer",
+    )
+    parser.add_argument(
+        "--rig",
+        default=None,
+        help="bring your own rig: RigNet text (.txt) or a skinned .glb/.gltf/.usd*",
+    )
+    parser.add_argument(
+        "--rig-mesh",
+        default=None,
+        help="the mesh (.obj/.ply) whose vertices a RigNet file's skin indexes",
+    )
+    parser.add_argument(
+        "--image",
+        default=None,
+        help="PNG of the skeleton over the cloud (default: OUT with _rig.png)",
+    )
     parser.add_argument("--rignet", default=None, help="also write the rig as a RigNet text file")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -51,7 +86,9 @@ def read_cloud(path):
         except ValueError as exc:
             raise InputError(f"cloud: {path} is not a plain .npy array: {exc}") from None
         if a.ndim != 2 or a.shape[1] != 3:
-            raise InputError(f"cloud: {path} holds an array of shape {list(a.shape)}; expected positions [N, 3]")
+            raise InputError(
+                f"cloud: {path} holds an array of shape {list(a.shape)}; expected positions [N, 3]"
+            )
         return a.astype(np.float64)
     if suffix == ".ply":
         import trimesh
@@ -61,8 +98,10 @@ def read_cloud(path):
         if v is None or len(v) == 0:
             raise InputError(f"cloud: {path} has no vertices")
         return np.asarray(v, np.float64)
-    raise InputError(f"cloud: unsupported file type '{suffix}' for {path}; expected one of "
-                     f"{list(ASSET_SUFFIXES) + ['.ply', '.npy']}")
+    raise InputError(
+        f"cloud: unsupported file type '{suffix}' for {path}; expected one of "
+        f"{list(ASSET_SUFFIXES) + ['.ply', '.npy']}"
+    )
 
 
 def settings_from_args(args):
@@ -119,6 +158,16 @@ def run(args) -> int:
     if args.rignet:
         write_rignet(args.rignet, sk.names, sk.parents, sk.bind_matrices[:, :3, 3], dense)
     n_leaves = int(np.sum(~np.isin(np.arange(sk.num_joints), sk.parents)))
-    print(json.dumps({"out": str(out), "image": str(image), "points": asset.num_points, "joints": sk.num_joints,
-                      "limbs": n_leaves, "seconds": asset.provenance.metrics.get("rig_seconds")}))
+    print(
+        json.dumps(
+            {
+                "out": str(out),
+                "image": str(image),
+                "points": asset.num_points,
+                "joints": sk.num_joints,
+                "limbs": n_leaves,
+                "seconds": asset.provenance.metrics.get("rig_seconds"),
+            }
+        )
+    )
     return 0

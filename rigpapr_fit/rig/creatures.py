@@ -3,6 +3,7 @@
 Each creature knows its capsule axes (the "bones" of the ground truth), its number of limbs
 (the leaves a correct skeleton has) and which capsules form which limb.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -43,14 +44,24 @@ class Creature:
         r = np.array([c.radius for c in self.capsules])
         return (self.distance_to_axes(x) - r).min(1)
 
-    def sample(self, n: int, noise: float = 0.0, outliers: float = 0.0, seed: int = 0,
-               density_gradient: float = 0.0) -> np.ndarray:
+    def sample(
+        self,
+        n: int,
+        noise: float = 0.0,
+        outliers: float = 0.0,
+        seed: int = 0,
+        density_gradient: float = 0.0,
+    ) -> np.ndarray:
         """n surface points [n, 3] of the union; Gaussian noise of std ``noise`` x diagonal; a fraction
         ``outliers`` of extra uniform points in the bounding box; ``density_gradient`` g > 0 makes the
         density vary by a factor (1 + g) from -X to +X (uneven sampling)."""
         rng = np.random.default_rng(seed)
-        areas = np.array([2 * np.pi * c.radius * np.linalg.norm(c.b - c.a) + 4 * np.pi * c.radius ** 2
-                          for c in self.capsules])
+        areas = np.array(
+            [
+                2 * np.pi * c.radius * np.linalg.norm(c.b - c.a) + 4 * np.pi * c.radius**2
+                for c in self.capsules
+            ]
+        )
         pts = []
         need = n
         while need > 0:
@@ -66,7 +77,9 @@ class Creature:
             cand = cand[keep]
             if density_gradient > 0:
                 lo, hi = cand[:, 0].min(), cand[:, 0].max()
-                acc = (1 + density_gradient * (cand[:, 0] - lo) / max(hi - lo, 1e-12)) / (1 + density_gradient)
+                acc = (1 + density_gradient * (cand[:, 0] - lo) / max(hi - lo, 1e-12)) / (
+                    1 + density_gradient
+                )
                 cand = cand[rng.random(len(cand)) < acc]
             pts.append(cand[:need])
             need -= len(pts[-1])
@@ -95,13 +108,15 @@ def _sample_capsule(c: Capsule, m: int, rng) -> np.ndarray:
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(u, e1)
     cyl_area = 2 * np.pi * c.radius * length
-    sph_area = 4 * np.pi * c.radius ** 2
+    sph_area = 4 * np.pi * c.radius**2
     on_cyl = rng.random(m) < cyl_area / (cyl_area + sph_area)
     out = np.empty((m, 3))
     k = int(on_cyl.sum())
     th = rng.uniform(0, 2 * np.pi, k)
     t = rng.uniform(0, length, k)
-    out[on_cyl] = c.a + t[:, None] * u + c.radius * (np.cos(th)[:, None] * e1 + np.sin(th)[:, None] * e2)
+    out[on_cyl] = (
+        c.a + t[:, None] * u + c.radius * (np.cos(th)[:, None] * e1 + np.sin(th)[:, None] * e2)
+    )
     s = rng.normal(size=(m - k, 3))
     s /= np.linalg.norm(s, axis=1, keepdims=True)
     end = np.where(((s @ u) > 0)[:, None], c.b, c.a)
@@ -137,7 +152,14 @@ def quadruped() -> Creature:
     ]
     for sx in (-1, 1):
         for sz, name in ((1, "front"), (-1, "hind")):
-            caps.append(_cap([sx * 0.12, 0.70, sz * 0.38], [sx * 0.20, 0.05, sz * 0.40], 0.06, f"{name}_{'l' if sx > 0 else 'r'}"))
+            caps.append(
+                _cap(
+                    [sx * 0.12, 0.70, sz * 0.38],
+                    [sx * 0.20, 0.05, sz * 0.40],
+                    0.06,
+                    f"{name}_{'l' if sx > 0 else 'r'}",
+                )
+            )
     return Creature("quadruped", caps, 6)
 
 

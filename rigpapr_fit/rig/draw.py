@@ -1,4 +1,5 @@
 """A picture of a rig: the skeleton over the cloud from three orthographic sides (OpenCV)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,8 +18,15 @@ def _palette(n: int) -> np.ndarray:
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[0].astype(int)
 
 
-def render_rig(points: np.ndarray, joints: np.ndarray, parents: np.ndarray, weights: np.ndarray | None = None,
-               size: int = 512, max_points: int = 30000, seed: int = 0) -> np.ndarray:
+def render_rig(
+    points: np.ndarray,
+    joints: np.ndarray,
+    parents: np.ndarray,
+    weights: np.ndarray | None = None,
+    size: int = 512,
+    max_points: int = 30000,
+    seed: int = 0,
+) -> np.ndarray:
     """[size, 3 * size, 3] uint8 RGB: front, side and top orthographic views of points [N, 3] (coloured by
     their dominant joint when weights [N, J] are given) with the bones and joints drawn over them."""
     import cv2
@@ -26,10 +34,18 @@ def render_rig(points: np.ndarray, joints: np.ndarray, parents: np.ndarray, weig
     points = np.asarray(points, np.float64)
     joints = np.asarray(joints, np.float64)
     rng = np.random.default_rng(seed)
-    sel = rng.choice(len(points), max_points, replace=False) if len(points) > max_points else np.arange(len(points))
+    sel = (
+        rng.choice(len(points), max_points, replace=False)
+        if len(points) > max_points
+        else np.arange(len(points))
+    )
     pts = points[sel]
     pal = _palette(len(joints))
-    pc = np.full((len(pts), 3), 170) if weights is None else (0.55 * pal[np.argmax(weights[sel], 1)] + 0.45 * 255)
+    pc = (
+        np.full((len(pts), 3), 170)
+        if weights is None
+        else (0.55 * pal[np.argmax(weights[sel], 1)] + 0.45 * 255)
+    )
     allp = np.concatenate([pts, joints])
     lo, hi = allp.min(0), allp.max(0)
     c, half = 0.5 * (lo + hi), 0.5 * float((hi - lo).max()) * 1.08 + 1e-12
@@ -51,9 +67,23 @@ def render_rig(points: np.ndarray, joints: np.ndarray, parents: np.ndarray, weig
         ju = np.round(px(joints)).astype(int)
         for j in range(1, len(joints)):
             cv2.line(img, tuple(ju[parents[j]]), tuple(ju[j]), (30, 30, 30), 3, cv2.LINE_AA)
-            cv2.line(img, tuple(ju[parents[j]]), tuple(ju[j]), tuple(int(x) for x in pal[parents[j]]), 1, cv2.LINE_AA)
+            cv2.line(
+                img,
+                tuple(ju[parents[j]]),
+                tuple(ju[j]),
+                tuple(int(x) for x in pal[parents[j]]),
+                1,
+                cv2.LINE_AA,
+            )
         for j in range(len(joints)):
-            cv2.circle(img, tuple(ju[j]), 5 if j == 0 else 3, (0, 0, 0) if j == 0 else (200, 30, 30), -1, cv2.LINE_AA)
+            cv2.circle(
+                img,
+                tuple(ju[j]),
+                5 if j == 0 else 3,
+                (0, 0, 0) if j == 0 else (200, 30, 30),
+                -1,
+                cv2.LINE_AA,
+            )
         cv2.putText(img, title, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
         panels.append(img)
     return np.concatenate(panels, axis=1)

@@ -6,6 +6,7 @@ bring-your-own-rig path for generic skinned glTFs that are not RigPAPR assets. C
 the project's conventions happens here: glTF stores column-major column-vector matrices and
 ``(x, y, z, w)`` quaternions; everything returned is column-vector, row-major numpy and wxyz.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -17,7 +18,14 @@ from rigpapr_io.errors import FormatError
 from rigpapr_io.gltf.animation import sample_channel
 from rigpapr_io.transforms import compose_trs, decompose_trs, xyzw_to_wxyz
 
-_COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+_COMPONENT = {
+    5120: np.int8,
+    5121: np.uint8,
+    5122: np.int16,
+    5123: np.uint16,
+    5125: np.uint32,
+    5126: np.float32,
+}
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 
 
@@ -63,7 +71,11 @@ class GltfSkin:
         for c in self.clips:
             if c.name == name:
                 return c
-        raise FormatError(self.path, f"no animation named {name!r}; animations: {[c.name for c in self.clips]}", "animations")
+        raise FormatError(
+            self.path,
+            f"no animation named {name!r}; animations: {[c.name for c in self.clips]}",
+            "animations",
+        )
 
     def skinning_matrices(self, clip: GltfClip | None, t: float) -> np.ndarray:
         """[J, 4, 4] world_j(t) @ inv(bind_j) at time ``t`` seconds of ``clip`` (None: the rest pose)."""
@@ -71,8 +83,14 @@ class GltfSkin:
         if clip is not None:
             for node, path, times, values, interp in clip.channels:
                 idx = {"translation": 0, "rotation": 1, "scale": 2}[path]
-                trs[node][idx] = sample_channel(times, values, interp, np.array([t], np.float64), path == "rotation",
-                                                key_snap=0.0)[0]
+                trs[node][idx] = sample_channel(
+                    times,
+                    values,
+                    interp,
+                    np.array([t], np.float64),
+                    path == "rotation",
+                    key_snap=0.0,
+                )[0]
         world = [None] * len(trs)
 
         def w(n):
@@ -89,14 +107,22 @@ class GltfSkin:
 def _accessor(g, blob: bytes, index: int, path) -> np.ndarray:
     acc = g.accessors[index]
     if acc.bufferView is None:
-        raise FormatError(path, f"accessor {index} has no bufferView (sparse accessors are not supported)", "accessors")
+        raise FormatError(
+            path,
+            f"accessor {index} has no bufferView (sparse accessors are not supported)",
+            "accessors",
+        )
     bv = g.bufferViews[acc.bufferView]
     dt = np.dtype(_COMPONENT[acc.componentType])
     nc = _NCOMP[acc.type]
     stride = bv.byteStride or dt.itemsize * nc
     start = (bv.byteOffset or 0) + (acc.byteOffset or 0)
-    raw = np.frombuffer(blob, dtype=np.uint8, count=stride * (acc.count - 1) + dt.itemsize * nc, offset=start)
-    rows = np.lib.stride_tricks.as_strided(raw, shape=(acc.count, dt.itemsize * nc), strides=(stride, 1))
+    raw = np.frombuffer(
+        blob, dtype=np.uint8, count=stride * (acc.count - 1) + dt.itemsize * nc, offset=start
+    )
+    rows = np.lib.stride_tricks.as_strided(
+        raw, shape=(acc.count, dt.itemsize * nc), strides=(stride, 1)
+    )
     out = np.ascontiguousarray(rows).view(dt).reshape(acc.count, nc)
     if acc.normalized:
         out = out.astype(np.float64) / np.iinfo(dt).max
@@ -132,7 +158,9 @@ def read_gltf_skin(path, skin: int = 0) -> GltfSkin:
     except Exception as exc:  # pygltflib raises plain exceptions on malformed files
         raise FormatError(path, f"not a readable glTF file: {exc}") from None
     if not g.skins or skin >= len(g.skins):
-        raise FormatError(path, f"the file has {len(g.skins or [])} skins; skin {skin} requested", "skins")
+        raise FormatError(
+            path, f"the file has {len(g.skins or [])} skins; skin {skin} requested", "skins"
+        )
     blob = _blob(g, path)
     sk = g.skins[skin]
     mesh_nodes = [n for n in g.nodes if n.skin == skin and n.mesh is not None]
@@ -144,18 +172,25 @@ def read_gltf_skin(path, skin: int = 0) -> GltfSkin:
     for prim in g.meshes[mesh_nodes[0].mesh].primitives:
         a = prim.attributes
         if a.JOINTS_0 is None or a.WEIGHTS_0 is None:
-            raise FormatError(path, "a skinned primitive lacks JOINTS_0/WEIGHTS_0", "meshes.primitives.attributes")
+            raise FormatError(
+                path, "a skinned primitive lacks JOINTS_0/WEIGHTS_0", "meshes.primitives.attributes"
+            )
         v = _accessor(g, blob, a.POSITION, path).astype(np.float64)
         dense = np.zeros((len(v), len(joints)))
         n_set = 0  # every JOINTS_n / WEIGHTS_n set, as engines skin them
         while getattr(a, f"JOINTS_{n_set}", None) is not None:
             if getattr(a, f"WEIGHTS_{n_set}", None) is None:
-                raise FormatError(path, f"JOINTS_{n_set} without WEIGHTS_{n_set}", "meshes.primitives.attributes")
+                raise FormatError(
+                    path, f"JOINTS_{n_set} without WEIGHTS_{n_set}", "meshes.primitives.attributes"
+                )
             ji = _accessor(g, blob, getattr(a, f"JOINTS_{n_set}"), path).astype(np.int64)
             jw = _accessor(g, blob, getattr(a, f"WEIGHTS_{n_set}"), path).astype(np.float64)
             if ji.size and (ji.min() < 0 or ji.max() >= len(joints)):
-                raise FormatError(path, f"JOINTS_{n_set} index {int(ji.max())} outside the skin's {len(joints)} joints",
-                                  "meshes.primitives.attributes")
+                raise FormatError(
+                    path,
+                    f"JOINTS_{n_set} index {int(ji.max())} outside the skin's {len(joints)} joints",
+                    "meshes.primitives.attributes",
+                )
             np.add.at(dense, (np.arange(len(v))[:, None], ji), jw)
             n_set += 1
         if prim.indices is not None:
@@ -169,10 +204,17 @@ def read_gltf_skin(path, skin: int = 0) -> GltfSkin:
     w = np.concatenate(weights)
     s = w.sum(1, keepdims=True)
     if np.any(s <= 0):
-        raise FormatError(path, f"vertex {int(np.flatnonzero(s <= 0)[0])} has no skin weight", "WEIGHTS_0")
+        raise FormatError(
+            path, f"vertex {int(np.flatnonzero(s <= 0)[0])} has no skin weight", "WEIGHTS_0"
+        )
     w /= s
     if sk.inverseBindMatrices is not None:
-        ibm = _accessor(g, blob, sk.inverseBindMatrices, path).astype(np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
+        ibm = (
+            _accessor(g, blob, sk.inverseBindMatrices, path)
+            .astype(np.float64)
+            .reshape(-1, 4, 4)
+            .transpose(0, 2, 1)
+        )
     else:
         ibm = np.tile(np.eye(4), (len(joints), 1, 1))
     node_parents = [-1] * len(g.nodes)
@@ -183,7 +225,9 @@ def read_gltf_skin(path, skin: int = 0) -> GltfSkin:
     for n in g.nodes:
         if n.matrix is not None:
             try:
-                node_trs.append(list(decompose_trs(np.asarray(n.matrix, np.float64).reshape(4, 4).T)))
+                node_trs.append(
+                    list(decompose_trs(np.asarray(n.matrix, np.float64).reshape(4, 4).T))
+                )
             except ValueError as exc:
                 raise FormatError(path, f"node {n.name or ''!r}: {exc}", "nodes.matrix") from None
         else:
@@ -225,17 +269,28 @@ def read_gltf_skin(path, skin: int = 0) -> GltfSkin:
             vals = _accessor(g, blob, smp.output, path).astype(np.float64)
             if ch.target.path == "rotation":
                 vals = xyzw_to_wxyz(vals)
-            chans.append((ch.target.node, ch.target.path, times, vals, smp.interpolation or "LINEAR"))
+            chans.append(
+                (ch.target.node, ch.target.path, times, vals, smp.interpolation or "LINEAR")
+            )
         dur = max((c[2][-1] for c in chans), default=0.0)
         clips.append(GltfClip(an.name or f"clip{len(clips)}", chans, float(dur)))
     names = [g.nodes[joints[i]].name or f"joint{joints[i]}" for i in order]
-    return GltfSkin(str(path), np.concatenate(verts), np.concatenate(faces), w[:, order], names, parents,
-                    np.linalg.inv(ibm[order]), [joints[i] for i in order], node_parents, node_trs, clips)
+    return GltfSkin(
+        str(path),
+        np.concatenate(verts),
+        np.concatenate(faces),
+        w[:, order],
+        names,
+        parents,
+        np.linalg.inv(ibm[order]),
+        [joints[i] for i in order],
+        node_parents,
+        node_trs,
+        clips,
+    )
 
 
 def lbs_numpy(points: np.ndarray, weights: np.ndarray, skin_mats: np.ndarray) -> np.ndarray:
     """Float64 dense LBS. points [N, 3]; weights [N, J]; skin_mats [J, 4, 4] -> [N, 3]."""
     m = np.einsum("nj,jab->nab", weights, skin_mats[:, :3, :])
     return np.einsum("nab,nb->na", m[:, :, :3], points) + m[:, :, 3]
-
-

@@ -16,6 +16,7 @@ points when the reference clip drives both skins (each predicted joint takes the
 transform of the reference joint it matches; so this measures weights + matching, not bone
 placement).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -75,8 +76,15 @@ def _leaves(parents) -> np.ndarray:
     return np.flatnonzero(~has)
 
 
-def score_skeleton(joints, parents, ref_joints, ref_parents, ref_vertices, step: float = 0.005,
-                   leaf_radius: float = 0.1) -> SkeletonScore:
+def score_skeleton(
+    joints,
+    parents,
+    ref_joints,
+    ref_parents,
+    ref_vertices,
+    step: float = 0.005,
+    leaf_radius: float = 0.1,
+) -> SkeletonScore:
     """Compare a predicted joint tree with a reference one (see the module docstring)."""
     c, s = unit_cube(ref_vertices)
     pj = (np.asarray(joints, np.float64) - c) * s
@@ -92,7 +100,9 @@ def score_skeleton(joints, parents, ref_joints, ref_parents, ref_vertices, step:
         matched += 1
         d[i, :] = np.inf
         d[:, j] = np.inf
-    return SkeletonScore(chamfer(pj, gj), float(j2b), chamfer(pb, gb), len(pj), len(gj), len(pl), len(gl), matched)
+    return SkeletonScore(
+        chamfer(pj, gj), float(j2b), chamfer(pb, gb), len(pj), len(gj), len(pl), len(gl), matched
+    )
 
 
 def match_joints(w_pred: np.ndarray, w_ref: np.ndarray) -> np.ndarray:
@@ -121,7 +131,9 @@ class SkinScore:
     displacement_max: float = float("nan")
 
 
-def score_skinning(w_pred: np.ndarray, w_ref: np.ndarray, threshold: float = 0.01, matching=None) -> SkinScore:
+def score_skinning(
+    w_pred: np.ndarray, w_ref: np.ndarray, threshold: float = 0.01, matching=None
+) -> SkinScore:
     """Compare per-joint weights [N, Jp] with reference weights [N, Jg] (see the module docstring).
     ``matching`` [Jp]: reference joint of each predicted joint (default: ``match_joints``); pass
     ``np.arange(J)`` when both use the same joints."""
@@ -134,15 +146,22 @@ def score_skinning(w_pred: np.ndarray, w_ref: np.ndarray, threshold: float = 0.0
     return SkinScore(prec, rec, float(np.abs(wm - w_ref).sum(1).mean()))
 
 
-def displacement(points: np.ndarray, w_mapped: np.ndarray, w_ref: np.ndarray, skin_mats: np.ndarray,
-                 scale: float = 1.0):
+def displacement(
+    points: np.ndarray,
+    w_mapped: np.ndarray,
+    w_ref: np.ndarray,
+    skin_mats: np.ndarray,
+    scale: float = 1.0,
+):
     """(mean, max) distance between the reference skin and the mapped predicted skin of points [N, 3]
     under skinning matrices [T, Jg, 4, 4], times ``scale`` (e.g. the unit-cube scale)."""
     from .gltf_skin import lbs_numpy
 
     d = []
     for a in skin_mats:
-        d.append(np.linalg.norm(lbs_numpy(points, w_mapped, a) - lbs_numpy(points, w_ref, a), axis=1))
+        d.append(
+            np.linalg.norm(lbs_numpy(points, w_mapped, a) - lbs_numpy(points, w_ref, a), axis=1)
+        )
     d = np.concatenate(d) * scale
     return float(d.mean()), float(d.max())
 
@@ -227,11 +246,16 @@ class LimbMatch:
     @property
     def unmatched_reference(self) -> list:
         got = {g for g, _ in self.pairs}
-        return [self.reference_names[g] if self.reference_names else g for g in range(len(self.reference_limbs))
-                if g not in got]
+        return [
+            self.reference_names[g] if self.reference_names else g
+            for g in range(len(self.reference_limbs))
+            if g not in got
+        ]
 
 
-def match_limbs(w_pred, parents_pred, w_ref, parents_ref, ref_names=None, min_iou: float = 0.3) -> LimbMatch:
+def match_limbs(
+    w_pred, parents_pred, w_ref, parents_ref, ref_names=None, min_iou: float = 0.3
+) -> LimbMatch:
     """Match limbs by the points they move (see ``LimbMatch``): independent of where a rig puts its
     leaf joints (at the limb's tip, as the Fox's, or at its root, as Sam's)."""
     w_pred = np.asarray(w_pred, np.float64)
@@ -242,7 +266,9 @@ def match_limbs(w_pred, parents_pred, w_ref, parents_ref, ref_names=None, min_io
     mp = np.stack([w_pred[:, c].sum(1) for c in cp], 1) if cp else np.zeros((len(w_pred), 0))
     iou = np.zeros((len(cg), len(cp)))
     for g in range(len(cg)):
-        iou[g] = np.minimum(mg[:, g:g + 1], mp).sum(0) / np.maximum(np.maximum(mg[:, g:g + 1], mp).sum(0), 1e-12)
+        iou[g] = np.minimum(mg[:, g : g + 1], mp).sum(0) / np.maximum(
+            np.maximum(mg[:, g : g + 1], mp).sum(0), 1e-12
+        )
     d = iou.copy()
     pairs = []
     while d.size and d.max() >= min_iou:
@@ -254,20 +280,26 @@ def match_limbs(w_pred, parents_pred, w_ref, parents_ref, ref_names=None, min_io
     return LimbMatch(iou, sorted(pairs), cg, cp, names)
 
 
-def winding_number(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, chunk: int = 256) -> np.ndarray:
+def winding_number(
+    points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, chunk: int = 256
+) -> np.ndarray:
     """[N] generalised winding number of a triangle mesh at points [N, 3] (sum of the triangles'
     signed solid angles / 4 pi, Van Oosterom & Strackee): ~1 inside a closed outward-wound surface,
     ~0 outside; overlapping closed parts add up (2 inside both), small holes only blur it."""
     tri = np.asarray(vertices, np.float64)[np.asarray(faces)]
     out = np.empty(len(points))
     for i in range(0, len(points), chunk):
-        q = np.asarray(points[i:i + chunk], np.float64)
+        q = np.asarray(points[i : i + chunk], np.float64)
         a, b, c = (tri[None, :, k] - q[:, None] for k in range(3))
         la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
         det = np.einsum("qfk,qfk->qf", a, np.cross(b, c))
-        den = (la * lb * lc + np.einsum("qfk,qfk->qf", a, b) * lc + np.einsum("qfk,qfk->qf", b, c) * la
-               + np.einsum("qfk,qfk->qf", c, a) * lb)
-        out[i:i + chunk] = np.arctan2(det, den).sum(1) / (2 * np.pi)
+        den = (
+            la * lb * lc
+            + np.einsum("qfk,qfk->qf", a, b) * lc
+            + np.einsum("qfk,qfk->qf", b, c) * la
+            + np.einsum("qfk,qfk->qf", c, a) * lb
+        )
+        out[i : i + chunk] = np.arctan2(det, den).sum(1) / (2 * np.pi)
     return out
 
 
@@ -279,18 +311,29 @@ def ray_winding_number(points: np.ndarray, vertices: np.ndarray, faces: np.ndarr
     import trimesh
 
     m = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces), process=False)
-    d = np.array([0.5773, 0.5779, 0.5769])  # off the axes: no ray runs along an edge of a box-like mesh
+    d = np.array(
+        [0.5773, 0.5779, 0.5769]
+    )  # off the axes: no ray runs along an edge of a box-like mesh
     d = d / np.linalg.norm(d)
     q = np.asarray(points, np.float64)
-    tri, ray = m.ray.intersects_id(q, np.tile(d, (len(q), 1)), multiple_hits=True, return_locations=False)
+    tri, ray = m.ray.intersects_id(
+        q, np.tile(d, (len(q), 1)), multiple_hits=True, return_locations=False
+    )
     sign = np.sign(m.face_normals[tri] @ d)
     out = np.zeros(len(q))
     np.add.at(out, ray, sign)
     return out
 
 
-def bone_outside(joints, parents, vertices, faces, surface_points=None, step: float = 0.005,
-                 resolution: float = 0.005) -> float:
+def bone_outside(
+    joints,
+    parents,
+    vertices,
+    faces,
+    surface_points=None,
+    step: float = 0.005,
+    resolution: float = 0.005,
+) -> float:
     """How far a skeleton leaves the body: the largest distance (in the unit cube of ``vertices``)
     from a point sampled along a bone (every ``step``) that lies outside the mesh (|winding
     number| < 0.5, ``ray_winding_number``) to the surface (``surface_points``, default the vertices). 0 when every bone
@@ -314,8 +357,15 @@ def bone_outside(joints, parents, vertices, faces, surface_points=None, step: fl
     return 0.0
 
 
-def reference_at_time(path, n_points: int, clip: str | None = None, t: float | None = None, noise: float = 0.001,
-                      seed: int = 0, mesh_node=None) -> Reference:
+def reference_at_time(
+    path,
+    n_points: int,
+    clip: str | None = None,
+    t: float | None = None,
+    noise: float = 0.001,
+    seed: int = 0,
+    mesh_node=None,
+) -> Reference:
     """Sample the surface of a skinned glTF posed at time ``t`` of ``clip`` (default: the file's
     first clip at its first key, the binding frame of ``rigpapr synth``), every skinned mesh (or
     ``mesh_node``'s), area-uniform with barycentric weights and Gaussian noise of std ``noise`` x

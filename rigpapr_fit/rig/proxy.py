@@ -10,6 +10,7 @@ curve skeleton of ``filled``; the largest component is kept; marching cubes
 on the smooth field ``EDT(filled) - r`` gives the surface. The proxy is only used to initialise
 the rig (skeleton, visibility, optional mesh-based heat) and is then discarded.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -89,16 +90,22 @@ def check_points(points, min_points: int = 10, name: str = "points") -> np.ndarr
         raise InputError(f"{name}: the cloud is empty (expected at least {min_points} points)")
     bad = ~np.all(np.isfinite(p), axis=1)
     if bad.any():
-        raise InputError(f"{name}: {int(bad.sum())} points have NaN/inf coordinates (first: index {int(np.flatnonzero(bad)[0])})")
+        raise InputError(
+            f"{name}: {int(bad.sum())} points have NaN/inf coordinates (first: index {int(np.flatnonzero(bad)[0])})"
+        )
     if len(p) < min_points:
-        raise InputError(f"{name}: {len(p)} points is too few to rig (expected at least {min_points})")
+        raise InputError(
+            f"{name}: {len(p)} points is too few to rig (expected at least {min_points})"
+        )
     c = p - p.mean(0)
     sv = np.linalg.svd(c[:: max(1, len(c) // 20000)], compute_uv=False)
     if sv[0] <= 0:
         raise InputError(f"{name}: all points coincide")
     if sv[2] < 1e-3 * sv[0]:
-        raise InputError(f"{name}: the cloud is flat (thickness {sv[2] / sv[0]:.2e} of its length); "
-                         "a solid subject is expected")
+        raise InputError(
+            f"{name}: the cloud is flat (thickness {sv[2] / sv[0]:.2e} of its length); "
+            "a solid subject is expected"
+        )
     return p
 
 
@@ -114,9 +121,9 @@ def remove_outliers(points: np.ndarray, k: int, n_std: float, ratio: float, spar
     tree = cKDTree(points)
     kk = min(max(k, 6) + 1, len(points))
     d, nb = tree.query(points, k=kk, workers=-1)
-    mean_k = d[:, 1:k + 1].mean(1)
+    mean_k = d[:, 1 : k + 1].mean(1)
     keep = mean_k <= mean_k.mean() + n_std * mean_k.std()
-    local = mean_k <= ratio * np.median(mean_k[nb[:, 1:k + 1]], axis=1)
+    local = mean_k <= ratio * np.median(mean_k[nb[:, 1 : k + 1]], axis=1)
     if sparse:
         local |= mean_k <= ratio * float(np.median(mean_k))
     keep &= local
@@ -129,14 +136,17 @@ def build_proxy(points: np.ndarray, settings: RigSettings) -> Proxy:
     from skimage import measure
 
     p = np.asarray(points, np.float64)
-    keep, spacing = remove_outliers(p, settings.outlier_neighbors, settings.outlier_std, settings.outlier_ratio)
+    keep, spacing = remove_outliers(
+        p, settings.outlier_neighbors, settings.outlier_std, settings.outlier_ratio
+    )
     q = p[keep]
     voxel = float((q.max(0) - q.min(0)).max() / settings.grid)
     sparse = settings.close_radius_spacing * spacing > settings.close_radius_voxels * voxel
     if sparse:
         # the points are sparse for the grid (the closing radius is set by their spacing)
-        keep, spacing = remove_outliers(p, settings.outlier_neighbors, settings.outlier_std, settings.outlier_ratio,
-                                        sparse=True)
+        keep, spacing = remove_outliers(
+            p, settings.outlier_neighbors, settings.outlier_std, settings.outlier_ratio, sparse=True
+        )
         q = p[keep]
     lo, hi = q.min(0), q.max(0)
     ext = hi - lo
@@ -149,7 +159,9 @@ def build_proxy(points: np.ndarray, settings: RigSettings) -> Proxy:
     idx = np.clip(idx, 0, shape - 1)
     occ = np.zeros(shape, bool)
     occ[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-    dist_out = ndimage.distance_transform_edt(~occ).astype(np.float32)  # voxels to the nearest point
+    dist_out = ndimage.distance_transform_edt(~occ).astype(
+        np.float32
+    )  # voxels to the nearest point
     r = base_r
     for g in settings.close_growth:
         r = base_r * g
@@ -183,8 +195,10 @@ def build_proxy(points: np.ndarray, settings: RigSettings) -> Proxy:
         if core > settings.interior_fraction * filled.sum():
             break
     else:
-        raise InputError(f"points: the cloud does not enclose a volume even with a closing radius of {r:.1f} voxels "
-                         f"({r * voxel:.4g} units); is it a surface sample of a solid subject?")
+        raise InputError(
+            f"points: the cloud does not enclose a volume even with a closing radius of {r:.1f} voxels "
+            f"({r * voxel:.4g} units); is it a surface sample of a solid subject?"
+        )
     field = edt_filled - np.float32(r)
     solid = field > 0
     thin = np.zeros(field.shape, bool)
@@ -201,13 +215,17 @@ def build_proxy(points: np.ndarray, settings: RigSettings) -> Proxy:
             # so that they are joined to it face to face (the solid's components are 6-connected)
             near = ndimage.binary_dilation(thin, np.ones((3, 3, 3), bool), iterations=2)
             axis = (added | (curve & solid)) & near
-            tube = np.float32(settings.thin_radius_voxels) - ndimage.distance_transform_edt(~axis).astype(np.float32)
+            tube = np.float32(settings.thin_radius_voxels) - ndimage.distance_transform_edt(
+                ~axis
+            ).astype(np.float32)
             field = np.maximum(field, tube)
             thin |= tube > 0
             solid = field > 0
     lab, n = ndimage.label(solid)
     if n == 0:
-        raise InputError("points: the closed solid is empty (the cloud is too thin for the proxy grid; raise RigSettings.grid)")
+        raise InputError(
+            "points: the closed solid is empty (the cloud is too thin for the proxy grid; raise RigSettings.grid)"
+        )
     if n > 1:
         sizes = np.bincount(lab.ravel())
         sizes[0] = 0
@@ -253,7 +271,9 @@ def recover_thin(base: np.ndarray, curve: np.ndarray, min_reach: float, structur
     places, n_places = ndimage.label(contact > 0, structure=box)
     if n_places:
         at = np.arange(1, n_places + 1)
-        owner = np.asarray(ndimage.maximum(contact, places, at)).astype(np.int64)  # a place lies in one appendage
+        owner = np.asarray(ndimage.maximum(contact, places, at)).astype(
+            np.int64
+        )  # a place lies in one appendage
         centre = np.asarray(ndimage.center_of_mass(contact > 0, places, at)).reshape(-1, 3)
         for h in np.unique(owner):
             c = centre[owner == h]
@@ -265,7 +285,9 @@ def recover_thin(base: np.ndarray, curve: np.ndarray, min_reach: float, structur
     return curve & ~base & keep, keep
 
 
-_DIRECTIONS = [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)]
+_DIRECTIONS = [
+    (i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)
+]
 
 
 def _ray_hits(occ: np.ndarray) -> np.ndarray:

@@ -11,6 +11,7 @@ Text format, one record per line (``#`` comments and blank lines ignored)::
 ``skin`` vertex indices refer to the points the rig was made for (the cloud's own points, or a
 mesh given separately). Joint names must not contain white space.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -41,7 +42,11 @@ def _order_tree(names: list, parent_of: dict, root: str, path) -> list:
     """The file's joint order when it already lists the root first and parents before children;
     else a depth-first order from the root (children in file order)."""
     pos = {n: i for i, n in enumerate(names)}
-    if names[0] == root and len(parent_of) == len(names) - 1 and all(pos[p] < pos[c] for c, p in parent_of.items()):
+    if (
+        names[0] == root
+        and len(parent_of) == len(names) - 1
+        and all(pos[p] < pos[c] for c, p in parent_of.items())
+    ):
         return list(names)
     children: dict[str, list] = {n: [] for n in names}
     for c, p in parent_of.items():
@@ -96,7 +101,9 @@ def read_rignet(path) -> FileRig:
             elif kind == "skin":
                 if len(args) < 3 or len(args) % 2 != 1:
                     raise ValueError("expected 'skin <vertex> <joint> <w> [<joint> <w> ...]'")
-                skin.append((int(args[0]), [(args[i], float(args[i + 1])) for i in range(1, len(args), 2)]))
+                skin.append(
+                    (int(args[0]), [(args[i], float(args[i + 1])) for i in range(1, len(args), 2)])
+                )
             else:
                 raise ValueError(f"unknown record '{kind}' (expected joints, root, hier or skin)")
         except ValueError as exc:
@@ -107,7 +114,9 @@ def read_rignet(path) -> FileRig:
         raise FormatError(path, "no 'root' record", "root")
     for n in [root, *parent_of, *parent_of.values()]:
         if n not in pos:
-            raise FormatError(path, f"joint '{n}' is used but not defined by a 'joints' record", "hier")
+            raise FormatError(
+                path, f"joint '{n}' is used but not defined by a 'joints' record", "hier"
+            )
     if root in parent_of:
         raise FormatError(path, f"the root '{root}' has a parent", "hier")
     order = _order_tree(names, parent_of, root, path)
@@ -125,11 +134,17 @@ def read_rignet(path) -> FileRig:
                 if j not in index:
                     raise FormatError(path, f"skin of vertex {v} names unknown joint '{j}'", "skin")
                 if not (np.isfinite(w) and w >= 0):
-                    raise FormatError(path, f"skin of vertex {v}: weight {w} must be finite and >= 0", "skin")
+                    raise FormatError(
+                        path, f"skin of vertex {v}: weight {w} must be finite and >= 0", "skin"
+                    )
                 weights[v, index[j]] += w
         s = weights.sum(1)
         if np.any(s <= 0):
-            raise FormatError(path, f"vertex {int(np.flatnonzero(s <= 0)[0])} has no skin record or zero weight", "skin")
+            raise FormatError(
+                path,
+                f"vertex {int(np.flatnonzero(s <= 0)[0])} has no skin record or zero weight",
+                "skin",
+            )
         weights /= s[:, None]
     return FileRig(order, parents, positions, weights)
 
@@ -140,7 +155,9 @@ def format_rignet(names, parents, positions, weights=None, threshold: float = 1e
     names = [str(n) for n in names]
     for n in names:
         if not n or any(ch.isspace() for ch in n):
-            raise InputError(f"names: joint name {n!r} cannot be written to a RigNet file (empty or white space)")
+            raise InputError(
+                f"names: joint name {n!r} cannot be written to a RigNet file (empty or white space)"
+            )
     positions = np.asarray(positions, np.float64)
     lines = [f"joints {n} {x:.9g} {y:.9g} {z:.9g}" for n, (x, y, z) in zip(names, positions)]
     lines.append(f"root {names[int(np.flatnonzero(np.asarray(parents) < 0)[0])]}")
@@ -172,8 +189,13 @@ def read_rig_file(path) -> FileRig:
 
     asset = rigpapr_io.load(path)
     sk = asset.skeleton
-    return FileRig(list(sk.names), sk.parents.astype(np.int64), sk.bind_matrices[:, :3, 3].copy(),
-                   asset.skin.dense(sk.num_joints).astype(np.float64), asset.points.positions.astype(np.float64))
+    return FileRig(
+        list(sk.names),
+        sk.parents.astype(np.int64),
+        sk.bind_matrices[:, :3, 3].copy(),
+        asset.skin.dense(sk.num_joints).astype(np.float64),
+        asset.points.positions.astype(np.float64),
+    )
 
 
 def transfer_rig(rig: FileRig, points, settings: RigSettings | None = None, vertices=None):
@@ -192,12 +214,16 @@ def transfer_rig(rig: FileRig, points, settings: RigSettings | None = None, vert
         w = skin_skeleton(p, rig.positions, rig.parents, settings)
     elif verts is None:
         if len(rig.weights) != len(p):
-            raise InputError(f"rig: the file skins {len(rig.weights)} vertices but the cloud has {len(p)} points; "
-                             "give the mesh the skin refers to (vertices)")
+            raise InputError(
+                f"rig: the file skins {len(rig.weights)} vertices but the cloud has {len(p)} points; "
+                "give the mesh the skin refers to (vertices)"
+            )
         w = rig.weights
     elif len(verts) != len(rig.weights):
         raise InputError(f"vertices: {len(verts)} vertices for a skin of {len(rig.weights)}")
-    elif len(verts) == len(p) and np.allclose(verts, p, atol=1e-6 * max(1.0, float(np.abs(p).max()))):
+    elif len(verts) == len(p) and np.allclose(
+        verts, p, atol=1e-6 * max(1.0, float(np.abs(p).max()))
+    ):
         w = rig.weights
     else:
         from .weights import idw_transfer
@@ -208,5 +234,15 @@ def transfer_rig(rig: FileRig, points, settings: RigSettings | None = None, vert
     has = np.zeros(len(rig.names), bool)
     has[rig.parents[1:]] = True
     kind = ["root"] + ["leaf" if not has[j] else "bend" for j in range(1, len(rig.names))]
-    return RigResult(list(rig.names), rig.parents.copy(), rig.positions.copy(), w, np.zeros((0, 3)),
-                     np.zeros((0, 3), np.int64), kind, np.ones(len(p), bool), settings, {})
+    return RigResult(
+        list(rig.names),
+        rig.parents.copy(),
+        rig.positions.copy(),
+        w,
+        np.zeros((0, 3)),
+        np.zeros((0, 3), np.int64),
+        kind,
+        np.ones(len(p), bool),
+        settings,
+        {},
+    )

@@ -3,6 +3,7 @@
 Lengths are given relative to something the cloud defines (voxels of the proxy grid, the
 local medial radius, the bounding-box diagonal) so the same settings work at any scale.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -187,7 +188,9 @@ class RigSettings:
     def __post_init__(self):
         def need(cond, name, what):
             if not cond:
-                raise InputError(f"RigSettings.{name}: expected {what}, got {getattr(self, name)!r}")
+                raise InputError(
+                    f"RigSettings.{name}: expected {what}, got {getattr(self, name)!r}"
+                )
 
         need(isinstance(self.grid, int) and 24 <= self.grid <= 1024, "grid", "an int in [24, 1024]")
         need(self.min_points >= 10, "min_points", ">= 10")
@@ -199,9 +202,16 @@ class RigSettings:
         need(self.thin_min_length >= 0, "thin_min_length", ">= 0")
         need(self.thin_radius_voxels >= 1, "thin_radius_voxels", ">= 1")
         need(self.close_radius_voxels >= 1, "close_radius_voxels", ">= 1")
-        need(len(self.close_growth) >= 1 and all(g >= 1 for g in self.close_growth), "close_growth", "multipliers >= 1")
-        need(self.num_bones is None or (isinstance(self.num_bones, int) and self.num_bones >= 1), "num_bones",
-             "None or an int >= 1")
+        need(
+            len(self.close_growth) >= 1 and all(g >= 1 for g in self.close_growth),
+            "close_growth",
+            "multipliers >= 1",
+        )
+        need(
+            self.num_bones is None or (isinstance(self.num_bones, int) and self.num_bones >= 1),
+            "num_bones",
+            "None or an int >= 1",
+        )
         need(self.split_diag_fraction > 0, "split_diag_fraction", "> 0")
         need(self.weights_method in ("points", "proxy"), "weights_method", "'points' or 'proxy'")
         need(self.heat_c > 0, "heat_c", "> 0")
@@ -210,7 +220,11 @@ class RigSettings:
         need(self.blend_hops >= 0, "blend_hops", ">= 0")
         need(self.visibility_samples >= 1, "visibility_samples", ">= 1")
         need(self.logit_eps > 0, "logit_eps", "> 0")
-        need(self.max_solve_points == 0 or self.max_solve_points >= 100, "max_solve_points", "0 or >= 100")
+        need(
+            self.max_solve_points == 0 or self.max_solve_points >= 100,
+            "max_solve_points",
+            "0 or >= 100",
+        )
         need(self.smooth_window >= 1, "smooth_window", ">= 1")
         need(self.cycle_min_voxels >= 0, "cycle_min_voxels", ">= 0")
 

@@ -26,6 +26,7 @@ cleaned:
    the split leaves no joint next to the base that the base already made unnecessary;
 7. root: the junction whose largest geodesic distance to a leaf is smallest (the tree's centre).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -44,7 +45,8 @@ from .settings import RigSettings
 class SkeletonTree:
     """A rooted joint tree. names [J]; parents [J] int64 (root first, -1; parents before children);
     positions [J, 3] float64 world; kind [J]: 'root', 'junction', 'leaf', 'base' (the first joint of a
-    branch leaving a junction) or 'bend' (a joint inside a branch); branch [J]: the index of the branch a joint lies on (-1 for root/junctions)."""
+    branch leaving a junction) or 'bend' (a joint inside a branch); branch [J]: the index of the
+    branch a joint lies on (-1 for root/junctions)."""
 
     names: list
     parents: np.ndarray
@@ -149,7 +151,9 @@ def _skeleton_voxels(proxy: Proxy, sigma: float, min_reach: float = 0.0) -> np.n
         if proxy.thin is not None:
             smooth |= proxy.thin
         if min_reach > 0:
-            added, _ = recover_thin(smooth, skeletonize(solid).astype(bool), min_reach, structure=box)
+            added, _ = recover_thin(
+                smooth, skeletonize(solid).astype(bool), min_reach, structure=box
+            )
             smooth |= added
         lab, n = ndimage.label(smooth, structure=box)
         if n >= 1:
@@ -159,8 +163,10 @@ def _skeleton_voxels(proxy: Proxy, sigma: float, min_reach: float = 0.0) -> np.n
     sk = skeletonize(solid)
     vox = np.argwhere(sk)
     if len(vox) < 2:
-        raise InputError("points: the proxy's curve skeleton is degenerate (fewer than 2 voxels); "
-                         "the subject may be too small for the grid (raise RigSettings.grid)")
+        raise InputError(
+            "points: the proxy's curve skeleton is degenerate (fewer than 2 voxels); "
+            "the subject may be too small for the grid (raise RigSettings.grid)"
+        )
     return vox
 
 
@@ -183,7 +189,9 @@ def _voxel_tree(vox: np.ndarray, cycle_min: float = 0.0):
         rows.append(np.flatnonzero(sel))
         cols.append(j[sel])
         w.append(np.full(int(sel.sum()), np.linalg.norm(off)))
-    g = coo_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(m, m)).tocsr()
+    g = coo_matrix(
+        (np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(m, m)
+    ).tocsr()
     t = minimum_spanning_tree(g)
     t = (t + t.T).tocsr()
     if cycle_min > 0:
@@ -208,18 +216,22 @@ def _voxel_tree(vox: np.ndarray, cycle_min: float = 0.0):
     return keep, t
 
 
-def _graph_from_voxels(proxy: Proxy, sigma: float = 0.0, cycle_min: float = 0.0, min_reach: float = 0.0) -> _Graph:
+def _graph_from_voxels(
+    proxy: Proxy, sigma: float = 0.0, cycle_min: float = 0.0, min_reach: float = 0.0
+) -> _Graph:
     vox = _skeleton_voxels(proxy, sigma, min_reach)
     keep, t = _voxel_tree(vox, cycle_min)
     world = proxy.to_world(vox)
     t = t[keep][:, keep].tocsr()
     world = world[keep]
     n = len(keep)
-    adj = [t.indices[t.indptr[i]:t.indptr[i + 1]].tolist() for i in range(n)]
+    adj = [t.indices[t.indptr[i] : t.indptr[i + 1]].tolist() for i in range(n)]
     deg = np.array([len(a) for a in adj])
     g = _Graph()
     if n == 1:
-        raise InputError("points: the proxy's curve skeleton is a single voxel; raise RigSettings.grid")
+        raise InputError(
+            "points: the proxy's curve skeleton is a single voxel; raise RigSettings.grid"
+        )
     key = np.flatnonzero(deg != 2)
     node_of = {}
     for k in key:
@@ -248,6 +260,7 @@ def _break_cycles(g: _Graph, proxy: Proxy) -> None:
     two walls of a hollow part of a leaky shell, whose thinner side is the artefact) and drop,
     whole, each branch that would close a loop, then the pieces that this left hanging. A ring
     hanging from a single node (a hollow limb) keeps its thicker half, ending at the far point."""
+
     def strength(b):
         return float(proxy.medial_radius(g.polyline(b)).mean())
 
@@ -259,7 +272,7 @@ def _break_cycles(g: _Graph, proxy: Proxy) -> None:
         poly = g.polyline(b)
         a = _arclength(poly)
         k = int(np.searchsorted(a, 0.5 * a[-1]))
-        halves = [poly[:k + 1], poly[k:][::-1]]
+        halves = [poly[: k + 1], poly[k:][::-1]]
         best = max(halves, key=lambda h: float(proxy.medial_radius(h).mean()))
         u = g.branches.pop(b)[0]
         tip = g.add_node(best[-1])
@@ -286,8 +299,12 @@ def _break_cycles(g: _Graph, proxy: Proxy) -> None:
     while True:
         g.merge_degree_two()
         deg = g.degree()
-        stubs = [b for b, (u, v, _) in g.branches.items()
-                 if len(g.branches) > 1 and ((deg[u] == 1 and u not in ends) or (deg[v] == 1 and v not in ends))]
+        stubs = [
+            b
+            for b, (u, v, _) in g.branches.items()
+            if len(g.branches) > 1
+            and ((deg[u] == 1 and u not in ends) or (deg[v] == 1 and v not in ends))
+        ]
         if not stubs:
             return
         for b in stubs:
@@ -313,7 +330,10 @@ def _prune(g: _Graph, proxy: Proxy, diag: float, s: RigSettings) -> None:
             else:
                 continue
             length = g.length(b)
-            thr = max(s.prune_radius_factor * float(proxy.medial_radius(g.pos[junction])), s.prune_diag_fraction * diag)
+            thr = max(
+                s.prune_radius_factor * float(proxy.medial_radius(g.pos[junction])),
+                s.prune_diag_fraction * diag,
+            )
             if length < thr:
                 cands.append((length, b))
         if not cands:
@@ -381,7 +401,7 @@ def _rdp(poly: np.ndarray, eps: float) -> list:
             continue
         a, b = poly[i], poly[j]
         ab = b - a
-        seg = poly[i + 1:j]
+        seg = poly[i + 1 : j]
         t = np.clip(((seg - a) @ ab) / max(float(ab @ ab), 1e-300), 0, 1)
         d = np.linalg.norm(seg - (a + t[:, None] * ab), axis=1)
         k = int(np.argmax(d))
@@ -413,7 +433,9 @@ def extract_skeleton(proxy: Proxy, settings: RigSettings) -> SkeletonTree:
     g.merge_degree_two()
     deg = g.degree()
     if not g.branches:
-        raise InputError("points: the curve skeleton reduced to a single point; the subject has no elongated parts")
+        raise InputError(
+            "points: the curve skeleton reduced to a single point; the subject has no elongated parts"
+        )
 
     # the root: the junction with the smallest eccentricity (largest geodesic distance to a leaf)
     nodes = sorted(g.pos)
@@ -497,8 +519,14 @@ def extract_skeleton(proxy: Proxy, settings: RigSettings) -> SkeletonTree:
                     # each branch leaving a junction gets its own first joint, so it can rotate
                     # independently of its siblings (a hip or shoulder rather than the crotch)
                     first = seq[0] if seq else total
-                    x0 = min(s.base_radius_factor * float(proxy.medial_radius(g.pos[n])), 0.5 * first)
-                    if s.split_from_base and s.num_bones is None and not (s.base_on_axis and is_leaf):
+                    x0 = min(
+                        s.base_radius_factor * float(proxy.medial_radius(g.pos[n])), 0.5 * first
+                    )
+                    if (
+                        s.split_from_base
+                        and s.num_bones is None
+                        and not (s.base_on_axis and is_leaf)
+                    ):
                         # the base, which stays here on the curve, already shortens the first
                         # bone: split from the base to the next bend afresh (bones <= max_len, as
                         # few as that needs), rather than keep the split's first joint beside it
@@ -532,15 +560,27 @@ def extract_skeleton(proxy: Proxy, settings: RigSettings) -> SkeletonTree:
                 branch.append(b if is_leaf else -1)
                 joint_of_node[far] = len(names) - 1
                 if s.base_on_axis and is_leaf and s.branch_bases and kids >= 2:
-                    _base_on_limb_axis(positions, len(names) - len(seq) - 2, g.pos[n],
-                                       0.5 * s.base_radius_factor * float(proxy.medial_radius(g.pos[n])), proxy)
+                    _base_on_limb_axis(
+                        positions,
+                        len(names) - len(seq) - 2,
+                        g.pos[n],
+                        0.5 * s.base_radius_factor * float(proxy.medial_radius(g.pos[n])),
+                        proxy,
+                    )
                 nxt.append(far)
         frontier = nxt
-    return SkeletonTree(names, np.array(parents, np.int64), np.array(positions, np.float64), kind,
-                        np.array(branch, np.int64))
+    return SkeletonTree(
+        names,
+        np.array(parents, np.int64),
+        np.array(positions, np.float64),
+        kind,
+        np.array(branch, np.int64),
+    )
 
 
-def _base_on_limb_axis(positions: list, base: int, junction: np.ndarray, keep_off: float, proxy: Proxy) -> None:
+def _base_on_limb_axis(
+    positions: list, base: int, junction: np.ndarray, keep_off: float, proxy: Proxy
+) -> None:
     """Move a limb's base joint (positions[base], followed by the limb's joints base + 1, base + 2 ...)
     from the curve skeleton, which bends to the junction at the body's centre line, onto the limb's
     own axis extended into the body: the line through the limb's first two joints past the base,
@@ -558,7 +598,7 @@ def _base_on_limb_axis(positions: list, base: int, junction: np.ndarray, keep_of
     d = d / n
     u = float((junction - a) @ d)  # the point of the axis nearest the junction ...
     perp2 = max(float(np.sum((junction - a) ** 2)) - u * u, 0.0)
-    t = u - np.sqrt(max(keep_off ** 2 - perp2, 0.0))  # ... or, short of it, keep_off away from it
+    t = u - np.sqrt(max(keep_off**2 - perp2, 0.0))  # ... or, short of it, keep_off away from it
     if t <= 0:
         return
     p = a + t * d
@@ -578,11 +618,14 @@ def _split_stations(st: list, max_len: float) -> list:
 
 def _fit_bone_count(polys: dict, stations: dict, target: int) -> None:
     """Split the longest bones / drop the least bent in-branch joints until there are ``target`` bones."""
+
     def count():
         return sum(len(st) - 1 for st in stations.values())
 
     while count() < target:
-        best = max(((st[i + 1] - st[i], b, i) for b, st in stations.items() for i in range(len(st) - 1)))
+        best = max(
+            ((st[i + 1] - st[i], b, i) for b, st in stations.items() for i in range(len(st) - 1))
+        )
         _, b, i = best
         st = stations[b]
         st.insert(i + 1, 0.5 * (st[i] + st[i + 1]))

@@ -9,6 +9,7 @@ sample j to the nearest *visible* bone (the segment to it stays inside the proxy
 proxy solid are cut, and a sample's weights are restricted to bones within ``blend_hops`` of
 its attachment bone in the skeleton tree.
 """
+
 from __future__ import annotations
 
 from collections import deque
@@ -61,7 +62,9 @@ def segment_distances(x: np.ndarray, a: np.ndarray, b: np.ndarray):
     return np.linalg.norm(x[:, None, :] - c, axis=2), c
 
 
-def visibility(x: np.ndarray, closest: np.ndarray, proxy: Proxy, samples: int, skip: float) -> np.ndarray:
+def visibility(
+    x: np.ndarray, closest: np.ndarray, proxy: Proxy, samples: int, skip: float
+) -> np.ndarray:
     """[N, S] bool: the segment from each point x [N, 3] to its closest point on each bone
     closest [N, S, 3] stays inside the proxy solid (grown by one voxel), ignoring the first
     ``skip`` world units next to the point (the points lie on, or just off, the proxy surface)."""
@@ -74,8 +77,14 @@ def visibility(x: np.ndarray, closest: np.ndarray, proxy: Proxy, samples: int, s
     return np.all(ins | near, axis=2)
 
 
-def attach(x: np.ndarray, a: np.ndarray, b: np.ndarray, proxy: Proxy | None, settings: RigSettings,
-           chunk: int = 8192):
+def attach(
+    x: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    proxy: Proxy | None,
+    settings: RigSettings,
+    chunk: int = 8192,
+):
     """The nearest visible bone of each point: (bone [N] int64, distance [N] float64).
 
     Points that see no bone are attached to the nearest bone (a fallback Pinocchio does not have;
@@ -85,7 +94,7 @@ def attach(x: np.ndarray, a: np.ndarray, b: np.ndarray, proxy: Proxy | None, set
     dist = np.empty(n)
     skip = 0.0 if proxy is None else max(2.0 * proxy.voxel, 2.0 * proxy.spacing)
     for s in range(0, n, chunk):
-        xs = x[s:s + chunk]
+        xs = x[s : s + chunk]
         d, c = segment_distances(xs, a, b)
         if proxy is not None:
             vis = visibility(xs, c, proxy, settings.visibility_samples, skip)
@@ -95,8 +104,8 @@ def attach(x: np.ndarray, a: np.ndarray, b: np.ndarray, proxy: Proxy | None, set
         else:
             dv = d
         k = np.argmin(dv, axis=1)
-        bone[s:s + chunk] = k
-        dist[s:s + chunk] = dv[np.arange(len(xs)), k]
+        bone[s : s + chunk] = k
+        dist[s : s + chunk] = dv[np.arange(len(xs)), k]
     return bone, dist
 
 
@@ -142,8 +151,9 @@ def cut_outside_links(lap: sp.spmatrix, x: np.ndarray, proxy: Proxy) -> sp.csr_m
     return (sp.csr_matrix(lap) - removed - sp.diags(diag_fix)).tocsr()
 
 
-def heat_solve(lap: sp.spmatrix, mass: np.ndarray, bone: np.ndarray, dist: np.ndarray, nb: int,
-               c: float) -> np.ndarray:
+def heat_solve(
+    lap: sp.spmatrix, mass: np.ndarray, bone: np.ndarray, dist: np.ndarray, nb: int, c: float
+) -> np.ndarray:
     """Bone heat [N, nb] for all bones with one factorisation. lap [N, N] weak Laplacian,
     mass [N] lumped mass, bone [N] attachment bone, dist [N] distance to it."""
     n = lap.shape[0]
@@ -156,12 +166,16 @@ def heat_solve(lap: sp.spmatrix, mass: np.ndarray, bone: np.ndarray, dist: np.nd
     try:
         lu = sla.splu(a)
     except RuntimeError as exc:  # singular: should not happen, every sample is attached
-        raise InputError(f"points: the bone-heat system is singular ({exc}); the cloud may have duplicate points") from None
+        raise InputError(
+            f"points: the bone-heat system is singular ({exc}); the cloud may have duplicate points"
+        ) from None
     w = lu.solve(rhs)
     return np.clip(w, 0.0, None)
 
 
-def restrict_and_normalise(w: np.ndarray, bone: np.ndarray, hops: np.ndarray, max_hops: int) -> np.ndarray:
+def restrict_and_normalise(
+    w: np.ndarray, bone: np.ndarray, hops: np.ndarray, max_hops: int
+) -> np.ndarray:
     """Zero the weights of bones farther than ``max_hops`` from each sample's attachment bone, then
     normalise rows (a row with nothing left falls back to its attachment bone)."""
     w = np.where(hops[bone] <= max_hops, w, 0.0)
@@ -174,7 +188,9 @@ def restrict_and_normalise(w: np.ndarray, bone: np.ndarray, hops: np.ndarray, ma
     return w / s
 
 
-def idw_transfer(src: np.ndarray, values: np.ndarray, dst: np.ndarray, k: int = 6, power: float = 1.0) -> np.ndarray:
+def idw_transfer(
+    src: np.ndarray, values: np.ndarray, dst: np.ndarray, k: int = 6, power: float = 1.0
+) -> np.ndarray:
     """Inverse-distance-weighted transfer of per-source rows values [S, C] to points dst [N, 3]
     from the k nearest sources src [S, 3]; a point that coincides with a source takes its row
     exactly. Rows that sum to 1 keep summing to 1."""
@@ -204,7 +220,9 @@ def segments_to_joints(w_seg: np.ndarray, owner: np.ndarray, num_joints: int) ->
 def _laplacian_points(x: np.ndarray, n_neighbors: int):
     import robust_laplacian
 
-    lap, mass = robust_laplacian.point_cloud_laplacian(x, mollify_factor=1e-5, n_neighbors=min(n_neighbors, len(x) - 1))
+    lap, mass = robust_laplacian.point_cloud_laplacian(
+        x, mollify_factor=1e-5, n_neighbors=min(n_neighbors, len(x) - 1)
+    )
     return lap, np.asarray(mass.diagonal()).ravel()
 
 
@@ -215,8 +233,14 @@ def _laplacian_mesh(v: np.ndarray, f: np.ndarray):
     return lap, np.asarray(mass.diagonal()).ravel()
 
 
-def heat_weights(samples: np.ndarray, positions: np.ndarray, parents: np.ndarray, proxy: Proxy | None,
-                 settings: RigSettings, faces: np.ndarray | None = None) -> np.ndarray:
+def heat_weights(
+    samples: np.ndarray,
+    positions: np.ndarray,
+    parents: np.ndarray,
+    proxy: Proxy | None,
+    settings: RigSettings,
+    faces: np.ndarray | None = None,
+) -> np.ndarray:
     """Per-JOINT heat weights [S, B] on samples [S, 3] (points, or proxy mesh vertices with
     ``faces``) for the joint tree (positions [B, 3], parents [B]); see ``bone_segments``."""
     a, b, owner, ends = bone_segments(positions, parents, settings.leaf_tips)
@@ -235,8 +259,14 @@ def heat_weights(samples: np.ndarray, positions: np.ndarray, parents: np.ndarray
     return segments_to_joints(w, owner, len(parents))
 
 
-def point_weights(points: np.ndarray, positions: np.ndarray, parents: np.ndarray, proxy: Proxy | None,
-                  settings: RigSettings, solve_mask: np.ndarray | None = None) -> np.ndarray:
+def point_weights(
+    points: np.ndarray,
+    positions: np.ndarray,
+    parents: np.ndarray,
+    proxy: Proxy | None,
+    settings: RigSettings,
+    solve_mask: np.ndarray | None = None,
+) -> np.ndarray:
     """Per-JOINT weights [N, B] for every point by the method in ``settings.weights_method``.
 
     "points": heat solved on (a subsample of at most ``max_solve_points`` of) the points where
@@ -245,7 +275,9 @@ def point_weights(points: np.ndarray, positions: np.ndarray, parents: np.ndarray
     points = np.asarray(points, np.float64)
     if settings.weights_method == "proxy":
         if proxy is None:
-            raise InputError("RigSettings.weights_method: 'proxy' needs the proxy mesh (it was not built)")
+            raise InputError(
+                "RigSettings.weights_method: 'proxy' needs the proxy mesh (it was not built)"
+            )
         wv = heat_weights(proxy.vertices, positions, parents, proxy, settings, faces=proxy.faces)
         # (rows stay normalised: the IDW is a convex combination; not renormalised, so the weights at
         # the proxy vertices are reproduced bit for bit)

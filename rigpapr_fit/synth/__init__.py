@@ -14,15 +14,62 @@ Public API:
 
 Heavy imports (trimesh/Embree, OpenEXR, imageio) happen when used, not at import.
 """
+
 from .gltf_pose import GltfPoser, Material, pose_gltf, quat_slerp
-from .raycast import Hits, Render, RenderSettings, cast_rays, cast_rays_reference, face_lod, render_mesh
-from .pipeline import (PRESETS, SynthResult, SynthSettings, fit_distance, frame_subject, frame_times, orbit_camera,
-                         read_manifest, sample_surface, surface_points, synthesize, track_visibility)
+from .raycast import (
+    Hits,
+    Render,
+    RenderSettings,
+    cast_rays,
+    cast_rays_reference,
+    face_lod,
+    render_mesh,
+)
+from .pipeline import (
+    PRESETS,
+    SynthResult,
+    SynthSettings,
+    fit_distance,
+    frame_subject,
+    frame_times,
+    orbit_camera,
+    read_manifest,
+    sample_surface,
+    surface_points,
+    synthesize,
+    track_visibility,
+)
 from .files import load_depth_exr, save_depth_exr, save_npz
 from .corrupt import DEPTH_CORRUPTIONS, DepthCorruption, corrupt_depth
 
-__all__ = ["GltfPoser", "Material", "pose_gltf", "quat_slerp", "Hits", "Render", "RenderSettings", "cast_rays",
-           "cast_rays_reference", "face_lod", "render_mesh", "PRESETS", "SynthResult", "SynthSettings",
-           "fit_distance", "frame_subject", "frame_times", "orbit_camera", "read_manifest", "sample_surface", "surface_points",
-           "synthesize", "track_visibility", "load_depth_exr", "save_depth_exr", "save_npz",
-           "DEPTH_CORRUPTIONS", "DepthCorruption", "corrupt_depth"]
+__all__ = [
+    "GltfPoser",
+    "Material",
+    "pose_gltf",
+    "quat_slerp",
+    "Hits",
+    "Render",
+    "RenderSettings",
+    "cast_rays",
+    "cast_rays_reference",
+    "face_lod",
+    "render_mesh",
+    "PRESETS",
+    "SynthResult",
+    "SynthSettings",
+    "fit_distance",
+    "frame_subject",
+    "frame_times",
+    "orbit_camera",
+    "read_manifest",
+    "sample_surface",
+    "surface_points",
+    "synthesize",
+    "track_visibility",
+    "load_depth_exr",
+    "save_depth_exr",
+    "save_npz",
+    "DEPTH_CORRUPTIONS",
+    "DepthCorruption",
+    "corrupt_depth",
+]

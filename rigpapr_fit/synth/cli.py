@@ -4,50 +4,130 @@
 
 A thin layer over ``rigpapr_fit.synth.pipeline.synthesize``: flags override the chosen preset.
 """
+
 from __future__ import annotations
 
 import argparse
 
 # flag -> SynthSettings field (the flags given on the command line override the preset)
 _FLAGS = {
-    "clip": "clip", "mesh_node": "mesh_node", "frames": "frames", "spacing": "frame_spacing", "size": "size",
-    "ring": "ring", "ring_test": "ring_test", "novel": "novel", "seed": "seed", "fov": "fov_deg",
-    "elevation": "elevation_deg", "azimuth": "azimuth_deg", "camera_distance": "camera_distance",
-    "supersample": "supersample", "texture_filter": "texture_filter", "tracks": "num_tracks",
-    "surface_samples": "num_surface_samples", "corrupt_depth": "corrupt_depth",
+    "clip": "clip",
+    "mesh_node": "mesh_node",
+    "frames": "frames",
+    "spacing": "frame_spacing",
+    "size": "size",
+    "ring": "ring",
+    "ring_test": "ring_test",
+    "novel": "novel",
+    "seed": "seed",
+    "fov": "fov_deg",
+    "elevation": "elevation_deg",
+    "azimuth": "azimuth_deg",
+    "camera_distance": "camera_distance",
+    "supersample": "supersample",
+    "texture_filter": "texture_filter",
+    "tracks": "num_tracks",
+    "surface_samples": "num_surface_samples",
+    "corrupt_depth": "corrupt_depth",
 }
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("source", help="skinned glTF 2.0 file (.glb/.gltf), e.g. assets/Fox.glb")
-    p.add_argument("--out", required=True, help="output folder (must not exist or be empty, unless --overwrite)")
-    p.add_argument("--preset", default="default", help="settings preset: default, quick, paper (default: default)")
-    p.add_argument("--clip", default=None, help="animation to render (default: the file's first clip)")
-    p.add_argument("--mesh-node", action="append", default=None,
-                   help="skinned mesh node to render, by name (repeatable, or a comma list; default: every skinned "
-                        "mesh of the scene)")
+    p.add_argument(
+        "--out",
+        required=True,
+        help="output folder (must not exist or be empty, unless --overwrite)",
+    )
+    p.add_argument(
+        "--preset",
+        default="default",
+        help="settings preset: default, quick, paper (default: default)",
+    )
+    p.add_argument(
+        "--clip", default=None, help="animation to render (default: the file's first clip)"
+    )
+    p.add_argument(
+        "--mesh-node",
+        action="append",
+        default=None,
+        help="skinned mesh node to render, by name (repeatable, or a comma list; default: every skinned "
+        "mesh of the scene)",
+    )
     p.add_argument("--frames", type=int, default=None, help="number of video frames T (default 16)")
-    p.add_argument("--spacing", choices=["loop", "endpoints"], default=None,
-                   help="frame f at f*duration/T ('loop', default) or f*duration/(T-1) ('endpoints')")
-    p.add_argument("--size", type=int, default=None, help="image width = height in pixels (default 128)")
-    p.add_argument("--ring", type=int, default=None, help="static training views at the binding frame (default 64)")
+    p.add_argument(
+        "--spacing",
+        choices=["loop", "endpoints"],
+        default=None,
+        help="frame f at f*duration/T ('loop', default) or f*duration/(T-1) ('endpoints')",
+    )
+    p.add_argument(
+        "--size", type=int, default=None, help="image width = height in pixels (default 128)"
+    )
+    p.add_argument(
+        "--ring",
+        type=int,
+        default=None,
+        help="static training views at the binding frame (default 64)",
+    )
     p.add_argument("--ring-test", type=int, default=None, help="static test views (default 8)")
-    p.add_argument("--novel", type=int, default=None, help="novel-view cameras rendering every frame (default 4)")
+    p.add_argument(
+        "--novel",
+        type=int,
+        default=None,
+        help="novel-view cameras rendering every frame (default 4)",
+    )
     p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
     p.add_argument("--fov", type=float, default=None, help="field of view in degrees (default 40)")
-    p.add_argument("--elevation", type=float, default=None, help="driving camera elevation, degrees (default 20)")
-    p.add_argument("--azimuth", type=float, default=None,
-                   help="driving camera azimuth around +Y from +Z towards +X, degrees (default 45)")
-    p.add_argument("--camera-distance", type=float, default=None,
-                   help="distance of every camera from the subject centre (default: auto framing)")
-    p.add_argument("--supersample", type=int, default=None, help="s x s rays per pixel for RGB/alpha (default 2)")
-    p.add_argument("--texture-filter", choices=["mipmap", "bilinear"], default=None, help="texture lookup (default mipmap)")
-    p.add_argument("--tracks", type=int, default=None, help="number of ground-truth 2D tracks (default 1024)")
-    p.add_argument("--surface-samples", type=int, default=None, help="dense surface samples per frame (default 10000)")
-    p.add_argument("--corrupt-depth", choices=["mild", "strong"], default=None,
-                   help="also write video/depth_corrupted/ (per-frame scale drift, noise, smoothed edges)")
+    p.add_argument(
+        "--elevation",
+        type=float,
+        default=None,
+        help="driving camera elevation, degrees (default 20)",
+    )
+    p.add_argument(
+        "--azimuth",
+        type=float,
+        default=None,
+        help="driving camera azimuth around +Y from +Z towards +X, degrees (default 45)",
+    )
+    p.add_argument(
+        "--camera-distance",
+        type=float,
+        default=None,
+        help="distance of every camera from the subject centre (default: auto framing)",
+    )
+    p.add_argument(
+        "--supersample",
+        type=int,
+        default=None,
+        help="s x s rays per pixel for RGB/alpha (default 2)",
+    )
+    p.add_argument(
+        "--texture-filter",
+        choices=["mipmap", "bilinear"],
+        default=None,
+        help="texture lookup (default mipmap)",
+    )
+    p.add_argument(
+        "--tracks", type=int, default=None, help="number of ground-truth 2D tracks (default 1024)"
+    )
+    p.add_argument(
+        "--surface-samples",
+        type=int,
+        default=None,
+        help="dense surface samples per frame (default 10000)",
+    )
+    p.add_argument(
+        "--corrupt-depth",
+        choices=["mild", "strong"],
+        default=None,
+        help="also write video/depth_corrupted/ (per-frame scale drift, noise, smoothed edges)",
+    )
     p.add_argument("--no-mp4", action="store_true", help="do not write video/video.mp4")
-    p.add_argument("--no-preview", action="store_true", help="do not write preview.png (contact sheet)")
+    p.add_argument(
+        "--no-preview", action="store_true", help="do not write preview.png (contact sheet)"
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -55,7 +135,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def settings_from_args(args) -> "SynthSettings":  # noqa: F821
     from .pipeline import SynthSettings
 
-    over = {field: getattr(args, flag) for flag, field in _FLAGS.items() if getattr(args, flag) is not None}
+    over = {
+        field: getattr(args, flag)
+        for flag, field in _FLAGS.items()
+        if getattr(args, flag) is not None
+    }
     over["source"] = args.source
     if args.no_mp4:
         over["write_mp4"] = False
@@ -71,9 +155,13 @@ def run(args) -> int:
 
     res = synthesize(settings_from_args(args), args.out)
     m = res.manifest
-    print(f"meshes: {', '.join(m['subject']['mesh_nodes'])} ({m['subject']['vertices']} vertices, "
-          f"{m['subject']['faces']} triangles, {m['subject']['joints']} joints)")
-    print(f"wrote {res.out_dir}: {res.n_images} images ({m['image']['width']}x{m['image']['height']}), "
-          f"clip {m['clip']['name']} {m['frames']['count']} frames at {m['frames']['fps']:.3f} fps, "
-          f"{m['gt']['num_tracks']} tracks, in {res.wall_s:.1f} s")
+    print(
+        f"meshes: {', '.join(m['subject']['mesh_nodes'])} ({m['subject']['vertices']} vertices, "
+        f"{m['subject']['faces']} triangles, {m['subject']['joints']} joints)"
+    )
+    print(
+        f"wrote {res.out_dir}: {res.n_images} images ({m['image']['width']}x{m['image']['height']}), "
+        f"clip {m['clip']['name']} {m['frames']['count']} frames at {m['frames']['fps']:.3f} fps, "
+        f"{m['gt']['num_tracks']} tracks, in {res.wall_s:.1f} s"
+    )
     return 0

@@ -6,6 +6,7 @@ noise, and smoothed depth edges (a foreground limb bleeding into the body behind
 ``corrupt_depth`` applies them, in that order of cause (edges, then scale, then noise), to
 exact z-depth maps and keeps the convention 0 = no surface (the masks do not change).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -63,9 +64,16 @@ def corrupt_depth(depth, corruption: DepthCorruption, rng: np.random.Generator):
     if corruption.edge_sigma_px > 0:
         for f in range(n_t):
             m = mask[f].astype(np.float64)
-            num, den = _gauss_blur(d[f] * m, corruption.edge_sigma_px), _gauss_blur(m, corruption.edge_sigma_px)
+            num, den = (
+                _gauss_blur(d[f] * m, corruption.edge_sigma_px),
+                _gauss_blur(m, corruption.edge_sigma_px),
+            )
             out[f] = np.where(mask[f], num / np.maximum(den, 1e-12), 0.0)
-    steps = rng.normal(0.0, corruption.scale_drift, size=n_t) if corruption.scale_drift > 0 else np.zeros(n_t)
+    steps = (
+        rng.normal(0.0, corruption.scale_drift, size=n_t)
+        if corruption.scale_drift > 0
+        else np.zeros(n_t)
+    )
     steps[0] = 0.0
     scales = np.exp(np.cumsum(steps))
     out *= scales[:, None, None]
@@ -73,6 +81,10 @@ def corrupt_depth(depth, corruption: DepthCorruption, rng: np.random.Generator):
         for f in range(n_t):
             if mask[f].any():
                 med = float(np.median(out[f][mask[f]]))
-                out[f] = np.where(mask[f], out[f] + rng.normal(0.0, corruption.noise * med, size=out[f].shape), 0.0)
+                out[f] = np.where(
+                    mask[f],
+                    out[f] + rng.normal(0.0, corruption.noise * med, size=out[f].shape),
+                    0.0,
+                )
     out = np.where(mask, np.maximum(out, 1e-6), 0.0)
     return out.astype(np.float32), scales

@@ -5,6 +5,7 @@ Every writer goes through ``rigpapr_io.atomic.atomic_path`` (temporary name, the
 timestamps, so two runs with the same seed give identical bytes (``np.savez`` stamps the
 current time into the archive).
 """
+
 from __future__ import annotations
 
 import io
@@ -16,7 +17,14 @@ import numpy as np
 from rigpapr_io.atomic import atomic_path
 from rigpapr_io.errors import FormatError
 
-__all__ = ["save_npz", "save_png", "save_depth_exr", "load_depth_exr", "sha256_file", "DEPTH_CHANNEL"]
+__all__ = [
+    "save_npz",
+    "save_png",
+    "save_depth_exr",
+    "load_depth_exr",
+    "sha256_file",
+    "DEPTH_CHANNEL",
+]
 
 DEPTH_CHANNEL = "Z"
 """Name of the single float32 channel of the depth EXRs (z-depth, 0 = no surface)."""
@@ -35,7 +43,9 @@ def save_npz(path, compress: bool = True, **arrays) -> None:
                 info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_TIME)
                 info.compress_type = mode
                 info.external_attr = 0o644 << 16
-                zf.writestr(info, buf.getvalue(), compress_type=mode, compresslevel=6 if compress else None)
+                zf.writestr(
+                    info, buf.getvalue(), compress_type=mode, compresslevel=6 if compress else None
+                )
 
 
 def save_png(path, image) -> None:
@@ -82,8 +92,11 @@ def load_depth_exr(path) -> np.ndarray:
                 return np.asarray(next(iter(ch.values())).pixels, dtype=np.float32)
     except Exception as exc:
         raise FormatError(path, f"cannot read EXR ({exc})") from None
-    raise FormatError(path, f"expected a single channel or a '{DEPTH_CHANNEL}' channel, got {sorted(ch)}",
-                      field="channels")
+    raise FormatError(
+        path,
+        f"expected a single channel or a '{DEPTH_CHANNEL}' channel, got {sorted(ch)}",
+        field="channels",
+    )
 
 
 def sha256_file(path) -> str:

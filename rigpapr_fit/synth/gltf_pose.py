@@ -26,6 +26,7 @@ accessors of MAT2/MAT3 with 1- or 2-byte components (column padding).
 Times: ``t`` is always in seconds on the glTF animation's own time axis (the key times
 of its samplers); ``clip_range(clip)`` gives the first and the last key time.
 """
+
 from __future__ import annotations
 
 import base64
@@ -43,15 +44,35 @@ from rigpapr_io.transforms import quat_to_matrix
 from rigpapr_io.transforms import slerp as quat_slerp
 from rigpapr_io.transforms import xyzw_to_wxyz as _xyzw_to_wxyz
 
-__all__ = ["Material", "Channel", "GltfPoser", "pose_gltf", "quat_slerp", "quat_to_matrix", "trs_matrix"]
+__all__ = [
+    "Material",
+    "Channel",
+    "GltfPoser",
+    "pose_gltf",
+    "quat_slerp",
+    "quat_to_matrix",
+    "trs_matrix",
+]
 
-_COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+_COMPONENT = {
+    5120: np.int8,
+    5121: np.uint8,
+    5122: np.int16,
+    5123: np.uint16,
+    5125: np.uint32,
+    5126: np.float32,
+}
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 _NORM_DIV = {np.int8: 127.0, np.uint8: 255.0, np.int16: 32767.0, np.uint16: 65535.0}
 _WRAP_REPEAT, _WRAP_CLAMP, _WRAP_MIRROR = 10497, 33071, 33648
 # extensions that change what the data means; without them the pose or the colours would be wrong
-_UNSUPPORTED_EXTENSIONS = {"KHR_draco_mesh_compression", "EXT_meshopt_compression", "KHR_texture_basisu",
-                           "KHR_texture_transform", "EXT_mesh_gpu_instancing"}
+_UNSUPPORTED_EXTENSIONS = {
+    "KHR_draco_mesh_compression",
+    "EXT_meshopt_compression",
+    "KHR_texture_basisu",
+    "KHR_texture_transform",
+    "EXT_mesh_gpu_instancing",
+}
 
 
 # ----------------------------------------------------------------------------- typed parts
@@ -108,8 +129,14 @@ class Channel:
 
     def sample(self, t: float) -> np.ndarray:
         """Value [C] at time t (clamped at both ends; rotations unit)."""
-        out = sample_channel(self.times, self.values, self.interpolation, np.array([t], np.float64),
-                             self.path == "rotation", key_snap=0.0)[0]
+        out = sample_channel(
+            self.times,
+            self.values,
+            self.interpolation,
+            np.array([t], np.float64),
+            self.path == "rotation",
+            key_snap=0.0,
+        )[0]
         if self.path == "rotation":
             out = out / np.linalg.norm(out)
         return out
@@ -124,19 +151,26 @@ class _Reader:
         if not path.exists():
             raise FormatError(path, "file does not exist")
         if path.suffix.lower() not in (".glb", ".gltf"):
-            raise FormatError(path, f"expected a glTF 2.0 file (.glb or .gltf), got suffix '{path.suffix}'")
+            raise FormatError(
+                path, f"expected a glTF 2.0 file (.glb or .gltf), got suffix '{path.suffix}'"
+            )
         try:
             self.g = pygltflib.GLTF2().load(str(path))
         except Exception as exc:  # pygltflib raises assorted errors on garbage
-            raise FormatError(path, f"not a readable glTF 2.0 file ({type(exc).__name__}: {exc})") from None
+            raise FormatError(
+                path, f"not a readable glTF 2.0 file ({type(exc).__name__}: {exc})"
+            ) from None
         if self.g is None or self.g.asset is None or not str(self.g.asset.version).startswith("2"):
             raise FormatError(path, "not a glTF 2.0 file", field="asset.version")
         self._buffers: dict[int, bytes] = {}
         required = set(self.g.extensionsRequired or [])
         unsupported = sorted(required & _UNSUPPORTED_EXTENSIONS)
         if unsupported:
-            raise FormatError(path, f"requires glTF extensions this reader cannot decode: {', '.join(unsupported)}",
-                              field="extensionsRequired")
+            raise FormatError(
+                path,
+                f"requires glTF extensions this reader cannot decode: {', '.join(unsupported)}",
+                field="extensionsRequired",
+            )
 
     def buffer(self, i: int) -> bytes:
         if i not in self._buffers:
@@ -144,18 +178,27 @@ class _Reader:
             if b.uri is None:
                 data = self.g.binary_blob()
                 if data is None:
-                    raise FormatError(self.path, "buffer without uri and no GLB binary chunk", field=f"buffers/{i}")
+                    raise FormatError(
+                        self.path,
+                        "buffer without uri and no GLB binary chunk",
+                        field=f"buffers/{i}",
+                    )
             elif b.uri.startswith("data:"):
                 try:
                     data = base64.b64decode(b.uri.split(",", 1)[1])
                 except Exception:
-                    raise FormatError(self.path, "bad base64 data URI", field=f"buffers/{i}/uri") from None
+                    raise FormatError(
+                        self.path, "bad base64 data URI", field=f"buffers/{i}/uri"
+                    ) from None
             else:
                 # inside the asset's folder, a regular file of bounded size (rigpapr_io's rule for untrusted files)
                 data = resolve_uri(self.path, b.uri, f"buffers/{i}/uri").read_bytes()
             if len(data) < b.byteLength:
-                raise FormatError(self.path, f"buffer holds {len(data)} bytes, byteLength says {b.byteLength}",
-                                  field=f"buffers/{i}")
+                raise FormatError(
+                    self.path,
+                    f"buffer holds {len(data)} bytes, byteLength says {b.byteLength}",
+                    field=f"buffers/{i}",
+                )
             self._buffers[i] = data
         return self._buffers[i]
 
@@ -163,7 +206,7 @@ class _Reader:
         bv = self.g.bufferViews[vi]
         data = self.buffer(bv.buffer)
         off = bv.byteOffset or 0
-        return data[off: off + bv.byteLength], bv.byteLength, bv.byteStride
+        return data[off : off + bv.byteLength], bv.byteLength, bv.byteStride
 
     def _dense(self, vi, byte_offset, ctype, ncomp, count, field_name):
         dt = np.dtype(_COMPONENT[ctype]).newbyteorder("<")
@@ -172,14 +215,27 @@ class _Reader:
         stride = stride or elem
         need = byte_offset + stride * (count - 1) + elem if count else 0
         if need > len(raw):
-            raise FormatError(self.path, f"accessor reads past the end of its bufferView ({need} > {len(raw)} bytes)",
-                              field=field_name)
+            raise FormatError(
+                self.path,
+                f"accessor reads past the end of its bufferView ({need} > {len(raw)} bytes)",
+                field=field_name,
+            )
         if stride == elem:
-            arr = np.frombuffer(raw, dtype=dt, count=count * ncomp, offset=byte_offset).reshape(count, ncomp)
+            arr = np.frombuffer(raw, dtype=dt, count=count * ncomp, offset=byte_offset).reshape(
+                count, ncomp
+            )
         else:
             buf = np.frombuffer(raw, dtype=np.uint8)
-            rows = np.stack([buf[byte_offset + i * stride: byte_offset + i * stride + elem] for i in range(count)]) \
-                if count else np.zeros((0, elem), np.uint8)
+            rows = (
+                np.stack(
+                    [
+                        buf[byte_offset + i * stride : byte_offset + i * stride + elem]
+                        for i in range(count)
+                    ]
+                )
+                if count
+                else np.zeros((0, elem), np.uint8)
+            )
             arr = rows.view(dt).reshape(count, ncomp)
         return arr.copy()
 
@@ -190,22 +246,41 @@ class _Reader:
             raise FormatError(self.path, f"accessor index {ai} out of range", field=field_name)
         a = self.g.accessors[ai]
         if a.componentType not in _COMPONENT or a.type not in _NCOMP:
-            raise FormatError(self.path, f"unsupported accessor {a.componentType}/{a.type}", field=field_name)
+            raise FormatError(
+                self.path, f"unsupported accessor {a.componentType}/{a.type}", field=field_name
+            )
         ncomp = _NCOMP[a.type]
         ctype = _COMPONENT[a.componentType]
         if a.type in ("MAT2", "MAT3") and np.dtype(ctype).itemsize < 4:
-            raise FormatError(self.path, "MAT2/MAT3 accessors of 1- or 2-byte components are not supported",
-                              field=field_name)
+            raise FormatError(
+                self.path,
+                "MAT2/MAT3 accessors of 1- or 2-byte components are not supported",
+                field=field_name,
+            )
         if a.bufferView is None:
             arr = np.zeros((a.count, ncomp), dtype=ctype)
         else:
-            arr = self._dense(a.bufferView, a.byteOffset or 0, a.componentType, ncomp, a.count, field_name)
+            arr = self._dense(
+                a.bufferView, a.byteOffset or 0, a.componentType, ncomp, a.count, field_name
+            )
         if a.sparse is not None and a.sparse.count:
             sp = a.sparse
-            idx = self._dense(sp.indices.bufferView, sp.indices.byteOffset or 0, sp.indices.componentType, 1,
-                              sp.count, field_name + "/sparse/indices")[:, 0].astype(np.int64)
-            val = self._dense(sp.values.bufferView, sp.values.byteOffset or 0, a.componentType, ncomp, sp.count,
-                              field_name + "/sparse/values")
+            idx = self._dense(
+                sp.indices.bufferView,
+                sp.indices.byteOffset or 0,
+                sp.indices.componentType,
+                1,
+                sp.count,
+                field_name + "/sparse/indices",
+            )[:, 0].astype(np.int64)
+            val = self._dense(
+                sp.values.bufferView,
+                sp.values.byteOffset or 0,
+                a.componentType,
+                ncomp,
+                sp.count,
+                field_name + "/sparse/values",
+            )
             arr = arr.copy()
             arr[idx] = val
         if a.normalized and ctype in _NORM_DIV:
@@ -237,16 +312,27 @@ class _Reader:
 def _triangles(mode: int, idx: np.ndarray, field_name: str, path) -> np.ndarray:
     if mode == 4:
         if len(idx) % 3:
-            raise FormatError(path, f"TRIANGLES primitive with {len(idx)} indices (not a multiple of 3)", field=field_name)
+            raise FormatError(
+                path,
+                f"TRIANGLES primitive with {len(idx)} indices (not a multiple of 3)",
+                field=field_name,
+            )
         return idx.reshape(-1, 3)
     if mode == 5:  # strip: keep winding consistent
-        tris = [(idx[i], idx[i + 1], idx[i + 2]) if i % 2 == 0 else (idx[i + 1], idx[i], idx[i + 2])
-                for i in range(len(idx) - 2)]
+        tris = [
+            (idx[i], idx[i + 1], idx[i + 2]) if i % 2 == 0 else (idx[i + 1], idx[i], idx[i + 2])
+            for i in range(len(idx) - 2)
+        ]
         return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
     if mode == 6:  # fan
-        return np.asarray([(idx[0], idx[i], idx[i + 1]) for i in range(1, len(idx) - 1)], dtype=np.int64).reshape(-1, 3)
-    raise FormatError(path, f"primitive mode {mode} is not triangles (4, 5 or 6); only triangle meshes can be posed",
-                      field=field_name)
+        return np.asarray(
+            [(idx[0], idx[i], idx[i + 1]) for i in range(1, len(idx) - 1)], dtype=np.int64
+        ).reshape(-1, 3)
+    raise FormatError(
+        path,
+        f"primitive mode {mode} is not triangles (4, 5 or 6); only triangle meshes can be posed",
+        field=field_name,
+    )
 
 
 # ----------------------------------------------------------------------------- the poser
@@ -293,9 +379,13 @@ class GltfPoser:
         for i, nd in enumerate(g.nodes):
             for c in nd.children or []:
                 if not (0 <= c < n_nodes):
-                    raise FormatError(self.path, f"child index {c} out of range", field=f"nodes/{i}/children")
+                    raise FormatError(
+                        self.path, f"child index {c} out of range", field=f"nodes/{i}/children"
+                    )
                 if parent[c] != -1:
-                    raise FormatError(self.path, f"node {c} has two parents", field=f"nodes/{i}/children")
+                    raise FormatError(
+                        self.path, f"node {c} has two parents", field=f"nodes/{i}/children"
+                    )
                 parent[c] = i
         order, seen = [], np.zeros(n_nodes, bool)
         stack = [i for i in range(n_nodes) if parent[i] == -1][::-1]
@@ -316,8 +406,14 @@ class GltfPoser:
         self._rest_s = np.ones((n_nodes, 3))
         self._matrix = [None] * n_nodes
         for i, nd in enumerate(g.nodes):
-            if nd.matrix is not None and len(nd.matrix) == 16 and not np.allclose(nd.matrix, np.eye(4).ravel()):
-                self._matrix[i] = np.asarray(nd.matrix, dtype=np.float64).reshape(4, 4).T  # column-major
+            if (
+                nd.matrix is not None
+                and len(nd.matrix) == 16
+                and not np.allclose(nd.matrix, np.eye(4).ravel())
+            ):
+                self._matrix[i] = (
+                    np.asarray(nd.matrix, dtype=np.float64).reshape(4, 4).T
+                )  # column-major
             if nd.translation is not None:
                 self._rest_t[i] = nd.translation
             if nd.rotation is not None:
@@ -327,7 +423,11 @@ class GltfPoser:
         # --- the skinned mesh nodes (all of them, or those ``mesh_node`` names)
         cands = [i for i, nd in enumerate(g.nodes) if nd.mesh is not None and nd.skin is not None]
         if not cands:
-            raise FormatError(self.path, "not a skinned glTF: no node has both a 'mesh' and a 'skin'", field="nodes")
+            raise FormatError(
+                self.path,
+                "not a skinned glTF: no node has both a 'mesh' and a 'skin'",
+                field="nodes",
+            )
         mis = self._select_mesh_nodes(cands, mesh_node)
         self.mesh_nodes = mis
         self.mesh_node_names = [self.node_names[i] for i in mis]
@@ -348,8 +448,11 @@ class GltfPoser:
             else:
                 ibm = r.accessor(skin.inverseBindMatrices, f"skins/{si}/inverseBindMatrices")
                 if ibm.shape != (nj, 16):
-                    raise FormatError(self.path, f"expected {nj} MAT4 inverse bind matrices, got {ibm.shape}",
-                                      field=f"skins/{si}/inverseBindMatrices")
+                    raise FormatError(
+                        self.path,
+                        f"expected {nj} MAT4 inverse bind matrices, got {ibm.shape}",
+                        field=f"skins/{si}/inverseBindMatrices",
+                    )
                 ibm = ibm.reshape(nj, 4, 4).transpose(0, 2, 1).astype(np.float64)
             jmap = np.empty(nj, dtype=np.int64)
             for k, n in enumerate(skin.joints):
@@ -357,10 +460,19 @@ class GltfPoser:
                 if n in jset:
                     j = jset[n]
                     # one skeleton: a joint shared by two skins must be bound the same way in both
-                    if not np.allclose(ibms[j], ibm[k], rtol=1e-5, atol=1e-5 * max(1.0, float(np.abs(ibm[k]).max()))):
-                        raise FormatError(self.path, f"joint node {n} is bound differently by two skins of the "
-                                          f"selected meshes ({self.mesh_node_names}); render them separately "
-                                          "(--mesh-node NAME)", field=f"skins/{si}/inverseBindMatrices")
+                    if not np.allclose(
+                        ibms[j],
+                        ibm[k],
+                        rtol=1e-5,
+                        atol=1e-5 * max(1.0, float(np.abs(ibm[k]).max())),
+                    ):
+                        raise FormatError(
+                            self.path,
+                            f"joint node {n} is bound differently by two skins of the "
+                            f"selected meshes ({self.mesh_node_names}); render them separately "
+                            "(--mesh-node NAME)",
+                            field=f"skins/{si}/inverseBindMatrices",
+                        )
                 else:
                     j = jset[n] = len(joint_nodes)
                     joint_nodes.append(n)
@@ -396,25 +508,40 @@ class GltfPoser:
             jmap = node_joint_maps[node_k]
             nj_skin = len(jmap)
             mesh = g.meshes[g.nodes[mi].mesh]
-            animated_weights = any(ch.target.path == "weights" and ch.target.node == mi
-                                   for an in g.animations for ch in an.channels)
+            animated_weights = any(
+                ch.target.path == "weights" and ch.target.node == mi
+                for an in g.animations
+                for ch in an.channels
+            )
             for pi, prim in enumerate(mesh.primitives):
                 fld = f"meshes/{g.nodes[mi].mesh}/primitives/{pi}"
                 mode = 4 if prim.mode is None else prim.mode
                 if mode in (0, 1, 2, 3):
-                    raise FormatError(self.path, f"primitive mode {mode} is not triangles; only triangle meshes can "
-                                      "be posed and rendered", field=fld + "/mode")
+                    raise FormatError(
+                        self.path,
+                        f"primitive mode {mode} is not triangles; only triangle meshes can "
+                        "be posed and rendered",
+                        field=fld + "/mode",
+                    )
                 if prim.targets and (animated_weights or any(w != 0 for w in (mesh.weights or []))):
-                    raise FormatError(self.path, "morph targets in use (non-zero or animated weights) are not "
-                                      "supported", field=fld + "/targets")
+                    raise FormatError(
+                        self.path,
+                        "morph targets in use (non-zero or animated weights) are not supported",
+                        field=fld + "/targets",
+                    )
                 att = prim.attributes
                 for req in ("POSITION", "JOINTS_0", "WEIGHTS_0"):
                     if getattr(att, req, None) is None:
-                        raise FormatError(self.path, f"not a skinned glTF: the primitive has no {req}",
-                                          field=fld + "/attributes")
+                        raise FormatError(
+                            self.path,
+                            f"not a skinned glTF: the primitive has no {req}",
+                            field=fld + "/attributes",
+                        )
                 pos = r.accessor(att.POSITION, fld + "/attributes/POSITION").astype(np.float64)
                 if pos.shape[1] != 3:
-                    raise FormatError(self.path, "POSITION must be VEC3", field=fld + "/attributes/POSITION")
+                    raise FormatError(
+                        self.path, "POSITION must be VEC3", field=fld + "/attributes/POSITION"
+                    )
                 nv = len(pos)
                 js, ws = [], []
                 k = 0
@@ -428,18 +555,30 @@ class GltfPoser:
                     k += 1
                 jj, ww = np.concatenate(js, 1), np.concatenate(ws, 1)
                 if jj.shape[0] != nv or ww.shape[0] != nv:
-                    raise FormatError(self.path, "JOINTS/WEIGHTS count differs from POSITION count",
-                                      field=fld + "/attributes")
+                    raise FormatError(
+                        self.path,
+                        "JOINTS/WEIGHTS count differs from POSITION count",
+                        field=fld + "/attributes",
+                    )
                 if jj.size and (jj.min() < 0 or jj.max() >= nj_skin):
-                    raise FormatError(self.path, f"JOINTS_n index out of range [0, {nj_skin})",
-                                      field=fld + "/attributes/JOINTS_0")
+                    raise FormatError(
+                        self.path,
+                        f"JOINTS_n index out of range [0, {nj_skin})",
+                        field=fld + "/attributes/JOINTS_0",
+                    )
                 if np.any(ww < 0) or not np.all(np.isfinite(ww)):
-                    raise FormatError(self.path, "negative or non-finite skin weights",
-                                      field=fld + "/attributes/WEIGHTS_0")
+                    raise FormatError(
+                        self.path,
+                        "negative or non-finite skin weights",
+                        field=fld + "/attributes/WEIGHTS_0",
+                    )
                 ssum = ww.sum(1, keepdims=True)
                 if np.any(ssum <= 0):
-                    raise FormatError(self.path, "a vertex has all-zero skin weights",
-                                      field=fld + "/attributes/WEIGHTS_0")
+                    raise FormatError(
+                        self.path,
+                        "a vertex has all-zero skin weights",
+                        field=fld + "/attributes/WEIGHTS_0",
+                    )
                 ww = ww / ssum
                 jj = jmap[jj]  # skin joint -> joint of the union
                 if n_sets is None:
@@ -456,7 +595,9 @@ class GltfPoser:
                     ta = getattr(att, f"TEXCOORD_{t}", None)
                     if ta is None:
                         break
-                    uv_sets.append(r.accessor(ta, fld + f"/attributes/TEXCOORD_{t}")[:, :2].astype(np.float64))
+                    uv_sets.append(
+                        r.accessor(ta, fld + f"/attributes/TEXCOORD_{t}")[:, :2].astype(np.float64)
+                    )
                 col = np.ones((nv, 4))
                 if getattr(att, "COLOR_0", None) is not None:
                     c = r.accessor(att.COLOR_0, fld + "/attributes/COLOR_0")
@@ -464,7 +605,9 @@ class GltfPoser:
                 if prim.indices is not None:
                     idx = r.accessor(prim.indices, fld + "/indices")[:, 0].astype(np.int64)
                     if idx.size and (idx.min() < 0 or idx.max() >= nv):
-                        raise FormatError(self.path, "index out of range of the vertices", field=fld + "/indices")
+                        raise FormatError(
+                            self.path, "index out of range of the vertices", field=fld + "/indices"
+                        )
                 else:
                     idx = np.arange(nv, dtype=np.int64)
                 tris = _triangles(mode, idx, fld + "/mode", self.path)
@@ -484,8 +627,12 @@ class GltfPoser:
         self.bind_vertices = np.concatenate(pos_l, 0)
         self.faces = np.concatenate(f_l, 0).astype(np.int64)
         n_uv = max(len(u) for u in uvs_l)  # a set a primitive lacks is zeros there
-        self.uv_sets = [np.concatenate([u[k] if k < len(u) else np.zeros((len(p), 2)) for u, p in zip(uvs_l, pos_l)], 0)
-                        for k in range(n_uv)]
+        self.uv_sets = [
+            np.concatenate(
+                [u[k] if k < len(u) else np.zeros((len(p), 2)) for u, p in zip(uvs_l, pos_l)], 0
+            )
+            for k in range(n_uv)
+        ]
         self.uv = self.uv_sets[0] if self.uv_sets else np.zeros((len(self.bind_vertices), 2))
         self.vertex_color = np.concatenate(col_l, 0)
         self.skin_joints = np.concatenate(jl, 0)
@@ -495,8 +642,11 @@ class GltfPoser:
         self.materials = materials
         self.texture = materials[0].texture if materials else None
         if len(self.faces) == 0:
-            raise FormatError(self.path, "the skinned meshes have no triangles",
-                              field=f"meshes/{g.nodes[mis[0]].mesh}")
+            raise FormatError(
+                self.path,
+                "the skinned meshes have no triangles",
+                field=f"meshes/{g.nodes[mis[0]].mesh}",
+            )
         # --- animations
         self._clips: dict[str, list[Channel]] = {}
         for ai, an in enumerate(g.animations):
@@ -509,25 +659,45 @@ class GltfPoser:
                 if ch.target is None or ch.target.node is None or ch.target.path == "weights":
                     continue  # morph weights (checked above for the skinned mesh) or extension targets
                 if ch.target.path not in ("translation", "rotation", "scale"):
-                    raise FormatError(self.path, f"unknown channel path '{ch.target.path}'", field=fld + "/target/path")
+                    raise FormatError(
+                        self.path,
+                        f"unknown channel path '{ch.target.path}'",
+                        field=fld + "/target/path",
+                    )
                 smp = an.samplers[ch.sampler]
                 interp = smp.interpolation or "LINEAR"
                 if interp not in ("LINEAR", "STEP", "CUBICSPLINE"):
-                    raise FormatError(self.path, f"unknown interpolation '{interp}' (expected LINEAR, STEP or "
-                                      "CUBICSPLINE)", field=f"animations/{ai}/samplers/{ch.sampler}/interpolation")
-                times = r.accessor(smp.input, f"animations/{ai}/samplers/{ch.sampler}/input")[:, 0].astype(np.float64)
-                vals = r.accessor(smp.output, f"animations/{ai}/samplers/{ch.sampler}/output").astype(np.float64)
+                    raise FormatError(
+                        self.path,
+                        f"unknown interpolation '{interp}' (expected LINEAR, STEP or CUBICSPLINE)",
+                        field=f"animations/{ai}/samplers/{ch.sampler}/interpolation",
+                    )
+                times = r.accessor(smp.input, f"animations/{ai}/samplers/{ch.sampler}/input")[
+                    :, 0
+                ].astype(np.float64)
+                vals = r.accessor(
+                    smp.output, f"animations/{ai}/samplers/{ch.sampler}/output"
+                ).astype(np.float64)
                 if len(times) == 0 or np.any(np.diff(times) < 0):
-                    raise FormatError(self.path, "key times must be non-empty and non-decreasing",
-                                      field=f"animations/{ai}/samplers/{ch.sampler}/input")
+                    raise FormatError(
+                        self.path,
+                        "key times must be non-empty and non-decreasing",
+                        field=f"animations/{ai}/samplers/{ch.sampler}/input",
+                    )
                 need = len(times) * (3 if interp == "CUBICSPLINE" else 1)
                 if len(vals) != need:
-                    raise FormatError(self.path, f"sampler output has {len(vals)} values, expected {need}",
-                                      field=f"animations/{ai}/samplers/{ch.sampler}/output")
+                    raise FormatError(
+                        self.path,
+                        f"sampler output has {len(vals)} values, expected {need}",
+                        field=f"animations/{ai}/samplers/{ch.sampler}/output",
+                    )
                 ncomp = 4 if ch.target.path == "rotation" else 3
                 if vals.shape[1] != ncomp:
-                    raise FormatError(self.path, f"{ch.target.path} output must have {ncomp} components",
-                                      field=f"animations/{ai}/samplers/{ch.sampler}/output")
+                    raise FormatError(
+                        self.path,
+                        f"{ch.target.path} output must have {ncomp} components",
+                        field=f"animations/{ai}/samplers/{ch.sampler}/output",
+                    )
                 if ch.target.path == "rotation":
                     vals = _xyzw_to_wxyz(vals)
                 chans.append(Channel(int(ch.target.node), ch.target.path, interp, times, vals))
@@ -546,21 +716,32 @@ class GltfPoser:
         else:
             items = []
             for x in mesh_node:
-                items += [y.strip() for y in x.split(",") if y.strip()] if isinstance(x, str) else [int(x)]
+                items += (
+                    [y.strip() for y in x.split(",") if y.strip()]
+                    if isinstance(x, str)
+                    else [int(x)]
+                )
         if not items:
             raise FormatError(self.path, "mesh_node: no mesh node named", field="nodes")
         out = []
         for it in items:
             if isinstance(it, int):
                 if it not in cands:
-                    raise FormatError(self.path, f"node {it} is not a skinned mesh node (candidates: {cands})",
-                                      field="nodes")
+                    raise FormatError(
+                        self.path,
+                        f"node {it} is not a skinned mesh node (candidates: {cands})",
+                        field="nodes",
+                    )
                 mi = it
             else:
                 named = [i for i in cands if g.nodes[i].name == it]
                 if not named:
-                    raise FormatError(self.path, f"no skinned mesh node named '{it}' (available: "
-                                      f"{[g.nodes[i].name for i in cands]})", field="nodes")
+                    raise FormatError(
+                        self.path,
+                        f"no skinned mesh node named '{it}' (available: "
+                        f"{[g.nodes[i].name for i in cands]})",
+                        field="nodes",
+                    )
                 mi = named[0]
             if mi not in out:
                 out.append(mi)
@@ -579,8 +760,11 @@ class GltfPoser:
                 mat.base_color_factor = np.asarray(pbr.baseColorFactor, dtype=np.float64)
             ti = pbr.baseColorTexture
             if ti is not None and "KHR_texture_transform" in (ti.extensions or {}):
-                raise FormatError(self.path, "KHR_texture_transform on the base colour texture is not supported",
-                                  field=f"materials/{mi}/pbrMetallicRoughness/baseColorTexture/extensions")
+                raise FormatError(
+                    self.path,
+                    "KHR_texture_transform on the base colour texture is not supported",
+                    field=f"materials/{mi}/pbrMetallicRoughness/baseColorTexture/extensions",
+                )
             if ti is not None and ti.index is not None:
                 tex = g.textures[ti.index]
                 if tex.source is not None:
@@ -602,8 +786,11 @@ class GltfPoser:
         if clip is None:
             return []
         if clip not in self._clips:
-            raise FormatError(self.path, f"unknown clip '{clip}' (available: {', '.join(self._clips) or 'none'})",
-                              field="animations")
+            raise FormatError(
+                self.path,
+                f"unknown clip '{clip}' (available: {', '.join(self._clips) or 'none'})",
+                field="animations",
+            )
         return self._clips[clip]
 
     def clip_range(self, clip: str) -> tuple[float, float]:
@@ -685,7 +872,11 @@ class GltfPoser:
             if mat.texture is None:
                 continue
             sel = self.face_material == mi
-            uvs = self.uv_sets[mat.tex_coord] if mat.tex_coord < len(self.uv_sets) else np.zeros_like(self.uv)
+            uvs = (
+                self.uv_sets[mat.tex_coord]
+                if mat.tex_coord < len(self.uv_sets)
+                else np.zeros_like(self.uv)
+            )
             t = uvs[self.faces[sel]]
             e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
             h, w = mat.texture.shape[:2]
@@ -703,7 +894,9 @@ class GltfPoser:
         face_index = np.asarray(face_index, dtype=np.int64)
         bc = np.asarray(barycentric, dtype=np.float64)
         if face_index.ndim != 1 or bc.shape != (len(face_index), 3):
-            raise ValueError(f"albedo: face_index must be [R], barycentric [R, 3]; got {face_index.shape}, {bc.shape}")
+            raise ValueError(
+                f"albedo: face_index must be [R], barycentric [R, 3]; got {face_index.shape}, {bc.shape}"
+            )
         out = np.zeros((len(face_index), 3))
         if len(face_index) == 0:
             return out
@@ -715,7 +908,11 @@ class GltfPoser:
             mat = self.materials[mi]
             c = col[sel] * mat.base_color_factor[None]
             if mat.texture is not None:
-                uvs = self.uv_sets[mat.tex_coord] if mat.tex_coord < len(self.uv_sets) else np.zeros_like(self.uv)
+                uvs = (
+                    self.uv_sets[mat.tex_coord]
+                    if mat.tex_coord < len(self.uv_sets)
+                    else np.zeros_like(self.uv)
+                )
                 uv = np.einsum("rk,rkc->rc", bc[sel], uvs[fv[sel]])
                 tex = sample_texture(mat, uv, None if lod is None else np.asarray(lod)[sel])
                 c = c * tex
@@ -741,8 +938,10 @@ def _bilinear(img: np.ndarray, uv: np.ndarray, wrap_s: int, wrap_t: int) -> np.n
     x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
     xa, xb = _wrap(x0, w, wrap_s), _wrap(x0 + 1, w, wrap_s)
     ya, yb = _wrap(y0, h, wrap_t), _wrap(y0 + 1, h, wrap_t)
-    return ((1 - fy) * ((1 - fx) * img[ya, xa] + fx * img[ya, xb])
-            + fy * ((1 - fx) * img[yb, xa] + fx * img[yb, xb])).astype(np.float64)
+    return (
+        (1 - fy) * ((1 - fx) * img[ya, xa] + fx * img[ya, xb])
+        + fy * ((1 - fx) * img[yb, xa] + fx * img[yb, xb])
+    ).astype(np.float64)
 
 
 def sample_texture(mat: Material, uv, lod=None) -> np.ndarray:

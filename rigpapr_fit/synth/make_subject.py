@@ -19,22 +19,30 @@ the same spec writes the same bytes.
 The file is the ground truth: ``rigpapr synth`` poses it with its own skinning. Units are metres,
 +Y up, the subject facing +Z.
 """
+
 from __future__ import annotations
 
 import argparse
 import io
 import json
-import math
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from rigpapr_io.errors import InputError
 
-__all__ = ["SubjectSpec", "SubjectMesh", "SUBJECTS", "build_subject", "mesh_subject", "write_glb", "make_subject",
-           "pose_world"]
+__all__ = [
+    "SubjectSpec",
+    "SubjectMesh",
+    "SUBJECTS",
+    "build_subject",
+    "mesh_subject",
+    "write_glb",
+    "make_subject",
+    "pose_world",
+]
 
 
 @dataclass
@@ -100,7 +108,9 @@ def _capsule_distances(spec: SubjectSpec, rest: np.ndarray, x: np.ndarray) -> np
     return out
 
 
-def mesh_subject(spec: SubjectSpec, capsules: list | None = None, texture: np.ndarray | None = None) -> SubjectMesh:
+def mesh_subject(
+    spec: SubjectSpec, capsules: list | None = None, texture: np.ndarray | None = None
+) -> SubjectMesh:
     """Mesh, skin and UV-map the union of ``capsules`` (default: all of the spec's, as indices)."""
     from skimage.measure import marching_cubes
 
@@ -108,8 +118,22 @@ def mesh_subject(spec: SubjectSpec, capsules: list | None = None, texture: np.nd
     caps = list(range(len(spec.capsules))) if capsules is None else list(capsules)
     rmin = min(min(spec.capsules[k][2], spec.capsules[k][3]) for k in caps)
     h = spec.voxel * rmin
-    lo = np.min([np.minimum(rest[spec.capsules[k][0]], rest[spec.capsules[k][1]]) - max(spec.capsules[k][2:]) for k in caps], 0)
-    hi = np.max([np.maximum(rest[spec.capsules[k][0]], rest[spec.capsules[k][1]]) + max(spec.capsules[k][2:]) for k in caps], 0)
+    lo = np.min(
+        [
+            np.minimum(rest[spec.capsules[k][0]], rest[spec.capsules[k][1]])
+            - max(spec.capsules[k][2:])
+            for k in caps
+        ],
+        0,
+    )
+    hi = np.max(
+        [
+            np.maximum(rest[spec.capsules[k][0]], rest[spec.capsules[k][1]])
+            + max(spec.capsules[k][2:])
+            for k in caps
+        ],
+        0,
+    )
     lo, hi = lo - 2 * h, hi + 2 * h
     shape = np.ceil((hi - lo) / h).astype(int) + 1
     axes = [lo[i] + h * np.arange(shape[i]) for i in range(3)]
@@ -120,7 +144,9 @@ def mesh_subject(spec: SubjectSpec, capsules: list | None = None, texture: np.nd
         sd = np.minimum(sd, _capsule_distance(grid, rest[ja], rest[jb], ra, rb)[0])
     verts, faces, _, _ = marching_cubes(sd.reshape(shape), 0.0, spacing=(h, h, h))
     verts = verts + lo
-    faces = faces.astype(np.int64)  # outward (counter-clockwise seen from outside) for a negative-inside field
+    faces = faces.astype(
+        np.int64
+    )  # outward (counter-clockwise seen from outside) for a negative-inside field
     # box-projected UVs: split vertices by the projection plane of the triangles using them
     n = np.cross(verts[faces[:, 1]] - verts[faces[:, 0]], verts[faces[:, 2]] - verts[faces[:, 0]])
     plane = np.argmax(np.abs(n), axis=1)  # 0: the YZ plane (faces +-X), 1: XZ, 2: XY
@@ -173,7 +199,9 @@ def make_texture(palette, seed: int, size: int = 256) -> np.ndarray:
         x0, y0 = np.floor(fx).astype(int), np.floor(fy).astype(int)
         sx, sy = fx - x0, fy - y0
         sx, sy = sx * sx * (3 - 2 * sx), sy * sy * (3 - 2 * sy)
-        v = ((1 - sy) * ((1 - sx) * g[y0, x0] + sx * g[y0, x0 + 1]) + sy * ((1 - sx) * g[y0 + 1, x0] + sx * g[y0 + 1, x0 + 1]))
+        v = (1 - sy) * ((1 - sx) * g[y0, x0] + sx * g[y0, x0 + 1]) + sy * (
+            (1 - sx) * g[y0 + 1, x0] + sx * g[y0 + 1, x0 + 1]
+        )
         field_ += amp * v
         amp *= 0.55
     field_ = (field_ - field_.min()) / max(np.ptp(field_), 1e-12)
@@ -184,7 +212,7 @@ def make_texture(palette, seed: int, size: int = 256) -> np.ndarray:
     img = img * (0.8 + 0.2 * stripes[..., None])
     for _ in range(60):  # spots in the third colour
         cx, cy, rad = rng.random(), rng.random(), 0.01 + 0.03 * rng.random()
-        m = (xx - cx) ** 2 + (yy - cy) ** 2 < rad ** 2
+        m = (xx - cx) ** 2 + (yy - cy) ** 2 < rad**2
         img[m] = 0.3 * img[m] + 0.7 * pal[2]
     return np.clip(np.round(img * 255), 0, 255).astype(np.uint8)
 
@@ -200,9 +228,13 @@ def _rotvec_to_quat(rv: np.ndarray) -> np.ndarray:
 
 def _quat_matrix(q: np.ndarray) -> np.ndarray:
     w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def local_pose(spec: SubjectSpec, t: float):
@@ -245,13 +277,24 @@ class _Buffer:
         self.blob += raw
         return len(self.views) - 1
 
-    def accessor(self, data: np.ndarray, ctype: int, typ: str, target: int | None = None, minmax: bool = False,
-                 normalized: bool = False) -> int:
+    def accessor(
+        self,
+        data: np.ndarray,
+        ctype: int,
+        typ: str,
+        target: int | None = None,
+        minmax: bool = False,
+        normalized: bool = False,
+    ) -> int:
         dt = {5121: np.uint8, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}[ctype]
         arr = np.ascontiguousarray(np.asarray(data).astype(dt))
         n = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}[typ]
-        acc = {"bufferView": self.view(arr.tobytes(), target), "componentType": ctype,
-               "count": int(arr.size // n), "type": typ}
+        acc = {
+            "bufferView": self.view(arr.tobytes(), target),
+            "componentType": ctype,
+            "count": int(arr.size // n),
+            "type": typ,
+        }
         if normalized:
             acc["normalized"] = True
         if minmax:
@@ -288,7 +331,9 @@ def write_glb(path, spec: SubjectSpec, meshes: list, separate_skins: bool = Fals
         if kids:
             nd["children"] = kids
         nodes.append(nd)
-    ibm_all = np.stack([np.linalg.inv(_translation(rest[j])) for j in range(jn)])  # bind = rest, no rotation
+    ibm_all = np.stack(
+        [np.linalg.inv(_translation(rest[j])) for j in range(jn)]
+    )  # bind = rest, no rotation
     skins, materials, textures, images, gmeshes = [], [], [], [], []
     mesh_nodes = []
     for mi, m in enumerate(meshes):
@@ -302,22 +347,38 @@ def write_glb(path, spec: SubjectSpec, meshes: list, separate_skins: bool = Fals
             jj, skin_joints = m.joints, list(range(jn))
         if separate_skins or not skins:
             ibm = ibm_all[skin_joints].transpose(0, 2, 1).reshape(len(skin_joints), 16)
-            skins.append({"joints": skin_joints, "inverseBindMatrices": buf.accessor(ibm, 5126, "MAT4"),
-                          "skeleton": 0, "name": f"skin_{m.name}" if separate_skins else "skin"})
-        mat = {"name": m.name, "pbrMetallicRoughness": {"baseColorFactor": [float(c) for c in m.base_color],
-                                                        "metallicFactor": 0.0, "roughnessFactor": 1.0}}
+            skins.append(
+                {
+                    "joints": skin_joints,
+                    "inverseBindMatrices": buf.accessor(ibm, 5126, "MAT4"),
+                    "skeleton": 0,
+                    "name": f"skin_{m.name}" if separate_skins else "skin",
+                }
+            )
+        mat = {
+            "name": m.name,
+            "pbrMetallicRoughness": {
+                "baseColorFactor": [float(c) for c in m.base_color],
+                "metallicFactor": 0.0,
+                "roughnessFactor": 1.0,
+            },
+        }
         if m.texture is not None:
             images.append({"bufferView": buf.view(_png(m.texture)), "mimeType": "image/png"})
             textures.append({"source": len(images) - 1, "sampler": 0})
             mat["pbrMetallicRoughness"]["baseColorTexture"] = {"index": len(textures) - 1}
         materials.append(mat)
         big = len(m.vertices) > 65535
-        attrs = {"POSITION": buf.accessor(m.vertices, 5126, "VEC3", 34962, minmax=True),
-                 "TEXCOORD_0": buf.accessor(m.uv, 5126, "VEC2", 34962),
-                 "JOINTS_0": buf.accessor(jj, 5121 if max(skin_joints) < 256 else 5123, "VEC4", 34962),
-                 "WEIGHTS_0": buf.accessor(m.weights, 5126, "VEC4", 34962)}
+        attrs = {
+            "POSITION": buf.accessor(m.vertices, 5126, "VEC3", 34962, minmax=True),
+            "TEXCOORD_0": buf.accessor(m.uv, 5126, "VEC2", 34962),
+            "JOINTS_0": buf.accessor(jj, 5121 if max(skin_joints) < 256 else 5123, "VEC4", 34962),
+            "WEIGHTS_0": buf.accessor(m.weights, 5126, "VEC4", 34962),
+        }
         idx = buf.accessor(m.faces.ravel(), 5125 if big else 5123, "SCALAR", 34963)
-        gmeshes.append({"name": m.name, "primitives": [{"attributes": attrs, "indices": idx, "material": mi}]})
+        gmeshes.append(
+            {"name": m.name, "primitives": [{"attributes": attrs, "indices": idx, "material": mi}]}
+        )
         nodes.append({"name": m.name, "mesh": mi, "skin": len(skins) - 1})
         mesh_nodes.append(len(nodes) - 1)
     # the clip
@@ -331,29 +392,52 @@ def write_glb(path, spec: SubjectSpec, meshes: list, separate_skins: bool = Fals
         for k in range(1, len(q)):  # shortest path between keys
             if float(q[k] @ q[k - 1]) < 0:
                 q[k] = -q[k]
-        samplers.append({"input": t_acc, "output": buf.accessor(q[:, [1, 2, 3, 0]], 5126, "VEC4"),
-                         "interpolation": "LINEAR"})
+        samplers.append(
+            {
+                "input": t_acc,
+                "output": buf.accessor(q[:, [1, 2, 3, 0]], 5126, "VEC4"),
+                "interpolation": "LINEAR",
+            }
+        )
         channels.append({"sampler": len(samplers) - 1, "target": {"node": j, "path": "rotation"}})
     root_t = np.stack([p[0][0] for p in poses])
-    samplers.append({"input": t_acc, "output": buf.accessor(root_t, 5126, "VEC3"), "interpolation": "LINEAR"})
+    samplers.append(
+        {"input": t_acc, "output": buf.accessor(root_t, 5126, "VEC3"), "interpolation": "LINEAR"}
+    )
     channels.append({"sampler": len(samplers) - 1, "target": {"node": 0, "path": "translation"}})
     doc = {
-        "asset": {"version": "2.0", "generator": "rigpapr_fit.synth.make_subject",
-                  "copyright": "CC0 1.0 (procedural subject made by RigPAPR)"},
-        "scene": 0, "scenes": [{"nodes": [0] + mesh_nodes}], "nodes": nodes, "meshes": gmeshes,
-        "skins": skins, "materials": materials,
+        "asset": {
+            "version": "2.0",
+            "generator": "rigpapr_fit.synth.make_subject",
+            "copyright": "CC0 1.0 (procedural subject made by RigPAPR)",
+        },
+        "scene": 0,
+        "scenes": [{"nodes": [0] + mesh_nodes}],
+        "nodes": nodes,
+        "meshes": gmeshes,
+        "skins": skins,
+        "materials": materials,
         "animations": [{"name": spec.clip_name, "samplers": samplers, "channels": channels}],
-        "accessors": buf.accessors, "bufferViews": buf.views,
+        "accessors": buf.accessors,
+        "bufferViews": buf.views,
         "buffers": [{"byteLength": len(buf.blob)}],
     }
     if textures:
-        doc.update(textures=textures, images=images,
-                   samplers=[{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}])
+        doc.update(
+            textures=textures,
+            images=images,
+            samplers=[{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}],
+        )
     js = json.dumps(doc, separators=(",", ":")).encode()
     js += b" " * ((-len(js)) % 4)
     bin_ = bytes(buf.blob) + b"\0" * ((-len(buf.blob)) % 4)
     out = struct.pack("<III", 0x46546C67, 2, 12 + 8 + len(js) + 8 + len(bin_))
-    out += struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", len(bin_), 0x004E4942) + bin_
+    out += (
+        struct.pack("<II", len(js), 0x4E4F534A)
+        + js
+        + struct.pack("<II", len(bin_), 0x004E4942)
+        + bin_
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".part")
     tmp.write_bytes(out)
@@ -395,16 +479,22 @@ def _walker() -> SubjectSpec:
         add(f"ankle_{side}", f"knee_{side}", [s * 0.15, 0.09, -0.01])
         add(f"toe_{side}", f"ankle_{side}", [s * 0.16, 0.04, 0.15])
     j = {n: i for i, n in enumerate(names)}
-    caps = [(j["pelvis"], j["spine"], 0.15, 0.14), (j["spine"], j["chest"], 0.14, 0.16),
-            (j["chest"], j["neck"], 0.13, 0.06), (j["neck"], j["head"], 0.055, 0.06),
-            (j["head"], j["head_end"], 0.10, 0.09)]
+    caps = [
+        (j["pelvis"], j["spine"], 0.15, 0.14),
+        (j["spine"], j["chest"], 0.14, 0.16),
+        (j["chest"], j["neck"], 0.13, 0.06),
+        (j["neck"], j["head"], 0.055, 0.06),
+        (j["head"], j["head_end"], 0.10, 0.09),
+    ]
     for side in "lr":
-        caps += [(j[f"shoulder_{side}"], j[f"elbow_{side}"], 0.05, 0.042),
-                 (j[f"elbow_{side}"], j[f"wrist_{side}"], 0.042, 0.035),
-                 (j[f"wrist_{side}"], j[f"hand_{side}"], 0.04, 0.035),
-                 (j[f"hip_{side}"], j[f"knee_{side}"], 0.075, 0.058),
-                 (j[f"knee_{side}"], j[f"ankle_{side}"], 0.058, 0.045),
-                 (j[f"ankle_{side}"], j[f"toe_{side}"], 0.045, 0.035)]
+        caps += [
+            (j[f"shoulder_{side}"], j[f"elbow_{side}"], 0.05, 0.042),
+            (j[f"elbow_{side}"], j[f"wrist_{side}"], 0.042, 0.035),
+            (j[f"wrist_{side}"], j[f"hand_{side}"], 0.04, 0.035),
+            (j[f"hip_{side}"], j[f"knee_{side}"], 0.075, 0.058),
+            (j[f"knee_{side}"], j[f"ankle_{side}"], 0.058, 0.045),
+            (j[f"ankle_{side}"], j[f"toe_{side}"], 0.045, 0.035),
+        ]
 
     def clip(t, rest_):
         ph = 2 * np.pi * t  # one stride per second
@@ -420,8 +510,18 @@ def _walker() -> SubjectSpec:
         rv[j["neck"]] = [0.0, -0.1 * np.sin(ph), 0.05 * np.cos(2 * ph)]
         return rv, [0.0, 0.02 * np.cos(2 * ph), 0.0]
 
-    return SubjectSpec("Walker", names, parents, np.array(rest, float), caps, clip, duration=1.0,
-                       palette=((0.25, 0.35, 0.6), (0.9, 0.75, 0.55), (0.1, 0.1, 0.15)), seed=1, limbs=5)
+    return SubjectSpec(
+        "Walker",
+        names,
+        parents,
+        np.array(rest, float),
+        caps,
+        clip,
+        duration=1.0,
+        palette=((0.25, 0.35, 0.6), (0.9, 0.75, 0.55), (0.1, 0.1, 0.15)),
+        seed=1,
+        limbs=5,
+    )
 
 
 def _hexapod() -> SubjectSpec:
@@ -456,11 +556,19 @@ def _hexapod() -> SubjectSpec:
             add(f"{nm}_foot", f"{nm}_knee", foot)
             legs.append((nm, s, i))
     j = {n: k for k, n in enumerate(names)}
-    caps = [(j["thorax"], j["neck"], 0.11, 0.08), (j["neck"], j["head"], 0.07, 0.075),
-            (j["head"], j["head_end"], 0.085, 0.05), (j["thorax"], j["waist"], 0.11, 0.07),
-            (j["waist"], j["abdomen"], 0.08, 0.15), (j["abdomen"], j["abdomen_end"], 0.15, 0.06)]
+    caps = [
+        (j["thorax"], j["neck"], 0.11, 0.08),
+        (j["neck"], j["head"], 0.07, 0.075),
+        (j["head"], j["head_end"], 0.085, 0.05),
+        (j["thorax"], j["waist"], 0.11, 0.07),
+        (j["waist"], j["abdomen"], 0.08, 0.15),
+        (j["abdomen"], j["abdomen_end"], 0.15, 0.06),
+    ]
     for nm, s, i in legs:
-        caps += [(j[f"{nm}_hip"], j[f"{nm}_knee"], 0.032, 0.028), (j[f"{nm}_knee"], j[f"{nm}_foot"], 0.028, 0.02)]
+        caps += [
+            (j[f"{nm}_hip"], j[f"{nm}_knee"], 0.032, 0.028),
+            (j[f"{nm}_knee"], j[f"{nm}_foot"], 0.028, 0.02),
+        ]
 
     def clip(t, rest_):
         ph = 2 * np.pi * t
@@ -474,8 +582,19 @@ def _hexapod() -> SubjectSpec:
         rv[j["waist"]] = [0.06 * np.sin(2 * ph), -0.1 * np.sin(ph), 0]
         return rv, [0.0, 0.01 * np.cos(2 * ph), 0.0]
 
-    return SubjectSpec("Hexapod", names, parents, np.array(rest, float), caps, clip, duration=1.0, voxel=0.8,
-                       palette=((0.15, 0.3, 0.12), (0.65, 0.75, 0.2), (0.05, 0.05, 0.03)), seed=2, limbs=8)
+    return SubjectSpec(
+        "Hexapod",
+        names,
+        parents,
+        np.array(rest, float),
+        caps,
+        clip,
+        duration=1.0,
+        voxel=0.8,
+        palette=((0.15, 0.3, 0.12), (0.65, 0.75, 0.2), (0.05, 0.05, 0.03)),
+        seed=2,
+        limbs=8,
+    )
 
 
 def _serpent() -> SubjectSpec:
@@ -498,7 +617,11 @@ def _serpent() -> SubjectSpec:
     names2 = [names[o] for o in order]
     parents2 = [idx[par[o]] if par[o] >= 0 else -1 for o in order]
     rest2 = rest[order]
-    radius = lambda k: float(np.interp(z[k], [-1.05, -0.5, 0.5, 0.85, 1.0, 1.15], [0.015, 0.05, 0.085, 0.07, 0.075, 0.05]))  # noqa: E731
+    radius = lambda k: float(
+        np.interp(
+            z[k], [-1.05, -0.5, 0.5, 0.85, 1.0, 1.15], [0.015, 0.05, 0.085, 0.07, 0.075, 0.05]
+        )
+    )  # noqa: E731
     caps = []
     for o in order[1:]:
         a, b = idx[par[o]], idx[o]
@@ -515,8 +638,19 @@ def _serpent() -> SubjectSpec:
         rv[idx[1]] += [-0.1 + 0.08 * np.sin(ph), 0, 0]  # the head nods
         return rv, [0.0, 0.0, 0.0]
 
-    return SubjectSpec("Serpent", names2, parents2, rest2, caps, clip, duration=1.0, voxel=0.8,
-                       palette=((0.55, 0.45, 0.2), (0.25, 0.2, 0.1), (0.9, 0.85, 0.6)), seed=3, limbs=2)
+    return SubjectSpec(
+        "Serpent",
+        names2,
+        parents2,
+        rest2,
+        caps,
+        clip,
+        duration=1.0,
+        voxel=0.8,
+        palette=((0.55, 0.45, 0.2), (0.25, 0.2, 0.1), (0.9, 0.85, 0.6)),
+        seed=3,
+        limbs=2,
+    )
 
 
 SUBJECTS = {"walker": _walker, "hexapod": _hexapod, "serpent": _serpent}
@@ -538,17 +672,25 @@ def make_subject(name: str, out) -> Path:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m rigpapr_fit.synth.make_subject", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m rigpapr_fit.synth.make_subject", description=__doc__.splitlines()[0]
+    )
     ap.add_argument("name", nargs="?", help=f"one of {sorted(SUBJECTS)}")
     ap.add_argument("--out", help="output .glb (default: <Name>.glb in --out-dir)")
-    ap.add_argument("--out-dir", default=".", help="folder for --all or a default --out (default: .)")
+    ap.add_argument(
+        "--out-dir", default=".", help="folder for --all or a default --out (default: .)"
+    )
     ap.add_argument("--all", action="store_true", help="write every subject")
     a = ap.parse_args(argv)
     names = sorted(SUBJECTS) if a.all else [a.name]
     if not a.all and not a.name:
         ap.error("give a subject name or --all")
     for nm in names:
-        out = Path(a.out) if (a.out and not a.all) else Path(a.out_dir) / f"{build_subject(nm).name}.glb"
+        out = (
+            Path(a.out)
+            if (a.out and not a.all)
+            else Path(a.out_dir) / f"{build_subject(nm).name}.glb"
+        )
         p = make_subject(nm, out)
         print(f"wrote {p} ({p.stat().st_size / 1024:.0f} KiB)")
     return 0

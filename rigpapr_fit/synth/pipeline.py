@@ -55,6 +55,7 @@ Deterministic for a seed: the random draws (ring jitter, novel cameras, surface 
 tracks) come from independent streams of ``numpy.random.SeedSequence(seed)``; every file
 but the MP4 is byte-identical between runs (the MP4 too with the same ffmpeg build).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -64,22 +65,34 @@ import os
 import shutil
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from rigpapr_io.camera import Camera, save_camera, save_nerf_transforms, read_json, validate_json
-from rigpapr_io.errors import FormatError, InputError
+from rigpapr_io.errors import InputError
 
 from .corrupt import DEPTH_CORRUPTIONS, corrupt_depth
 from .files import DEPTH_CHANNEL, save_depth_exr, save_npz, save_png, sha256_file
 from .gltf_pose import GltfPoser, pose_gltf
 from .raycast import RenderSettings, cast_rays, face_lod, has_embree, render_mesh
 
-__all__ = ["SynthSettings", "SynthResult", "PRESETS", "synthesize", "frame_times", "sample_surface",
-           "surface_points", "orbit_camera", "fit_distance", "frame_subject", "track_visibility", "read_manifest",
-           "MANIFEST_SCHEMA"]
+__all__ = [
+    "SynthSettings",
+    "SynthResult",
+    "PRESETS",
+    "synthesize",
+    "frame_times",
+    "sample_surface",
+    "surface_points",
+    "orbit_camera",
+    "fit_distance",
+    "frame_subject",
+    "track_visibility",
+    "read_manifest",
+    "MANIFEST_SCHEMA",
+]
 
 MANIFEST_SCHEMA = "synth_manifest.schema.json"
 
@@ -156,14 +169,22 @@ class SynthSettings:
 
     def validate(self) -> None:
         """Raise InputError naming the field on any bad value (cheap; before any rendering)."""
+
         def bad(field_name, msg):
             raise InputError(f"SynthSettings.{field_name}: {msg}")
 
         if self.source is None:
             bad("source", "no glTF file given")
-        for name, lo, hi in (("frames", 1, 100000), ("size", 8, 8192), ("ring", 1, 100000), ("ring_test", 0, 100000),
-                             ("novel", 0, 1000), ("supersample", 1, 16), ("num_tracks", 0, 10 ** 7),
-                             ("num_surface_samples", 0, 10 ** 8)):
+        for name, lo, hi in (
+            ("frames", 1, 100000),
+            ("size", 8, 8192),
+            ("ring", 1, 100000),
+            ("ring_test", 0, 100000),
+            ("novel", 0, 1000),
+            ("supersample", 1, 16),
+            ("num_tracks", 0, 10**7),
+            ("num_surface_samples", 0, 10**8),
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not (lo <= v <= hi):
                 bad(name, f"expected an integer in [{lo}, {hi}], got {v!r}")
@@ -177,9 +198,13 @@ class SynthSettings:
             bad("elevation_deg", f"expected degrees in [-89, 89], got {self.elevation_deg!r}")
         if not math.isfinite(float(self.azimuth_deg)):
             bad("azimuth_deg", "must be finite")
-        if self.camera_distance is not None and not (math.isfinite(float(self.camera_distance))
-                                                     and float(self.camera_distance) > 0):
-            bad("camera_distance", f"expected a positive distance or None, got {self.camera_distance!r}")
+        if self.camera_distance is not None and not (
+            math.isfinite(float(self.camera_distance)) and float(self.camera_distance) > 0
+        ):
+            bad(
+                "camera_distance",
+                f"expected a positive distance or None, got {self.camera_distance!r}",
+            )
         if not (0.0 <= float(self.framing_margin) < 0.45):
             bad("framing_margin", f"expected a fraction in [0, 0.45), got {self.framing_margin!r}")
         for name in ("ring_elevation_range", "novel_elevation_range"):
@@ -189,16 +214,36 @@ class SynthSettings:
         if self.texture_filter not in ("mipmap", "bilinear"):
             bad("texture_filter", f"expected 'mipmap' or 'bilinear', got {self.texture_filter!r}")
         if self.corrupt_depth is not None and self.corrupt_depth not in DEPTH_CORRUPTIONS:
-            bad("corrupt_depth", f"expected one of {', '.join(DEPTH_CORRUPTIONS)} or None, got {self.corrupt_depth!r}")
+            bad(
+                "corrupt_depth",
+                f"expected one of {', '.join(DEPTH_CORRUPTIONS)} or None, got {self.corrupt_depth!r}",
+            )
         if len(self.background) != 3 or not all(0.0 <= float(c) <= 1.0 for c in self.background):
             bad("background", f"expected three values in [0, 1], got {self.background!r}")
 
 
 PRESETS: dict[str, dict] = {
     "default": {},
-    "quick": dict(frames=4, size=32, ring=8, ring_test=2, novel=1, num_tracks=128, num_surface_samples=1000,
-                  write_mp4=False, write_preview=False),
-    "paper": dict(frames=32, size=512, ring=100, ring_test=20, novel=4, num_tracks=4096, num_surface_samples=50000),
+    "quick": dict(
+        frames=4,
+        size=32,
+        ring=8,
+        ring_test=2,
+        novel=1,
+        num_tracks=128,
+        num_surface_samples=1000,
+        write_mp4=False,
+        write_preview=False,
+    ),
+    "paper": dict(
+        frames=32,
+        size=512,
+        ring=100,
+        ring_test=20,
+        novel=4,
+        num_tracks=4096,
+        num_surface_samples=50000,
+    ),
 }
 """Named settings: "default" (the CLI's), "quick" (tests, seconds), "paper" (512^2 as the paper's protocol)."""
 
@@ -214,7 +259,9 @@ class SynthResult:
 
 
 # ----------------------------------------------------------------------------- functional core
-def frame_times(start: float, end: float, frames: int, spacing: str = "loop") -> tuple[np.ndarray, float]:
+def frame_times(
+    start: float, end: float, frames: int, spacing: str = "loop"
+) -> tuple[np.ndarray, float]:
     """Frame times [T] (s, on the clip's time axis) and fps for T frames over [start, end]."""
     dur = float(end) - float(start)
     if dur <= 0:
@@ -229,7 +276,9 @@ def frame_times(start: float, end: float, frames: int, spacing: str = "loop") ->
     raise InputError(f"frame spacing must be 'loop' or 'endpoints', got {spacing!r}")
 
 
-def sample_surface(vertices, faces, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def sample_surface(
+    vertices, faces, n: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """n points uniformly by area on a triangle mesh (vertices [V, 3], faces [F, 3]):
     returns (face index [n] int64, barycentric [n, 3] float64)."""
     v = np.asarray(vertices, dtype=np.float64)
@@ -251,17 +300,33 @@ def surface_points(vertices, faces, face_index, barycentric) -> np.ndarray:
     return np.einsum("nk,...nkc->...nc", np.asarray(barycentric, dtype=np.float64), v[..., idx, :])
 
 
-def orbit_camera(centre, azimuth_deg: float, elevation_deg: float, distance: float, size: int,
-                 fov_deg: float, name: str) -> Camera:
+def orbit_camera(
+    centre,
+    azimuth_deg: float,
+    elevation_deg: float,
+    distance: float,
+    size: int,
+    fov_deg: float,
+    name: str,
+) -> Camera:
     """Square pinhole camera at (azimuth, elevation, distance) around ``centre`` [3], looking at it, +Y up."""
     az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
     c = np.asarray(centre, dtype=np.float64)
-    eye = c + distance * np.array([math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)])
+    eye = c + distance * np.array(
+        [math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)]
+    )
     return Camera.from_fov(Camera.look_at(eye, c), size, size, math.radians(fov_deg), name=name)
 
 
-def fit_distance(points, centre, azimuth_deg: float, elevation_deg: float, size: int, fov_deg: float,
-                 margin: float) -> float:
+def fit_distance(
+    points,
+    centre,
+    azimuth_deg: float,
+    elevation_deg: float,
+    size: int,
+    fov_deg: float,
+    margin: float,
+) -> float:
     """Smallest camera distance (bisection, 1e-4 relative) at which every point [P, 3] projects inside
     the image with a border of ``margin * size`` pixels, for a camera looking at ``centre`` [3]."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
@@ -290,8 +355,16 @@ def fit_distance(points, centre, azimuth_deg: float, elevation_deg: float, size:
     return hi
 
 
-def frame_subject(points, centre, azimuth_deg: float, elevation_deg: float, size: int, fov_deg: float,
-                  margin: float, iterations: int = 4) -> tuple[np.ndarray, float]:
+def frame_subject(
+    points,
+    centre,
+    azimuth_deg: float,
+    elevation_deg: float,
+    size: int,
+    fov_deg: float,
+    margin: float,
+    iterations: int = 4,
+) -> tuple[np.ndarray, float]:
     """Aim and distance (target [3], distance) of a camera at (azimuth, elevation) so that the points
     [P, 3] fill the image with a ``margin`` border and their projected bounding box is centred: the
     target starts at ``centre`` and is shifted in the image plane by the off-centre offset, then the
@@ -321,8 +394,14 @@ def track_visibility(points, vertices, faces, camera: Camera, tol: float):
     eye = camera.position
     dvec = p - eye
     dist = np.linalg.norm(dvec, axis=1)
-    inside = (z > camera.near) & np.all(np.isfinite(uv), axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) \
-        & (uv[:, 1] >= 0) & (uv[:, 1] < camera.height)
+    inside = (
+        (z > camera.near)
+        & np.all(np.isfinite(uv), axis=1)
+        & (uv[:, 0] >= 0)
+        & (uv[:, 0] < camera.width)
+        & (uv[:, 1] >= 0)
+        & (uv[:, 1] < camera.height)
+    )
     vis = np.zeros(len(p), dtype=bool)
     if inside.any():
         hits = cast_rays(vertices, faces, eye[None].repeat(int(inside.sum()), 0), dvec[inside])
@@ -352,7 +431,9 @@ def _check_out_dir(out_dir: Path, overwrite: bool) -> None:
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"output path {out_dir} exists and is not a folder")
     if out_dir.exists() and any(out_dir.iterdir()) and not overwrite:
-        raise InputError(f"output folder {out_dir} exists and is not empty (use overwrite / --overwrite)")
+        raise InputError(
+            f"output folder {out_dir} exists and is not empty (use overwrite / --overwrite)"
+        )
 
 
 # ----------------------------------------------------------------------------- the pipeline
@@ -384,8 +465,13 @@ def synthesize(settings: SynthSettings, out_dir) -> SynthResult:
     rng_ring, rng_novel, rng_surf, rng_track, rng_depth = (np.random.default_rng(s) for s in seeds)
 
     n_images = (settings.ring + settings.ring_test) + n_t * (1 + settings.novel)
-    bar = tqdm(total=n_images + 2, desc=f"synth {src.stem}/{clip}", unit="img", disable=not settings.progress,
-               dynamic_ncols=True)
+    bar = tqdm(
+        total=n_images + 2,
+        desc=f"synth {src.stem}/{clip}",
+        unit="img",
+        disable=not settings.progress,
+        dynamic_ncols=True,
+    )
 
     # --- pose every frame
     verts = np.stack([poser.skinned_vertices(clip, t) for t in times])  # [T, V, 3]
@@ -406,32 +492,57 @@ def synthesize(settings: SynthSettings, out_dir) -> SynthResult:
         d_ring = r0 / math.sin(math.radians(settings.fov_deg) / 2) * 1.05
         d_drive = None
     ring_dirs = _ring_directions(settings.ring, settings.ring_elevation_range, rng_ring)
-    test_dirs = [(float(rng_ring.uniform(0, 360)),
-                  math.degrees(math.asin(rng_ring.uniform(*np.sin(np.radians(settings.ring_elevation_range))))))
-                 for _ in range(settings.ring_test)]
-    ring_cams = [orbit_camera(c0, a, e, d_ring, size, settings.fov_deg, f"r_{i:03d}") for i, (a, e) in enumerate(ring_dirs)]
-    test_cams = [orbit_camera(c0, a, e, d_ring, size, settings.fov_deg, f"r_{i:03d}") for i, (a, e) in enumerate(test_dirs)]
+    test_dirs = [
+        (
+            float(rng_ring.uniform(0, 360)),
+            math.degrees(
+                math.asin(rng_ring.uniform(*np.sin(np.radians(settings.ring_elevation_range))))
+            ),
+        )
+        for _ in range(settings.ring_test)
+    ]
+    ring_cams = [
+        orbit_camera(c0, a, e, d_ring, size, settings.fov_deg, f"r_{i:03d}")
+        for i, (a, e) in enumerate(ring_dirs)
+    ]
+    test_cams = [
+        orbit_camera(c0, a, e, d_ring, size, settings.fov_deg, f"r_{i:03d}")
+        for i, (a, e) in enumerate(test_dirs)
+    ]
 
     def framed(az, el, name):
         if d_drive is not None:
             return orbit_camera(cc, az, el, d_drive, size, settings.fov_deg, name)
-        target, d = frame_subject(verts, cc, az, el, size, settings.fov_deg, settings.framing_margin)
+        target, d = frame_subject(
+            verts, cc, az, el, size, settings.fov_deg, settings.framing_margin
+        )
         return orbit_camera(target, az, el, d, size, settings.fov_deg, name)
 
     drive_cam = framed(settings.azimuth_deg, settings.elevation_deg, "driving")
     novel_dirs = []
     for k in range(settings.novel):
-        az = settings.azimuth_deg + (k + 1) * 360.0 / (settings.novel + 1) + float(rng_novel.uniform(-10, 10))
+        az = (
+            settings.azimuth_deg
+            + (k + 1) * 360.0 / (settings.novel + 1)
+            + float(rng_novel.uniform(-10, 10))
+        )
         el = float(rng_novel.uniform(*settings.novel_elevation_range))
         novel_dirs.append((az % 360.0, el))
     novel_cams = [framed(a, e, f"novel_{k:02d}") for k, (a, e) in enumerate(novel_dirs)]
 
-    rs = RenderSettings(supersample=settings.supersample, background=tuple(map(float, settings.background)),
-                        texture_filter=settings.texture_filter)
+    rs = RenderSettings(
+        supersample=settings.supersample,
+        background=tuple(map(float, settings.background)),
+        texture_filter=settings.texture_filter,
+    )
     texel_area = poser.face_texel_area()
 
     def render(v, cam):
-        lod = face_lod(v, faces, cam, texel_area, settings.supersample) if settings.texture_filter == "mipmap" else None
+        lod = (
+            face_lod(v, faces, cam, texel_area, settings.supersample)
+            if settings.texture_filter == "mipmap"
+            else None
+        )
         out = render_mesh(v, faces, cam, poser.albedo, rs, lod)
         bar.update(1)
         return out
@@ -443,7 +554,12 @@ def synthesize(settings: SynthSettings, out_dir) -> SynthResult:
         # --- static ring at the binding frame
         st = tmp / "static"
         thumbs_static, thumbs_novel = [], []
-        pick = set(np.linspace(0, max(settings.ring - 1, 0), min(8, settings.ring)).round().astype(int).tolist())
+        pick = set(
+            np.linspace(0, max(settings.ring - 1, 0), min(8, settings.ring))
+            .round()
+            .astype(int)
+            .tolist()
+        )
         for split, cams in (("train", ring_cams), ("test", test_cams)):
             paths = []
             for ci, cam in enumerate(cams):
@@ -466,15 +582,25 @@ def synthesize(settings: SynthSettings, out_dir) -> SynthResult:
             save_png(vd / "masks" / f"{f:04d}.png", r.mask)
             save_depth_exr(vd / "depth" / f"{f:04d}.exr", r.depth)
             raster_f[f], raster_b[f] = r.face_index, r.barycentric
-            video_rgb.append(np.clip(np.round(r.rgb.astype(np.float64) * 255.0), 0, 255).astype(np.uint8))  # = the PNG
+            video_rgb.append(
+                np.clip(np.round(r.rgb.astype(np.float64) * 255.0), 0, 255).astype(np.uint8)
+            )  # = the PNG
             video_depth.append(r.depth)
         if settings.corrupt_depth is not None:
-            bad_depth, scales = corrupt_depth(np.stack(video_depth), DEPTH_CORRUPTIONS[settings.corrupt_depth], rng_depth)
+            bad_depth, scales = corrupt_depth(
+                np.stack(video_depth), DEPTH_CORRUPTIONS[settings.corrupt_depth], rng_depth
+            )
             for f in range(n_t):
                 save_depth_exr(vd / "depth_corrupted" / f"{f:04d}.exr", bad_depth[f])
             c = DEPTH_CORRUPTIONS[settings.corrupt_depth]
-            save_npz(tmp / "gt" / "depth_corruption.npz", scales=scales, scale_drift=c.scale_drift, noise=c.noise,
-                     edge_sigma_px=c.edge_sigma_px, times=times)
+            save_npz(
+                tmp / "gt" / "depth_corruption.npz",
+                scales=scales,
+                scale_drift=c.scale_drift,
+                noise=c.noise,
+                edge_sigma_px=c.edge_sigma_px,
+                times=times,
+            )
         mp4 = None
         if settings.write_mp4 and size % 2 == 0:
             mp4 = _write_mp4(vd / "video.mp4", video_rgb, fps)
@@ -492,27 +618,72 @@ def synthesize(settings: SynthSettings, out_dir) -> SynthResult:
         gt = tmp / "gt"
         s_face, s_bc = sample_surface(verts[0], faces, settings.num_surface_samples, rng_surf)
         samples = surface_points(verts, faces, s_face, s_bc)  # [T, S, 3]
-        save_npz(gt / "surface.npz", vertices=verts.astype(np.float32), faces=faces.astype(np.int32),
-                 samples=samples.astype(np.float32), sample_face=s_face.astype(np.int32),
-                 sample_barycentric=s_bc.astype(np.float32), times=times)
-        save_npz(gt / "joints.npz", positions=jw[:, :, :3, 3].astype(np.float32), world_matrices=jw.astype(np.float32),
-                 local_translations=np.stack([x[0] for x in jl]).astype(np.float32),
-                 local_rotations=np.stack([x[1] for x in jl]).astype(np.float32),
-                 local_scales=np.stack([x[2] for x in jl]).astype(np.float32),
-                 names=np.asarray(poser.joint_names), parents=poser.parents.astype(np.int32),
-                 inverse_bind_matrices=poser.inverse_bind_matrices.astype(np.float32), times=times)
+        save_npz(
+            gt / "surface.npz",
+            vertices=verts.astype(np.float32),
+            faces=faces.astype(np.int32),
+            samples=samples.astype(np.float32),
+            sample_face=s_face.astype(np.int32),
+            sample_barycentric=s_bc.astype(np.float32),
+            times=times,
+        )
+        save_npz(
+            gt / "joints.npz",
+            positions=jw[:, :, :3, 3].astype(np.float32),
+            world_matrices=jw.astype(np.float32),
+            local_translations=np.stack([x[0] for x in jl]).astype(np.float32),
+            local_rotations=np.stack([x[1] for x in jl]).astype(np.float32),
+            local_scales=np.stack([x[2] for x in jl]).astype(np.float32),
+            names=np.asarray(poser.joint_names),
+            parents=poser.parents.astype(np.int32),
+            inverse_bind_matrices=poser.inverse_bind_matrices.astype(np.float32),
+            times=times,
+        )
         tr = _tracks(verts, faces, drive_cam, settings.num_tracks, rng_track, tol)
-        save_npz(gt / "tracks.npz", tracks=tr["tracks"], visibility=tr["visibility"], queries=tr["queries"],
-                 points_3d=tr["points_3d"], face_index=tr["face_index"], barycentric=tr["barycentric"],
-                 z_depth=tr["z_depth"], times=times)
+        save_npz(
+            gt / "tracks.npz",
+            tracks=tr["tracks"],
+            visibility=tr["visibility"],
+            queries=tr["queries"],
+            points_3d=tr["points_3d"],
+            face_index=tr["face_index"],
+            barycentric=tr["barycentric"],
+            z_depth=tr["z_depth"],
+            times=times,
+        )
         if settings.write_raster:
-            save_npz(gt / "video_raster.npz", face_index=raster_f, barycentric=raster_b, times=times)
+            save_npz(
+                gt / "video_raster.npz", face_index=raster_f, barycentric=raster_b, times=times
+            )
         if settings.write_preview:
-            save_png(tmp / "preview.png", _preview(video_rgb, video_depth, tr, thumbs_static, thumbs_novel, size))
+            save_png(
+                tmp / "preview.png",
+                _preview(video_rgb, video_depth, tr, thumbs_static, thumbs_novel, size),
+            )
         bar.update(1)
         # --- manifest
-        manifest = _manifest(settings, src, poser, clip, start, end, times, fps, verts, extent, tol, d_ring,
-                             drive_cam, novel_cams, ring_cams, test_cams, tr, mp4, tmp, time.perf_counter() - t_wall)
+        manifest = _manifest(
+            settings,
+            src,
+            poser,
+            clip,
+            start,
+            end,
+            times,
+            fps,
+            verts,
+            extent,
+            tol,
+            d_ring,
+            drive_cam,
+            novel_cams,
+            ring_cams,
+            test_cams,
+            tr,
+            mp4,
+            tmp,
+            time.perf_counter() - t_wall,
+        )
         validate_json(manifest, MANIFEST_SCHEMA, tmp / "manifest.json")
         from rigpapr_io.atomic import atomic_write_text
 
@@ -544,7 +715,9 @@ def _tracks(verts, faces, cam: Camera, m: int, rng, tol: float) -> dict:
             break
         n_c = max(4 * (m - have), 64)
         fi, bc = sample_surface(verts[0], faces, n_c, rng)
-        _, _, vis = track_visibility(surface_points(verts[0], faces, fi, bc), verts[0], faces, cam, tol)
+        _, _, vis = track_visibility(
+            surface_points(verts[0], faces, fi, bc), verts[0], faces, cam, tol
+        )
         picked_f.append(fi[vis][: m - have])
         picked_b.append(bc[vis][: m - have])
         have += len(picked_f[-1])
@@ -557,9 +730,15 @@ def _tracks(verts, faces, cam: Camera, m: int, rng, tol: float) -> dict:
     for f in range(n_t):
         tracks[f], zd[f], vis[f] = track_visibility(pts[f], verts[f], faces, cam, tol)
     queries = np.concatenate([np.zeros((len(fi), 1)), tracks[0]], axis=1)
-    return {"tracks": tracks.astype(np.float32), "visibility": vis, "queries": queries.astype(np.float32),
-            "points_3d": pts.astype(np.float32), "face_index": fi.astype(np.int32),
-            "barycentric": bc.astype(np.float32), "z_depth": zd.astype(np.float32)}
+    return {
+        "tracks": tracks.astype(np.float32),
+        "visibility": vis,
+        "queries": queries.astype(np.float32),
+        "points_3d": pts.astype(np.float32),
+        "face_index": fi.astype(np.int32),
+        "barycentric": bc.astype(np.float32),
+        "z_depth": zd.astype(np.float32),
+    }
 
 
 def _preview(video_rgb, video_depth, tr, static_rgba, novel_rgb, size) -> np.ndarray:
@@ -573,7 +752,9 @@ def _preview(video_rgb, video_depth, tr, static_rgba, novel_rgb, size) -> np.nda
     fsel = np.linspace(0, n_t - 1, min(cols, n_t)).round().astype(int)
 
     def tile(img_u8):
-        return Image.fromarray(img_u8).resize((cell, cell), Image.NEAREST if size < cell else Image.BILINEAR)
+        return Image.fromarray(img_u8).resize(
+            (cell, cell), Image.NEAREST if size < cell else Image.BILINEAR
+        )
 
     rows = []
     tracks, vis = tr["tracks"], tr["visibility"]
@@ -585,7 +766,9 @@ def _preview(video_rgb, video_depth, tr, static_rgba, novel_rgb, size) -> np.nda
         sc = cell / size
         for k in range(0, tracks.shape[1], step):
             x, y = tracks[f, k] * sc
-            dr.ellipse([x - 1.0, y - 1.0, x + 1.0, y + 1.0], fill=(0, 170, 0) if vis[f, k] else (230, 0, 0))
+            dr.ellipse(
+                [x - 1.0, y - 1.0, x + 1.0, y + 1.0], fill=(0, 170, 0) if vis[f, k] else (230, 0, 0)
+            )
         row.append(np.asarray(im))
     rows.append(row)
     dmax = max(float(np.max([d.max() for d in video_depth])), 1e-9)
@@ -603,11 +786,16 @@ def _preview(video_rgb, video_depth, tr, static_rgba, novel_rgb, size) -> np.nda
             row.append(np.asarray(tile((c * 255).round().astype(np.uint8))))
         rows.append(row)
     if novel_rgb:
-        rows.append([np.asarray(tile((np.clip(x, 0, 1) * 255).round().astype(np.uint8))) for x in novel_rgb[:cols]])
+        rows.append(
+            [
+                np.asarray(tile((np.clip(x, 0, 1) * 255).round().astype(np.uint8)))
+                for x in novel_rgb[:cols]
+            ]
+        )
     sheet = np.ones((len(rows) * cell, cols * cell, 3), np.uint8) * 255
     for i, row in enumerate(rows):
         for j, im in enumerate(row):
-            sheet[i * cell:(i + 1) * cell, j * cell:(j + 1) * cell] = im
+            sheet[i * cell : (i + 1) * cell, j * cell : (j + 1) * cell] = im
     return sheet.astype(np.float64) / 255.0
 
 
@@ -620,9 +808,17 @@ def _write_mp4(path: Path, frames: list, fps: float) -> str | None:
     from rigpapr_io.atomic import atomic_path
 
     with atomic_path(path) as tmp:
-        w = imageio.get_writer(str(tmp), format="FFMPEG", fps=float(fps), codec="libx264", quality=8,
-                               macro_block_size=1, pixelformat="yuv420p",
-                               ffmpeg_params=["-threads", "1", "-bitexact"], ffmpeg_log_level="error")
+        w = imageio.get_writer(
+            str(tmp),
+            format="FFMPEG",
+            fps=float(fps),
+            codec="libx264",
+            quality=8,
+            macro_block_size=1,
+            pixelformat="yuv420p",
+            ffmpeg_params=["-threads", "1", "-bitexact"],
+            ffmpeg_log_level="error",
+        )
         try:
             for fr in frames:
                 w.append_data(fr)
@@ -637,57 +833,149 @@ def _cam_entry(cam: Camera, extra: dict | None = None) -> dict:
     return d
 
 
-def _manifest(s: SynthSettings, src: Path, poser: GltfPoser, clip, start, end, times, fps, verts, extent, tol,
-              d_ring, drive_cam, novel_cams, ring_cams, test_cams, tr, mp4, tmp: Path, wall_s) -> dict:
+def _manifest(
+    s: SynthSettings,
+    src: Path,
+    poser: GltfPoser,
+    clip,
+    start,
+    end,
+    times,
+    fps,
+    verts,
+    extent,
+    tol,
+    d_ring,
+    drive_cam,
+    novel_cams,
+    ring_cams,
+    test_cams,
+    tr,
+    mp4,
+    tmp: Path,
+    wall_s,
+) -> dict:
     from rigpapr_io import __version__
 
-    settings = {k: (str(v) if isinstance(v, Path) else (list(v) if isinstance(v, tuple) else v))
-                for k, v in dataclasses.asdict(s).items()}
+    settings = {
+        k: (str(v) if isinstance(v, Path) else (list(v) if isinstance(v, tuple) else v))
+        for k, v in dataclasses.asdict(s).items()
+    }
     settings["source"] = str(src)
     files = []
     for p in sorted(tmp.rglob("*")):
         if p.is_file():
-            files.append({"path": p.relative_to(tmp).as_posix(), "bytes": p.stat().st_size, "sha256": sha256_file(p)})
+            files.append(
+                {
+                    "path": p.relative_to(tmp).as_posix(),
+                    "bytes": p.stat().st_size,
+                    "sha256": sha256_file(p),
+                }
+            )
     n_t = len(times)
     return {
         "schema": "rigpapr.synth_manifest/1",
-        "tool": {"name": "rigpapr synth", "version": __version__, "raycaster": "embree (trimesh/embreex) + float64 "
-                 "refinement" if has_embree() else "numpy brute force (float64)"},
-        "subject": {
-            "name": src.stem, "source": str(src), "source_sha256": sha256_file(src), "mesh_node": poser.mesh_node_name,
-            "mesh_nodes": list(poser.mesh_node_names),
-            "vertices": int(len(poser.bind_vertices)), "faces": int(len(poser.faces)), "joints": len(poser.joint_names),
-            "joint_names": list(poser.joint_names), "parents": [int(p) for p in poser.parents],
-            "units": "the glTF's own (not rescaled)",
-            "bbox_bind": _bbox(poser.bind_vertices), "bbox_frame0": _bbox(verts[0]), "bbox_clip": _bbox(verts),
-            "extent": extent, "height": float(np.ptp(verts[0][:, 1])),
+        "tool": {
+            "name": "rigpapr synth",
+            "version": __version__,
+            "raycaster": "embree (trimesh/embreex) + float64 refinement"
+            if has_embree()
+            else "numpy brute force (float64)",
         },
-        "clip": {"name": clip, "available": poser.clip_names, "start": start, "end": end, "duration": end - start},
-        "frames": {"count": n_t, "spacing": s.frame_spacing, "fps": fps, "times": [float(t) for t in times],
-                   "binding_frame": 0},
-        "image": {"width": s.size, "height": s.size, "supersample": s.supersample, "texture_filter": s.texture_filter,
-                  "background": [float(c) for c in s.background]},
+        "subject": {
+            "name": src.stem,
+            "source": str(src),
+            "source_sha256": sha256_file(src),
+            "mesh_node": poser.mesh_node_name,
+            "mesh_nodes": list(poser.mesh_node_names),
+            "vertices": int(len(poser.bind_vertices)),
+            "faces": int(len(poser.faces)),
+            "joints": len(poser.joint_names),
+            "joint_names": list(poser.joint_names),
+            "parents": [int(p) for p in poser.parents],
+            "units": "the glTF's own (not rescaled)",
+            "bbox_bind": _bbox(poser.bind_vertices),
+            "bbox_frame0": _bbox(verts[0]),
+            "bbox_clip": _bbox(verts),
+            "extent": extent,
+            "height": float(np.ptp(verts[0][:, 1])),
+        },
+        "clip": {
+            "name": clip,
+            "available": poser.clip_names,
+            "start": start,
+            "end": end,
+            "duration": end - start,
+        },
+        "frames": {
+            "count": n_t,
+            "spacing": s.frame_spacing,
+            "fps": fps,
+            "times": [float(t) for t in times],
+            "binding_frame": 0,
+        },
+        "image": {
+            "width": s.size,
+            "height": s.size,
+            "supersample": s.supersample,
+            "texture_filter": s.texture_filter,
+            "background": [float(c) for c in s.background],
+        },
         "seed": s.seed,
         "settings": settings,
         "cameras": {
-            "driving": {"file": "video/camera.json", **_cam_entry(drive_cam, {"azimuth_deg": s.azimuth_deg,
-                                                                              "elevation_deg": s.elevation_deg})},
-            "static_train": {"file": "static/transforms_train.json", "count": len(ring_cams), "distance": d_ring},
-            "static_test": {"file": "static/transforms_test.json" if test_cams else None, "count": len(test_cams),
-                            "distance": d_ring},
-            "novel": [{"file": f"gt/novel/cam_{k:02d}/camera.json", **_cam_entry(c)} for k, c in enumerate(novel_cams)],
+            "driving": {
+                "file": "video/camera.json",
+                **_cam_entry(
+                    drive_cam, {"azimuth_deg": s.azimuth_deg, "elevation_deg": s.elevation_deg}
+                ),
+            },
+            "static_train": {
+                "file": "static/transforms_train.json",
+                "count": len(ring_cams),
+                "distance": d_ring,
+            },
+            "static_test": {
+                "file": "static/transforms_test.json" if test_cams else None,
+                "count": len(test_cams),
+                "distance": d_ring,
+            },
+            "novel": [
+                {"file": f"gt/novel/cam_{k:02d}/camera.json", **_cam_entry(c)}
+                for k, c in enumerate(novel_cams)
+            ],
         },
-        "video": {"frames": "video/frames/%04d.png", "masks": "video/masks/%04d.png", "depth": "video/depth/%04d.exr",
-                  "depth_channel": DEPTH_CHANNEL, "depth_kind": "z-depth along the camera's -Z, 0 where no surface",
-                  "camera": "video/camera.json", "mp4": mp4,
-                  "depth_corrupted": "video/depth_corrupted/%04d.exr" if s.corrupt_depth else None,
-                  "depth_corruption": (dict(name=s.corrupt_depth, **dataclasses.asdict(DEPTH_CORRUPTIONS[s.corrupt_depth]),
-                                            scales="gt/depth_corruption.npz") if s.corrupt_depth else None)},
-        "gt": {"tracks": "gt/tracks.npz", "joints": "gt/joints.npz", "surface": "gt/surface.npz",
-               "video_raster": "gt/video_raster.npz" if s.write_raster else None,
-               "novel": [f"gt/novel/cam_{k:02d}" for k in range(len(novel_cams))],
-               "num_tracks": int(tr["tracks"].shape[1]), "track_visibility_tolerance": tol,
-               "track_visible_fraction": float(tr["visibility"].mean()) if tr["visibility"].size else 0.0},
+        "video": {
+            "frames": "video/frames/%04d.png",
+            "masks": "video/masks/%04d.png",
+            "depth": "video/depth/%04d.exr",
+            "depth_channel": DEPTH_CHANNEL,
+            "depth_kind": "z-depth along the camera's -Z, 0 where no surface",
+            "camera": "video/camera.json",
+            "mp4": mp4,
+            "depth_corrupted": "video/depth_corrupted/%04d.exr" if s.corrupt_depth else None,
+            "depth_corruption": (
+                dict(
+                    name=s.corrupt_depth,
+                    **dataclasses.asdict(DEPTH_CORRUPTIONS[s.corrupt_depth]),
+                    scales="gt/depth_corruption.npz",
+                )
+                if s.corrupt_depth
+                else None
+            ),
+        },
+        "gt": {
+            "tracks": "gt/tracks.npz",
+            "joints": "gt/joints.npz",
+            "surface": "gt/surface.npz",
+            "video_raster": "gt/video_raster.npz" if s.write_raster else None,
+            "novel": [f"gt/novel/cam_{k:02d}" for k in range(len(novel_cams))],
+            "num_tracks": int(tr["tracks"].shape[1]),
+            "track_visibility_tolerance": tol,
+            "track_visible_fraction": float(tr["visibility"].mean())
+            if tr["visibility"].size
+            else 0.0,
+        },
         "preview": "preview.png" if s.write_preview else None,
         "files": files,
         "wall_s": round(float(wall_s), 3),

@@ -16,6 +16,7 @@ come from the single ray through the pixel centre: they are exact point samples,
 averages of two surfaces (an averaged depth at a silhouette would be a point in mid-air).
 So ``mask`` is ``alpha``'s centre-sample version and can differ from ``alpha > 0.5`` at edges.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -25,8 +26,17 @@ import numpy as np
 
 from rigpapr_io.camera import Camera
 
-__all__ = ["Hits", "RenderSettings", "Render", "cast_rays", "cast_rays_reference", "render_mesh",
-           "face_lod", "has_embree", "pixel_rays"]
+__all__ = [
+    "Hits",
+    "RenderSettings",
+    "Render",
+    "cast_rays",
+    "cast_rays_reference",
+    "render_mesh",
+    "face_lod",
+    "has_embree",
+    "pixel_rays",
+]
 
 
 def has_embree() -> bool:
@@ -109,7 +119,7 @@ def cast_rays_reference(vertices, faces, origins, directions, chunk: int = 2048)
     eps_t = 1e-9 * max(float(np.ptp(v, axis=0).max()), 1e-12)
     step = max(1, chunk * 64 // max(len(f), 1))
     for s0 in range(0, r, step):
-        dd, oo = d[s0:s0 + step, None, :], o[s0:s0 + step, None, :]  # [r, 1, 3]
+        dd, oo = d[s0 : s0 + step, None, :], o[s0 : s0 + step, None, :]  # [r, 1, 3]
         p = np.cross(dd, e2[None])  # [r, F, 3]
         det = np.sum(e1[None] * p, axis=-1)
         ok = np.abs(det) > 1e-300
@@ -189,7 +199,9 @@ class RenderSettings:
         if int(self.supersample) < 1:
             raise ValueError(f"RenderSettings.supersample must be >= 1, got {self.supersample}")
         if self.texture_filter not in ("mipmap", "bilinear"):
-            raise ValueError(f"RenderSettings.texture_filter must be 'mipmap' or 'bilinear', got {self.texture_filter!r}")
+            raise ValueError(
+                f"RenderSettings.texture_filter must be 'mipmap' or 'bilinear', got {self.texture_filter!r}"
+            )
 
 
 @dataclass
@@ -220,8 +232,13 @@ def face_lod(vertices, faces, camera: Camera, texel_area, supersample: int = 1) 
     uv, z = camera.project(v)
     tri, zt = uv[faces], z[faces]
     e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    screen = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) * supersample ** 2
-    ok = np.all(zt > 0, axis=1) & np.isfinite(screen) & (screen > 1e-12) & (np.asarray(texel_area) > 0)
+    screen = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) * supersample**2
+    ok = (
+        np.all(zt > 0, axis=1)
+        & np.isfinite(screen)
+        & (screen > 1e-12)
+        & (np.asarray(texel_area) > 0)
+    )
     lod = np.zeros(len(faces))
     lod[ok] = 0.5 * np.log2(np.maximum(np.asarray(texel_area)[ok] / screen[ok], 1e-12))
     return np.maximum(lod, 0.0)
@@ -235,7 +252,9 @@ def pixel_rays(camera: Camera, pixels) -> tuple[np.ndarray, np.ndarray]:
     x = ((uv[:, 0] - camera.cx) / camera.fx)[:, None]
     y = (-(uv[:, 1] - camera.cy) / camera.fy)[:, None]
     r = camera.cam_to_world[:3, :3]
-    d = x * r[:, 0] + y * r[:, 1] - r[:, 2]  # R @ (x, y, -1); elementwise: no BLAS threads for [R, 3] @ [3, 3]
+    d = (
+        x * r[:, 0] + y * r[:, 1] - r[:, 2]
+    )  # R @ (x, y, -1); elementwise: no BLAS threads for [R, 3] @ [3, 3]
     d /= np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
     return np.broadcast_to(camera.cam_to_world[:3, 3], d.shape), d
 
@@ -249,8 +268,14 @@ def _subpixel_offsets(s: int) -> np.ndarray:
 AlbedoFn = Callable[[np.ndarray, np.ndarray, "np.ndarray | None"], np.ndarray]
 
 
-def render_mesh(vertices, faces, camera: Camera, albedo: AlbedoFn, settings: RenderSettings | None = None,
-                lod_per_face=None) -> Render:
+def render_mesh(
+    vertices,
+    faces,
+    camera: Camera,
+    albedo: AlbedoFn,
+    settings: RenderSettings | None = None,
+    lod_per_face=None,
+) -> Render:
     """Render a triangle mesh (vertices [V, 3] world, faces [F, 3]) from ``camera``, unlit.
 
     albedo(face_index [R], barycentric [R, 3], lod [R] or None) -> RGB [R, 3] in [0, 1], e.g.
@@ -259,7 +284,11 @@ def render_mesh(vertices, faces, camera: Camera, albedo: AlbedoFn, settings: Ren
     settings = settings or RenderSettings()
     s = int(settings.supersample)
     w, h = camera.width, camera.height
-    pix = np.stack(np.meshgrid(np.arange(w), np.arange(h), indexing="xy"), axis=-1).reshape(-1, 2).astype(np.float64)
+    pix = (
+        np.stack(np.meshgrid(np.arange(w), np.arange(h), indexing="xy"), axis=-1)
+        .reshape(-1, 2)
+        .astype(np.float64)
+    )
     n_pix = len(pix)
     offs = _subpixel_offsets(s)
     centre_in_grid = s % 2 == 1
@@ -273,14 +302,20 @@ def render_mesh(vertices, faces, camera: Camera, albedo: AlbedoFn, settings: Ren
     col = np.zeros((len(fi_all), 3))
     hm = fi_all >= 0
     if hm.any():
-        lod = None if (lod_per_face is None or settings.texture_filter == "bilinear") else np.asarray(lod_per_face)[fi_all[hm]]
+        lod = (
+            None
+            if (lod_per_face is None or settings.texture_filter == "bilinear")
+            else np.asarray(lod_per_face)[fi_all[hm]]
+        )
         col[hm] = np.clip(albedo(fi_all[hm], hits.barycentric[hm], lod), 0.0, 1.0)
     grid_hit = hm[: n_s * n_pix].reshape(n_s, n_pix)
     grid_col = col[: n_s * n_pix].reshape(n_s, n_pix, 3)
     alpha = grid_hit.mean(axis=0)
     col_sum = (grid_col * grid_hit[..., None]).sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        straight = np.where(alpha[:, None] > 0, col_sum / np.maximum(grid_hit.sum(axis=0), 1)[:, None], 0.0)
+        straight = np.where(
+            alpha[:, None] > 0, col_sum / np.maximum(grid_hit.sum(axis=0), 1)[:, None], 0.0
+        )
     bg = np.asarray(settings.background, dtype=np.float64)
     comp = (col_sum + (n_s - grid_hit.sum(axis=0))[:, None] * bg[None]) / n_s
     if centre_in_grid:

@@ -1,17 +1,32 @@
 """``rigpapr convert IN OUT``: between every supported suffix."""
+
 from __future__ import annotations
 
 
 def add_arguments(p):
     p.add_argument("input", help="source asset (.usdc/.usda/.usdz/.glb/.gltf)")
     p.add_argument("output", help="destination; the format follows the suffix")
-    p.add_argument("--mesh-proxy", dest="mesh_proxy", action="store_true", default=None,
-                   help="USD: also write the skinned mesh proxy (for DCCs that do not skin Points, e.g. Blender)")
-    p.add_argument("--no-proxy", dest="proxy", action="store_false", default=None,
-                   help="glTF: do not write the skinned triangle proxy")
-    p.add_argument("--bake-colors", dest="bake_colors", action="store_true",
-                   help="when the asset has no per-point colours, bake them from its renderer (views all around "
-                        "the cloud, rigpapr_io.render.bake), so viewers and DCCs show the subject")
+    p.add_argument(
+        "--mesh-proxy",
+        dest="mesh_proxy",
+        action="store_true",
+        default=None,
+        help="USD: also write the skinned mesh proxy (for DCCs that do not skin Points, e.g. Blender)",
+    )
+    p.add_argument(
+        "--no-proxy",
+        dest="proxy",
+        action="store_false",
+        default=None,
+        help="glTF: do not write the skinned triangle proxy",
+    )
+    p.add_argument(
+        "--bake-colors",
+        dest="bake_colors",
+        action="store_true",
+        help="when the asset has no per-point colours, bake them from its renderer (views all around "
+        "the cloud, rigpapr_io.render.bake), so viewers and DCCs show the subject",
+    )
 
 
 def run(args) -> int:
@@ -24,7 +39,9 @@ def run(args) -> int:
     note = ""
     if args.bake_colors and asset.points.colors is None:
         if asset.renderer is None:
-            raise InputError(f"{args.input}: --bake-colors needs the asset's renderer; this asset has none")
+            raise InputError(
+                f"{args.input}: --bake-colors needs the asset's renderer; this asset has none"
+            )
         from rigpapr_io.render.bake import with_baked_colors
 
         asset = with_baked_colors(asset)
@@ -36,5 +53,8 @@ def run(args) -> int:
     if suffix in (".glb", ".gltf") and args.proxy is False:
         opts["proxy"] = False
     save(asset, args.output, **opts)
-    print(f"wrote {args.output} ({asset.num_points} points, {asset.num_joints} joints, {len(asset.animations)} clips{note})")
+    print(
+        f"wrote {args.output} ({asset.num_points} points,"
+        f" {asset.num_joints} joints, {len(asset.animations)} clips{note})"
+    )
     return 0

@@ -2,6 +2,7 @@
 cameras summarized, the renderer, the proxy the file carries for viewers and engines, provenance.
 
 Text lines are wrapped at word boundaries, never cut; ``--json`` prints every value in full."""
+
 from __future__ import annotations
 
 import json
@@ -73,11 +74,22 @@ def camera_summary(asset) -> dict:
     for fam, cams in groups.items():
         dist = [float(np.linalg.norm(c.position - centre)) for c in cams]
         fov = [float(np.degrees(c.fov_x)) for c in cams]
-        out.append({"family": fam, "count": len(cams), "names": [cams[0].name, cams[-1].name],
-                    "sizes": sorted({f"{c.width}x{c.height}" for c in cams}),
-                    "fov_x_deg": [min(fov), max(fov)], "distance": [min(dist), max(dist)],
-                    "near_far": [min(c.near for c in cams), max(c.far for c in cams)]})
-    return {"count": len(asset.cameras), "projection": "perspective" if asset.cameras else None, "groups": out}
+        out.append(
+            {
+                "family": fam,
+                "count": len(cams),
+                "names": [cams[0].name, cams[-1].name],
+                "sizes": sorted({f"{c.width}x{c.height}" for c in cams}),
+                "fov_x_deg": [min(fov), max(fov)],
+                "distance": [min(dist), max(dist)],
+                "near_far": [min(c.near for c in cams), max(c.far for c in cams)],
+            }
+        )
+    return {
+        "count": len(asset.cameras),
+        "projection": "perspective" if asset.cameras else None,
+        "groups": out,
+    }
 
 
 def _span(lo: float, hi: float, fmt: str = "{:.4g}") -> str:
@@ -97,11 +109,19 @@ def proxy_summary(path, asset) -> dict | None:
         from rigpapr_io.gltf.schema import EXTRAS_KEY
 
         doc = read_container(path).doc
-        ext = (doc.get("extras") or {}).get(EXTRAS_KEY) if isinstance(doc.get("extras"), dict) else None
+        ext = (
+            (doc.get("extras") or {}).get(EXTRAS_KEY)
+            if isinstance(doc.get("extras"), dict)
+            else None
+        )
         px = ext.get("proxy") if isinstance(ext, dict) else None
         if not isinstance(px, dict):
             return None
-        m, infl, vpp = int(px.get("count", 0)), int(px.get("influenceCount", 4)), int(px.get("verticesPerPoint", 6))
+        m, infl, vpp = (
+            int(px.get("count", 0)),
+            int(px.get("influenceCount", 4)),
+            int(px.get("verticesPerPoint", 6)),
+        )
         what = "skinned triangle mesh (one octahedron per point, unlit)"
     else:
         from rigpapr_io.usd.schema import A_ROLE, ROLE_PROXY
@@ -109,9 +129,16 @@ def proxy_summary(path, asset) -> dict | None:
         from pxr import UsdGeom, UsdSkel
 
         stage = open_stage(path)
-        prim = next((p for p in stage.Traverse()
-                     if p.IsA(UsdGeom.Mesh) and p.GetAttribute(A_ROLE) and p.GetAttribute(A_ROLE).Get() == ROLE_PROXY),
-                    None)
+        prim = next(
+            (
+                p
+                for p in stage.Traverse()
+                if p.IsA(UsdGeom.Mesh)
+                and p.GetAttribute(A_ROLE)
+                and p.GetAttribute(A_ROLE).Get() == ROLE_PROXY
+            ),
+            None,
+        )
         if prim is None:
             return None
         verts = len(UsdGeom.Mesh(prim).GetPointsAttr().Get() or [])
@@ -119,8 +146,15 @@ def proxy_summary(path, asset) -> dict | None:
         m = verts // vpp
         infl = int(UsdSkel.BindingAPI(prim).GetJointIndicesPrimvar().GetElementSize())
         what = "skinned UsdGeom.Mesh (one octahedron per point, purpose proxy)"
-    return {"kind": what, "points": m, "of": n, "subset": m < n, "vertices_per_point": vpp,
-            "influences_per_vertex": infl, "point_influences": k}
+    return {
+        "kind": what,
+        "points": m,
+        "of": n,
+        "subset": m < n,
+        "vertices_per_point": vpp,
+        "influences_per_vertex": infl,
+        "point_influences": k,
+    }
 
 
 # ----------------------------------------------------------------------------- the summary
@@ -137,17 +171,40 @@ def summary(asset, path=None) -> dict:
         "influences_per_point": asset.skin.k,
         "colors": asset.points.colors is not None,
         "joints": sk.num_joints,
-        "joint_tree": [{"name": n, "parent": (sk.names[p] if p >= 0 else None)} for n, p in zip(sk.names, sk.parents)],
-        "clips": [{"name": a.name, "frames": a.num_frames, "fps": a.fps, "duration_s": a.num_frames / a.fps,
-                   "binding_frame": a.binding_frame} for a in asset.animations],
-        "renderer": None if asset.renderer is None else {
+        "joint_tree": [
+            {"name": n, "parent": (sk.names[p] if p >= 0 else None)}
+            for n, p in zip(sk.names, sk.parents)
+        ],
+        "clips": [
+            {
+                "name": a.name,
+                "frames": a.num_frames,
+                "fps": a.fps,
+                "duration_s": a.num_frames / a.fps,
+                "binding_frame": a.binding_frame,
+            }
+            for a in asset.animations
+        ],
+        "renderer": None
+        if asset.renderer is None
+        else {
             "parameters": int(sum(w.size for w in asset.renderer.weights.values())),
-            "arrays": len(asset.renderer.weights), "settings": asset.renderer.settings},
-        "cameras": [{"name": c.name, "width": c.width, "height": c.height, "fov_x_deg": round(c.fov_x * 57.29578, 3)}
-                    for c in asset.cameras],
+            "arrays": len(asset.renderer.weights),
+            "settings": asset.renderer.settings,
+        },
+        "cameras": [
+            {
+                "name": c.name,
+                "width": c.width,
+                "height": c.height,
+                "fov_x_deg": round(c.fov_x * 57.29578, 3),
+            }
+            for c in asset.cameras
+        ],
         "camera_summary": camera_summary(asset),
         "proxy": proxy_summary(path, asset) if path else None,
-        "up_axis": asset.up_axis, "meters_per_unit": asset.meters_per_unit,
+        "up_axis": asset.up_axis,
+        "meters_per_unit": asset.meters_per_unit,
         "provenance": asset.provenance.to_dict(),
     }
     lo, hi = asset.points.positions.min(0), asset.points.positions.max(0)
@@ -180,8 +237,14 @@ def _value(v) -> str:
 
 def _wrap(text: str, indent: str = "", more: str = "    ") -> str:
     """``text`` wrapped to WIDTH at spaces; a word longer than a line stays whole."""
-    return textwrap.fill(text, WIDTH, initial_indent=indent, subsequent_indent=indent + more,
-                         break_long_words=False, break_on_hyphens=False)
+    return textwrap.fill(
+        text,
+        WIDTH,
+        initial_indent=indent,
+        subsequent_indent=indent + more,
+        break_long_words=False,
+        break_on_hyphens=False,
+    )
 
 
 def lines(d: dict, asset) -> list[str]:
@@ -189,47 +252,84 @@ def lines(d: dict, asset) -> list[str]:
     out = [_wrap(f"{d['file']}  ({d['size_bytes'] / 1e6:.2f} MB): {d['kind']}, '{d['name']}'")]
     if d["history"]:
         out.append(_wrap("history: " + " -> ".join(d["history"])))
-    out.append(f"points: {d['points']:,}  features: {d['feature_dim']}  influences/point: {d['influences_per_point']}"
-               f"  colours: {'yes' if d['colors'] else 'none'}")
-    out.append(_wrap(f"bbox: {[round(v, 4) for v in d['bbox']['min']]} .. {[round(v, 4) for v in d['bbox']['max']]}"
-                     f"  up: {d['up_axis']}  metersPerUnit: {d['meters_per_unit']}"))
+    out.append(
+        f"points: {d['points']:,}  features: {d['feature_dim']}  influences/point: {d['influences_per_point']}"
+        f"  colours: {'yes' if d['colors'] else 'none'}"
+    )
+    out.append(
+        _wrap(
+            f"bbox: {[round(v, 4) for v in d['bbox']['min']]} .. {[round(v, 4) for v in d['bbox']['max']]}"
+            f"  up: {d['up_axis']}  metersPerUnit: {d['meters_per_unit']}"
+        )
+    )
     out.append(f"joints: {d['joints']}")
     out.extend(_tree_lines(asset))
     out.append(f"clips: {len(d['clips'])}")
     for c in d["clips"]:
-        out.append(_wrap(f"  {c['name']}: {c['frames']} frames @ {c['fps']:g} fps ({c['duration_s']:.3f} s), "
-                         f"binding frame {c['binding_frame']}"))
+        out.append(
+            _wrap(
+                f"  {c['name']}: {c['frames']} frames @ {c['fps']:g} fps ({c['duration_s']:.3f} s), "
+                f"binding frame {c['binding_frame']}"
+            )
+        )
     r = d["renderer"]
     if r is None:
         out.append("renderer: none")
     else:
         out.append(f"renderer: {r['parameters']:,} parameters in {r['arrays']} arrays")
-        out.append(_wrap("settings: " + " ".join(f"{k}={_value(v)}" for k, v in r["settings"].items()), "  "))
+        out.append(
+            _wrap(
+                "settings: " + " ".join(f"{k}={_value(v)}" for k, v in r["settings"].items()), "  "
+            )
+        )
     cs = d["camera_summary"]
     out.append(f"cameras: {cs['count']}" + (f" ({cs['projection']})" if cs["count"] else ""))
     for g in cs["groups"]:
         names = g["names"][0] if g["count"] == 1 else f"{g['names'][0]} .. {g['names'][1]}"
-        out.append(_wrap(f"  {names} ({g['count']}): {', '.join(g['sizes'])}, fov_x {_span(*g['fov_x_deg'], '{:.1f}')} deg, "
-                         f"{_span(*g['distance'])} units from the cloud's centre, clipping "
-                         f"{g['near_far'][0]:.4g}..{g['near_far'][1]:.4g}"))
+        out.append(
+            _wrap(
+                f"  {names} ({g['count']}): {', '.join(g['sizes'])}, fov_x {_span(*g['fov_x_deg'], '{:.1f}')} deg, "
+                f"{_span(*g['distance'])} units from the cloud's centre, clipping "
+                f"{g['near_far'][0]:.4g}..{g['near_far'][1]:.4g}"
+            )
+        )
     px = d["proxy"]
     if px is None:
         usd = str(d["file"]).lower().endswith((".usdc", ".usda", ".usdz", ".usd"))
-        out.append(_wrap("proxy: none; " + ("only the skinned Points prim (`rigpapr convert --mesh-proxy` adds a "
-                                            "skinned mesh for DCCs that do not skin Points)" if usd else
-                                            "only the POINTS primitive (engines that do not draw points show "
-                                            "nothing; the default glTF writer adds a triangle proxy)")))
+        out.append(
+            _wrap(
+                "proxy: none; "
+                + (
+                    "only the skinned Points prim (`rigpapr convert --mesh-proxy` adds a "
+                    "skinned mesh for DCCs that do not skin Points)"
+                    if usd
+                    else "only the POINTS primitive (engines that do not draw points show "
+                    "nothing; the default glTF writer adds a triangle proxy)"
+                )
+            )
+        )
     else:
-        cover = (f"covers {px['points']:,} of the {px['of']:,} points: a subset (engines and viewers show only these)"
-                 if px["subset"] else f"covers all {px['of']:,} points")
-        infl = (f"{px['influences_per_vertex']} influences per vertex"
-                + (f" (the top {px['influences_per_vertex']} of the points' {px['point_influences']}, renormalized)"
-                   if px["influences_per_vertex"] < px["point_influences"] else ""))
-        out.append(_wrap(f"proxy: {px['kind']}; {cover}; {px['vertices_per_point']} vertices per point; {infl}"))
+        cover = (
+            f"covers {px['points']:,} of the {px['of']:,} points: a subset (engines and viewers show only these)"
+            if px["subset"]
+            else f"covers all {px['of']:,} points"
+        )
+        infl = f"{px['influences_per_vertex']} influences per vertex" + (
+            f" (the top {px['influences_per_vertex']} of the points' {px['point_influences']}, renormalized)"
+            if px["influences_per_vertex"] < px["point_influences"]
+            else ""
+        )
+        out.append(
+            _wrap(
+                f"proxy: {px['kind']}; {cover}; {px['vertices_per_point']} vertices per point; {infl}"
+            )
+        )
     p = d["provenance"]
     out.append(_wrap(f"provenance: {p['tool']} {p['version']} created {p['created']}"))
     for s in p["sources"]:
-        out.append(_wrap(f"  source {s.get('role')}: {s.get('path')} sha256 {str(s.get('sha256'))[:12]}"))
+        out.append(
+            _wrap(f"  source {s.get('role')}: {s.get('path')} sha256 {str(s.get('sha256'))[:12]}")
+        )
     for k, v in p["metrics"].items():
         out.append(_wrap(f"  metric {k}: {_value(v)}"))
     for k, v in p.get("notes", {}).items():

@@ -1,5 +1,6 @@
 """``rigpapr render ASSET``: render an asset with its own neural renderer, from any camera,
 under its own animation or a clip taken from another rigged file (retargeted by joint names)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,19 +10,43 @@ import numpy as np
 
 def add_arguments(p):
     p.add_argument("asset", help="a rigged asset with a renderer (.usdc/.usda/.usdz/.glb/.gltf)")
-    p.add_argument("--out", required=True, help="output folder for PNG frames, a contact sheet and an MP4")
-    p.add_argument("--clip", default=None,
-                   help="a clip name of the asset, or a rigged file whose first clip is retargeted by joint names "
-                        "(e.g. the Fox's Run onto a Fox fit); default: the asset's primary clip")
-    p.add_argument("--clip-name", default=None, help="which clip of the --clip file (default: its first)")
-    p.add_argument("--clip-reference", default=None, metavar="CLIP:FRAME",
-                   help="the --clip file's pose that matches this asset's bind pose, e.g. Walk:0 for a fit "
-                        "bound at frame 0 of Walk (default: that file's own bind pose)")
-    p.add_argument("--frame", type=int, action="append", default=None, help="frame(s) to render (default: all)")
-    p.add_argument("--camera", default=None, help="camera JSON (schemas/camera.schema.json); default: the asset's driving camera")
-    p.add_argument("--turntable", type=int, default=0, metavar="N",
-                   help="instead of one camera, N cameras orbiting the subject at the camera's distance and height")
-    p.add_argument("--size", type=int, default=None, help="override the image width (height keeps the aspect)")
+    p.add_argument(
+        "--out", required=True, help="output folder for PNG frames, a contact sheet and an MP4"
+    )
+    p.add_argument(
+        "--clip",
+        default=None,
+        help="a clip name of the asset, or a rigged file whose first clip is retargeted by joint names "
+        "(e.g. the Fox's Run onto a Fox fit); default: the asset's primary clip",
+    )
+    p.add_argument(
+        "--clip-name", default=None, help="which clip of the --clip file (default: its first)"
+    )
+    p.add_argument(
+        "--clip-reference",
+        default=None,
+        metavar="CLIP:FRAME",
+        help="the --clip file's pose that matches this asset's bind pose, e.g. Walk:0 for a fit "
+        "bound at frame 0 of Walk (default: that file's own bind pose)",
+    )
+    p.add_argument(
+        "--frame", type=int, action="append", default=None, help="frame(s) to render (default: all)"
+    )
+    p.add_argument(
+        "--camera",
+        default=None,
+        help="camera JSON (schemas/camera.schema.json); default: the asset's driving camera",
+    )
+    p.add_argument(
+        "--turntable",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instead of one camera, N cameras orbiting the subject at the camera's distance and height",
+    )
+    p.add_argument(
+        "--size", type=int, default=None, help="override the image width (height keeps the aspect)"
+    )
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
 
 
@@ -36,8 +61,18 @@ def orbit_cameras(camera, center, n: int):
     for i in range(n):
         phi = phi0 + 2 * np.pi * i / n
         e = center + np.array([radius * np.cos(phi), height, radius * np.sin(phi)])
-        cams.append(Camera(Camera.look_at(e, center), camera.fx, camera.fy, camera.cx, camera.cy,
-                           camera.width, camera.height, f"orbit_{i:02d}"))
+        cams.append(
+            Camera(
+                Camera.look_at(e, center),
+                camera.fx,
+                camera.fy,
+                camera.cx,
+                camera.cy,
+                camera.width,
+                camera.height,
+                f"orbit_{i:02d}",
+            )
+        )
     return cams
 
 
@@ -54,8 +89,10 @@ def run(args) -> int:
 
     asset = load(args.asset)
     if asset.renderer is None:
-        raise InputError(f"{args.asset}: the asset carries no neural renderer (e.g. an imported mesh rig); "
-                         "nothing to render with")
+        raise InputError(
+            f"{args.asset}: the asset carries no neural renderer (e.g. an imported mesh rig); "
+            "nothing to render with"
+        )
     if args.clip is None:
         anim = asset.clip(0)
     elif Path(args.clip).suffix.lower() in (".usdc", ".usda", ".usdz", ".usd", ".glb", ".gltf"):
@@ -63,7 +100,9 @@ def run(args) -> int:
         if args.clip_reference:
             name, _, frame = args.clip_reference.rpartition(":")
             if not name or not frame.isdigit():
-                raise InputError(f"--clip-reference {args.clip_reference!r}: expected CLIP:FRAME, e.g. Walk:0")
+                raise InputError(
+                    f"--clip-reference {args.clip_reference!r}: expected CLIP:FRAME, e.g. Walk:0"
+                )
             ref = (name, int(frame))
         anim = retarget_clip(load(args.clip), asset, args.clip_name or 0, reference=ref)
     else:
@@ -81,7 +120,9 @@ def run(args) -> int:
     frames = args.frame or list(range(anim.num_frames))
     for f in frames:
         if not 0 <= f < anim.num_frames:
-            raise InputError(f"--frame {f}: the clip '{anim.name}' has frames 0..{anim.num_frames - 1}")
+            raise InputError(
+                f"--frame {f}: the clip '{anim.name}' has frames 0..{anim.num_frames - 1}"
+            )
     center = asset.points.positions.mean(0).astype(np.float64)
     cams = orbit_cameras(camera, center, args.turntable) if args.turntable else [camera]
 
@@ -92,8 +133,11 @@ def run(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     images = []
-    jobs = [(f, c) for f in frames for c in cams] if not args.turntable else \
-        [(frames[i % len(frames)], c) for i, c in enumerate(cams)]
+    jobs = (
+        [(f, c) for f in frames for c in cams]
+        if not args.turntable
+        else [(frames[i % len(frames)], c) for i, c in enumerate(cams)]
+    )
     with torch.no_grad():
         for f, cam in tqdm(jobs, desc="render", unit="img"):
             pts = torch.as_tensor(asset.pose(f, anim.name), device=dev)

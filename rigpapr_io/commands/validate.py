@@ -1,6 +1,7 @@
 """``rigpapr validate FILE`` and ``rigpapr validate --roundtrip DIR``.
 
 Exit status 0 only when every check holds; each problem is printed with where it is."""
+
 from __future__ import annotations
 
 import json
@@ -10,12 +11,20 @@ from pathlib import Path
 
 def add_arguments(p):
     p.add_argument("path", help="an asset file, or with --roundtrip a folder of assets")
-    p.add_argument("--roundtrip", action="store_true",
-                   help="for every asset in the folder: read, write to the other format, read back, compare")
-    p.add_argument("--json", metavar="FILE", help="also write the report as JSON to FILE ('-' for stdout)")
-    p.add_argument("--require-official", action="store_true",
-                   help="INVALID (exit 1) when the format's official validator (the Khronos glTF validator, "
-                        "UsdValidation) did not run; without it that is a WARNING")
+    p.add_argument(
+        "--roundtrip",
+        action="store_true",
+        help="for every asset in the folder: read, write to the other format, read back, compare",
+    )
+    p.add_argument(
+        "--json", metavar="FILE", help="also write the report as JSON to FILE ('-' for stdout)"
+    )
+    p.add_argument(
+        "--require-official",
+        action="store_true",
+        help="INVALID (exit 1) when the format's official validator (the Khronos glTF validator, "
+        "UsdValidation) did not run; without it that is a WARNING",
+    )
 
 
 def run(args) -> int:

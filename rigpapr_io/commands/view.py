@@ -19,6 +19,7 @@ there once with ``npm install three@THREE_VERSION`` when nothing else is found).
 page and exits: the page draws frame N with the given camera at its exact resolution and posts the
 canvas back to the server.
 """
+
 from __future__ import annotations
 
 import http.server
@@ -39,10 +40,20 @@ THREE_VERSION = "0.187.0"
 
 VIEWER_DIR = Path(__file__).resolve().parent.parent / "viewer"
 CACHE_DIR = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "rigpapr" / "viewer"
-_THREE_FILES = ("build/three.module.js", "examples/jsm/loaders/GLTFLoader.js", "examples/jsm/controls/OrbitControls.js")
-_CONTENT_TYPES = {".js": "text/javascript; charset=utf-8", ".mjs": "text/javascript; charset=utf-8",
-                  ".json": "application/json", ".map": "application/json", ".html": "text/html; charset=utf-8",
-                  ".glb": "model/gltf-binary", ".wasm": "application/wasm"}
+_THREE_FILES = (
+    "build/three.module.js",
+    "examples/jsm/loaders/GLTFLoader.js",
+    "examples/jsm/controls/OrbitControls.js",
+)
+_CONTENT_TYPES = {
+    ".js": "text/javascript; charset=utf-8",
+    ".mjs": "text/javascript; charset=utf-8",
+    ".json": "application/json",
+    ".map": "application/json",
+    ".html": "text/html; charset=utf-8",
+    ".glb": "model/gltf-binary",
+    ".wasm": "application/wasm",
+}
 MAX_POST_BYTES = 256 << 20
 """Largest request body the server reads (a captured PNG), in bytes; larger ones get 413."""
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
@@ -76,8 +87,13 @@ def three_version(d: Path) -> str | None:
         return None
 
 
-def resolve_three_dir(explicit=None, *, install: bool = True, cache_dir: Path | None = None,
-                      search_source: bool = True) -> Path:
+def resolve_three_dir(
+    explicit=None,
+    *,
+    install: bool = True,
+    cache_dir: Path | None = None,
+    search_source: bool = True,
+) -> Path:
     """The folder of the three.js npm package the page imports (its ``build/three.module.js``).
 
     Order: ``explicit`` (``--three``), ``$RIGPAPR_THREE_DIR``, ``tools/node/node_modules/three`` of a
@@ -86,13 +102,18 @@ def resolve_three_dir(explicit=None, *, install: bool = True, cache_dir: Path | 
     tried (and that npm is missing, when it is). ``search_source=False`` skips the source checkout."""
     from rigpapr_io.errors import InputError
 
-    for label, value in (("--three", explicit), ("$RIGPAPR_THREE_DIR", os.environ.get("RIGPAPR_THREE_DIR"))):
+    for label, value in (
+        ("--three", explicit),
+        ("$RIGPAPR_THREE_DIR", os.environ.get("RIGPAPR_THREE_DIR")),
+    ):
         if value:
             d = Path(value).expanduser()
             if (d / "three").is_dir() and not _is_three_dir(d):  # a node_modules folder given
                 d = d / "three"
             if not _is_three_dir(d):
-                raise InputError(f"{label} {value}: not a three.js package folder (expected {', '.join(_THREE_FILES)} in it)")
+                raise InputError(
+                    f"{label} {value}: not a three.js package folder (expected {', '.join(_THREE_FILES)} in it)"
+                )
             return d.resolve()
     from rigpapr_io.node_tools import SOURCE_NODE_DIR
 
@@ -108,15 +129,32 @@ def resolve_three_dir(explicit=None, *, install: bool = True, cache_dir: Path | 
         raise InputError(f"three.js not found (tried {tried})")
     npm = shutil.which("npm")
     if npm is None:
-        raise InputError(f"three.js not found (tried {tried}) and 'npm' is not on PATH to install it: install Node.js "
-                         f"and npm, or run `npm install three@{THREE_VERSION}` somewhere and pass --three DIR/node_modules/three")
+        raise InputError(
+            f"three.js not found (tried {tried}) and 'npm' is not on PATH to install it: install Node.js "
+            f"and npm, or run `npm install three@{THREE_VERSION}` somewhere and pass --three DIR/node_modules/three"
+        )
     cache_dir.mkdir(parents=True, exist_ok=True)
-    print(f"rigpapr view: installing three@{THREE_VERSION} into {cache_dir} (once)", file=sys.stderr)
-    proc = subprocess.run([npm, "install", "--no-audit", "--no-fund", "--prefix", str(cache_dir), f"three@{THREE_VERSION}"],
-                          capture_output=True, text=True)
+    print(
+        f"rigpapr view: installing three@{THREE_VERSION} into {cache_dir} (once)", file=sys.stderr
+    )
+    proc = subprocess.run(
+        [
+            npm,
+            "install",
+            "--no-audit",
+            "--no-fund",
+            "--prefix",
+            str(cache_dir),
+            f"three@{THREE_VERSION}",
+        ],
+        capture_output=True,
+        text=True,
+    )
     if proc.returncode != 0 or not _is_three_dir(cached):
-        raise InputError(f"`npm install --prefix {cache_dir} three@{THREE_VERSION}` failed (exit {proc.returncode}): "
-                         f"{(proc.stderr or proc.stdout).strip()[-800:]}")
+        raise InputError(
+            f"`npm install --prefix {cache_dir} three@{THREE_VERSION}` failed (exit {proc.returncode}): "
+            f"{(proc.stderr or proc.stdout).strip()[-800:]}"
+        )
     return cached
 
 
@@ -131,7 +169,11 @@ def check_glb(path) -> dict:
     path = Path(path)
     check_regular_file(path, "asset")
     c = read_container(path)
-    ext = (c.doc.get("extras") or {}).get(EXTRAS_KEY) if isinstance(c.doc.get("extras"), dict) else None
+    ext = (
+        (c.doc.get("extras") or {}).get(EXTRAS_KEY)
+        if isinstance(c.doc.get("extras"), dict)
+        else None
+    )
     skinned_tri = False
     for node in c.items("nodes"):
         if "skin" in node and "mesh" in node:
@@ -141,19 +183,41 @@ def check_glb(path) -> dict:
     cam = None
     if isinstance(ext, dict) and ext.get("cameras"):
         cam = {k: v for k, v in ext["cameras"][0].items() if k not in ("node", "camera")}
-    return {"skinned_proxy": skinned_tri, "clips": clips, "camera": cam,
-            "frames": [a.get("frames") for a in ext.get("animations", [])] if isinstance(ext, dict) else []}
+    return {
+        "skinned_proxy": skinned_tri,
+        "clips": clips,
+        "camera": cam,
+        "frames": [a.get("frames") for a in ext.get("animations", [])]
+        if isinstance(ext, dict)
+        else [],
+    }
 
 
 def camera_param(camera) -> dict:
     """The page's ``cam`` parameter for a ``Camera`` (docs/conventions.md; cam_to_world row-major)."""
-    return {"w": int(camera.width), "h": int(camera.height), "fx": float(camera.fx), "fy": float(camera.fy),
-            "cx": float(camera.cx), "cy": float(camera.cy), "near": float(camera.near), "far": float(camera.far),
-            "m": [float(v) for v in camera.cam_to_world.ravel()]}
+    return {
+        "w": int(camera.width),
+        "h": int(camera.height),
+        "fx": float(camera.fx),
+        "fy": float(camera.fy),
+        "cx": float(camera.cx),
+        "cy": float(camera.cy),
+        "near": float(camera.near),
+        "far": float(camera.far),
+        "m": [float(v) for v in camera.cam_to_world.ravel()],
+    }
 
 
-def page_query(camera=None, frame: int | None = None, clip: int | None = None, exact: bool = False,
-               skeleton: bool = True, points: bool = False, capture: bool = False, ui: bool = True) -> str:
+def page_query(
+    camera=None,
+    frame: int | None = None,
+    clip: int | None = None,
+    exact: bool = False,
+    skeleton: bool = True,
+    points: bool = False,
+    capture: bool = False,
+    ui: bool = True,
+) -> str:
     """The query string of the page for these options (see viewer.js)."""
     q = {}
     if camera is not None:
@@ -184,15 +248,25 @@ class _Server(http.server.ThreadingHTTPServer):
     def handle_error(self, request, client_address):
         exc = sys.exc_info()[1]
         if not self.quiet:
-            print(f"rigpapr view: request from {client_address[0]} failed: {type(exc).__name__}: {exc}",
-                  file=sys.stderr)
+            print(
+                f"rigpapr view: request from {client_address[0]} failed: {type(exc).__name__}: {exc}",
+                file=sys.stderr,
+            )
 
 
 class ViewerServer:
     """The page's HTTP server on 127.0.0.1 (``port`` 0 = any free port). A context manager; serves in
     a daemon thread. ``camera``: a Camera for /camera.json (or None: the page frames the asset)."""
 
-    def __init__(self, glb, three_dir, port: int = 0, camera=None, viewer_dir: Path = VIEWER_DIR, quiet: bool = True):
+    def __init__(
+        self,
+        glb,
+        three_dir,
+        port: int = 0,
+        camera=None,
+        viewer_dir: Path = VIEWER_DIR,
+        quiet: bool = True,
+    ):
         self.glb = Path(glb).resolve()
         self.three_dir = Path(three_dir).resolve()
         self.viewer_dir = Path(viewer_dir)
@@ -244,9 +318,13 @@ class ViewerServer:
                 if route == "/camera.json":
                     return self._send(200, srv.camera_json, _CONTENT_TYPES[".json"])
                 if route.startswith("/three/"):
-                    rel = urllib.parse.unquote(route[len("/three/"):])
+                    rel = urllib.parse.unquote(route[len("/three/") :])
                     target = (srv.three_dir / rel).resolve()
-                    if srv.three_dir in target.parents and target.suffix in _CONTENT_TYPES and target.is_file():
+                    if (
+                        srv.three_dir in target.parents
+                        and target.suffix in _CONTENT_TYPES
+                        and target.is_file()
+                    ):
                         return self._file(target)
                 return self._send(404, b"not found")
 
@@ -295,7 +373,9 @@ class ViewerServer:
         return self.base_url + (f"?{q}" if q else "")
 
     def start(self) -> "ViewerServer":
-        self._thread = threading.Thread(target=self.httpd.serve_forever, name="rigpapr-view", daemon=True)
+        self._thread = threading.Thread(
+            target=self.httpd.serve_forever, name="rigpapr-view", daemon=True
+        )
         self._thread.start()
         return self
 
@@ -325,20 +405,44 @@ def find_chromium(explicit: str | None = None) -> str:
         p = shutil.which(name)
         if p:
             return p
-    raise InputError(f"no Chromium found (tried {', '.join(CHROMIUM_NAMES)} on PATH): install it "
-                     "(Debian: apt-get install chromium) or pass --chromium PATH")
+    raise InputError(
+        f"no Chromium found (tried {', '.join(CHROMIUM_NAMES)} on PATH): install it "
+        "(Debian: apt-get install chromium) or pass --chromium PATH"
+    )
 
 
 def chromium_flags(user_data_dir, width: int, height: int) -> list[str]:
     """Headless flags: software WebGL (SwiftShader), no network side traffic, a private profile."""
-    return ["--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-            "--disable-quic", "--no-first-run", "--no-default-browser-check", "--disable-background-networking",
-            "--disable-component-update", "--disable-sync", "--disable-extensions", "--mute-audio",
-            "--hide-scrollbars", f"--user-data-dir={user_data_dir}", f"--window-size={int(width)},{int(height)}"]
+    return [
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--use-angle=swiftshader",
+        "--enable-unsafe-swiftshader",
+        "--disable-quic",
+        "--no-first-run",
+        "--no-default-browser-check",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--disable-extensions",
+        "--mute-audio",
+        "--hide-scrollbars",
+        f"--user-data-dir={user_data_dir}",
+        f"--window-size={int(width)},{int(height)}",
+    ]
 
 
-def capture_frame(glb, out_png, frame: int, clip: int = 0, camera=None, three_dir=None,
-                  settings: CaptureSettings | str | None = None, skeleton: bool = False) -> Path:
+def capture_frame(
+    glb,
+    out_png,
+    frame: int,
+    clip: int = 0,
+    camera=None,
+    three_dir=None,
+    settings: CaptureSettings | str | None = None,
+    skeleton: bool = False,
+) -> Path:
     """Render frame ``frame`` of clip ``clip`` of ``glb`` with the viewer page in headless Chromium and
     write it as PNG (atomically). ``camera``: a Camera (default: the asset's first camera, else the
     page's framing camera); the image is the camera's exact size."""
@@ -358,21 +462,35 @@ def capture_frame(glb, out_png, frame: int, clip: int = 0, camera=None, three_di
     prof = tempfile.mkdtemp(prefix="rigpapr-chromium-")
     try:
         with ViewerServer(glb, three, camera=camera) as srv:
-            url = srv.url(camera=camera, frame=frame, clip=clip, exact=True, skeleton=skeleton, capture=True)
+            url = srv.url(
+                camera=camera, frame=frame, clip=clip, exact=True, skeleton=skeleton, capture=True
+            )
             # its own process group: Chromium's helper processes are ended with it, by the group id
             log = open(Path(prof) / "chromium-stderr.log", "wb")  # a file, not a pipe nobody drains
-            proc = subprocess.Popen([chromium, *chromium_flags(prof, w, h), *st.extra_args, url],
-                                    stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
+            proc = subprocess.Popen(
+                [chromium, *chromium_flags(prof, w, h), *st.extra_args, url],
+                stdout=subprocess.DEVNULL,
+                stderr=log,
+                start_new_session=True,
+            )
             try:
                 t0 = time.monotonic()
                 while not srv.capture_event.wait(0.2):
                     if proc.poll() is not None:
                         log.flush()
-                        err = (Path(prof) / "chromium-stderr.log").read_bytes().decode("utf-8", "replace")[-800:]
-                        raise InputError(f"Chromium exited (code {proc.returncode}) before the page posted its frame: {err}")
+                        err = (
+                            (Path(prof) / "chromium-stderr.log")
+                            .read_bytes()
+                            .decode("utf-8", "replace")[-800:]
+                        )
+                        raise InputError(
+                            f"Chromium exited (code {proc.returncode}) before the page posted its frame: {err}"
+                        )
                     if time.monotonic() - t0 > st.timeout:
-                        raise InputError(f"the viewer page did not post frame {frame} within {st.timeout:g} s "
-                                         "(is WebGL available in this Chromium?)")
+                        raise InputError(
+                            f"the viewer page did not post frame {frame} within {st.timeout:g} s "
+                            "(is WebGL available in this Chromium?)"
+                        )
             finally:
                 _end_process_group(proc)
                 log.close()
@@ -424,7 +542,9 @@ def _check_frame(summary: dict, frame: int | None, clip: int, path) -> None:
     if not clips:
         raise InputError(f"{path}: the file has no animation; --frame needs one")
     if not 0 <= clip < len(clips):
-        raise InputError(f"--clip {clip}: {path} has clips 0..{len(clips) - 1} ({', '.join(clips)})")
+        raise InputError(
+            f"--clip {clip}: {path} has clips 0..{len(clips) - 1} ({', '.join(clips)})"
+        )
     frames = summary["frames"][clip] if clip < len(summary["frames"]) else None
     if frame < 0 or (frames is not None and frame >= frames):
         raise InputError(f"--frame {frame}: clip '{clips[clip]}' has frames 0..{(frames or 1) - 1}")
@@ -438,7 +558,9 @@ def port_number(text: str) -> int:
     try:
         n = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer port 1-65535 (or 0: any free port), got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected an integer port 1-65535 (or 0: any free port), got {text!r}"
+        ) from None
     if not 0 <= n <= 65535:
         raise argparse.ArgumentTypeError(f"expected a port 1-65535 (or 0: any free port), got {n}")
     return n
@@ -458,22 +580,53 @@ def _stop_on_sigterm():
 
 
 def add_arguments(p):
-    p.add_argument("asset", help="the asset; a .glb is served as it is, other formats (.usdc, .gltf, ...) are "
-                                 "converted to a temporary .glb with its skinned proxy first")
-    p.add_argument("--port", type=port_number, default=0,
-                   help="port on 127.0.0.1, 1-65535 (default 0: any free port)")
-    p.add_argument("--no-browser", action="store_true", help="print the URL instead of opening a browser")
-    p.add_argument("--frame-png", metavar="OUT", default=None,
-                   help="render one frame headless (Chromium) to OUT and exit instead of serving")
-    p.add_argument("--frame", type=int, default=None, help="frame to show (with --frame-png: to render; default 0)")
+    p.add_argument(
+        "asset",
+        help="the asset; a .glb is served as it is, other formats (.usdc, .gltf, ...) are "
+        "converted to a temporary .glb with its skinned proxy first",
+    )
+    p.add_argument(
+        "--port",
+        type=port_number,
+        default=0,
+        help="port on 127.0.0.1, 1-65535 (default 0: any free port)",
+    )
+    p.add_argument(
+        "--no-browser", action="store_true", help="print the URL instead of opening a browser"
+    )
+    p.add_argument(
+        "--frame-png",
+        metavar="OUT",
+        default=None,
+        help="render one frame headless (Chromium) to OUT and exit instead of serving",
+    )
+    p.add_argument(
+        "--frame",
+        type=int,
+        default=None,
+        help="frame to show (with --frame-png: to render; default 0)",
+    )
     p.add_argument("--clip", type=int, default=0, help="clip index (default 0, the primary clip)")
-    p.add_argument("--camera", default=None,
-                   help="camera JSON (schemas/camera.schema.json); default: the asset's first camera")
-    p.add_argument("--skeleton", action="store_true", help="with --frame-png: draw the skeleton too")
-    p.add_argument("--three", default=None, metavar="DIR",
-                   help=f"folder of the three.js npm package (three@{THREE_VERSION}); default: $RIGPAPR_THREE_DIR, "
-                        "tests/interop/node_modules/three, or a cached npm install")
-    p.add_argument("--chromium", default=None, help="Chromium executable for --frame-png (default: found on PATH)")
+    p.add_argument(
+        "--camera",
+        default=None,
+        help="camera JSON (schemas/camera.schema.json); default: the asset's first camera",
+    )
+    p.add_argument(
+        "--skeleton", action="store_true", help="with --frame-png: draw the skeleton too"
+    )
+    p.add_argument(
+        "--three",
+        default=None,
+        metavar="DIR",
+        help=f"folder of the three.js npm package (three@{THREE_VERSION}); default: $RIGPAPR_THREE_DIR, "
+        "tests/interop/node_modules/three, or a cached npm install",
+    )
+    p.add_argument(
+        "--chromium",
+        default=None,
+        help="Chromium executable for --frame-png (default: found on PATH)",
+    )
 
 
 def run(args) -> int:
@@ -504,15 +657,33 @@ def _run(args, src, Camera, load_camera, InputError) -> int:
             save(load(src), glb)
             print(f"converted {src} to a temporary .glb", file=sys.stderr)
         summary = check_glb(glb)
-        _check_frame(summary, args.frame if args.frame is not None else (0 if args.frame_png else None), args.clip, src)
-        camera = load_camera(args.camera) if args.camera else (
-            Camera.from_json(summary["camera"]) if summary["camera"] else None)
+        _check_frame(
+            summary,
+            args.frame if args.frame is not None else (0 if args.frame_png else None),
+            args.clip,
+            src,
+        )
+        camera = (
+            load_camera(args.camera)
+            if args.camera
+            else (Camera.from_json(summary["camera"]) if summary["camera"] else None)
+        )
         if not summary["skinned_proxy"]:
-            print(f"rigpapr view: {src} has no skinned triangle mesh (written with proxy=False?): three.js does "
-                  "not skin POINTS, so nothing will move", file=sys.stderr)
+            print(
+                f"rigpapr view: {src} has no skinned triangle mesh (written with proxy=False?): three.js does "
+                "not skin POINTS, so nothing will move",
+                file=sys.stderr,
+            )
         if args.frame_png:
-            out = capture_frame(glb, args.frame_png, args.frame or 0, args.clip, camera, args.three,
-                                CaptureSettings(chromium=args.chromium))
+            out = capture_frame(
+                glb,
+                args.frame_png,
+                args.frame or 0,
+                args.clip,
+                camera,
+                args.three,
+                CaptureSettings(chromium=args.chromium),
+            )
             print(f"wrote {out}")
             return 0
         three = resolve_three_dir(args.three)
@@ -521,7 +692,10 @@ def _run(args, src, Camera, load_camera, InputError) -> int:
         except OSError as exc:
             raise InputError(f"--port {args.port}: cannot listen on 127.0.0.1: {exc}") from None
         url = srv.url(frame=args.frame, clip=args.clip)
-        print(f"rigpapr view: serving {src} at {url}  (three.js {three_version(three) or '?'} from {three}; Ctrl-C to stop)")
+        print(
+            f"rigpapr view: serving {src} at {url}"
+            f"  (three.js {three_version(three) or '?'} from {three}; Ctrl-C to stop)"
+        )
         sys.stdout.flush()
         if not args.no_browser:
             import webbrowser

@@ -7,6 +7,7 @@ and ordinary skinned-mesh glTF files), ``write`` (atomic ``.glb`` / ``.gltf`` wr
 evaluation of the skinning). Imports run one way: schema <- container <- read <- check, and
 schema/settings <- write.
 """
+
 from .check import khronos_available, run_khronos_validator, validate
 from .container import read_container
 from .animation import sample_channel
@@ -15,5 +16,16 @@ from .schema import EXTRAS_KEY
 from .settings import PRESETS, GltfSettings, resolve_settings
 from .write import save
 
-__all__ = ["GltfSettings", "PRESETS", "EXTRAS_KEY", "resolve_settings", "save", "load", "validate",
-           "read_container", "sample_channel", "run_khronos_validator", "khronos_available"]
+__all__ = [
+    "GltfSettings",
+    "PRESETS",
+    "EXTRAS_KEY",
+    "resolve_settings",
+    "save",
+    "load",
+    "validate",
+    "read_container",
+    "sample_channel",
+    "run_khronos_validator",
+    "khronos_available",
+]

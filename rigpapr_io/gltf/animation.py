@@ -1,5 +1,6 @@
 """glTF 2.0 animation evaluation: one sampler's value at any time, for the reader, the checks and the
 authoring side (synth, rig scoring). Plain numpy, no file access."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -9,8 +10,14 @@ from ..transforms import slerp
 __all__ = ["sample_channel"]
 
 
-def sample_channel(times: np.ndarray, vals: np.ndarray, interp: str, query: np.ndarray, rotation: bool,
-                   key_snap: float = 1e-3) -> np.ndarray:
+def sample_channel(
+    times: np.ndarray,
+    vals: np.ndarray,
+    interp: str,
+    query: np.ndarray,
+    rotation: bool,
+    key_snap: float = 1e-3,
+) -> np.ndarray:
     """Values [Q, C] of a glTF animation sampler at ``query`` times [Q] (seconds, float64), as glTF 2.0
     defines them: STEP holds the previous key, LINEAR lerps (slerps rotations, shorter arc), CUBICSPLINE
     is the cubic Hermite spline of the keys and their tangents (scaled by the key interval; rotations
@@ -47,7 +54,12 @@ def sample_channel(times: np.ndarray, vals: np.ndarray, interp: str, query: np.n
     else:
         d = (times[i0 + 1] - times[i0])[:, None]
         uu = u[:, None]
-        h00, h10, h01, h11 = 2 * uu**3 - 3 * uu**2 + 1, uu**3 - 2 * uu**2 + uu, -2 * uu**3 + 3 * uu**2, uu**3 - uu**2
+        h00, h10, h01, h11 = (
+            2 * uu**3 - 3 * uu**2 + 1,
+            uu**3 - 2 * uu**2 + uu,
+            -2 * uu**3 + 3 * uu**2,
+            uu**3 - uu**2,
+        )
         out = h00 * v[i0] + h10 * d * b_out[i0] + h01 * v[i0 + 1] + h11 * d * a_in[i0 + 1]
         if rotation:
             out = out / np.linalg.norm(out, axis=-1, keepdims=True)

@@ -8,6 +8,7 @@ skins the skinned primitive's POSITION with every JOINTS_n/WEIGHTS_n set. The re
 the project's FK + LBS of the loaded asset (``asset.pose`` at key times, ``pose_at_time`` between
 keys), relative to the size of the cloud.
 """
+
 from __future__ import annotations
 
 import base64
@@ -45,7 +46,9 @@ class _File:
             elif b.uri.startswith("data:"):
                 self.bufs.append(base64.b64decode(b.uri.split(",", 1)[1]))
             else:
-                self.bufs.append(resolve_uri(path, b.uri, f"/buffers/{i}/uri", "buffer").read_bytes())
+                self.bufs.append(
+                    resolve_uri(path, b.uri, f"/buffers/{i}/uri", "buffer").read_bytes()
+                )
 
     def acc(self, i: int) -> np.ndarray:
         """Accessor i as float64 [count, n] (MAT4: [count, 4, 4] with rows as rows)."""
@@ -56,19 +59,28 @@ class _File:
             out = np.zeros((a.count, n), np.float64)
         else:
             out = self._rows(a.bufferView, a.byteOffset or 0, a.count, dt, n)
-        if a.sparse is not None:  # sparse substitution: values replace the rows at strictly increasing indices
+        if (
+            a.sparse is not None
+        ):  # sparse substitution: values replace the rows at strictly increasing indices
             sp = a.sparse
-            it = np.dtype({5121: np.uint8, 5123: np.uint16, 5125: np.uint32}[sp.indices.componentType]).newbyteorder("<")
-            idx = self._rows(sp.indices.bufferView, sp.indices.byteOffset or 0, sp.count, it, 1, packed=True)[:, 0]
-            out[idx.astype(np.int64)] = self._rows(sp.values.bufferView, sp.values.byteOffset or 0, sp.count, dt, n,
-                                                   packed=True)
+            it = np.dtype(
+                {5121: np.uint8, 5123: np.uint16, 5125: np.uint32}[sp.indices.componentType]
+            ).newbyteorder("<")
+            idx = self._rows(
+                sp.indices.bufferView, sp.indices.byteOffset or 0, sp.count, it, 1, packed=True
+            )[:, 0]
+            out[idx.astype(np.int64)] = self._rows(
+                sp.values.bufferView, sp.values.byteOffset or 0, sp.count, dt, n, packed=True
+            )
         if a.normalized and dt.kind in "iu":
             out = np.maximum(out / np.iinfo(dt).max, -1.0)
         if a.type == "MAT4":
             out = out.reshape(-1, 4, 4).transpose(0, 2, 1)
         return out
 
-    def _rows(self, view_index: int, offset: int, count: int, dt, n: int, packed: bool = False) -> np.ndarray:
+    def _rows(
+        self, view_index: int, offset: int, count: int, dt, n: int, packed: bool = False
+    ) -> np.ndarray:
         """``count`` elements of ``n`` x ``dt`` from a bufferView, as float64 [count, n] (``packed``: no stride)."""
         v = self.g.bufferViews[view_index]
         stride = dt.itemsize * n if packed or not v.byteStride else v.byteStride
@@ -85,7 +97,9 @@ def _sample(f: _File, anim, sampler_index: int, t: float, path: str):
     out = f.acc(s.output)
     if path == "rotation":
         out = xyzw_to_wxyz(out)
-    return sample_channel(keys, out, s.interpolation or "LINEAR", np.array([t], np.float64), path == "rotation")[0]
+    return sample_channel(
+        keys, out, s.interpolation or "LINEAR", np.array([t], np.float64), path == "rotation"
+    )[0]
 
 
 def _world(f: _File, anim, t: float | None) -> dict:
@@ -93,8 +107,13 @@ def _world(f: _File, anim, t: float | None) -> dict:
     over: dict = {}
     if anim is not None:
         for ch in anim.channels:
-            if ch.target.path in ("translation", "rotation", "scale") and ch.target.node is not None:
-                over[(ch.target.node, ch.target.path)] = _sample(f, anim, ch.sampler, t, ch.target.path)
+            if (
+                ch.target.path in ("translation", "rotation", "scale")
+                and ch.target.node is not None
+            ):
+                over[(ch.target.node, ch.target.path)] = _sample(
+                    f, anim, ch.sampler, t, ch.target.path
+                )
     world: dict = {}
 
     def local(i):
@@ -118,7 +137,11 @@ def _world(f: _File, anim, t: float | None) -> dict:
 
 
 def _skin_prims(f: _File, prims, world: dict, skin) -> np.ndarray:
-    ibm = f.acc(skin.inverseBindMatrices) if skin.inverseBindMatrices is not None else np.tile(np.eye(4), (len(skin.joints), 1, 1))
+    ibm = (
+        f.acc(skin.inverseBindMatrices)
+        if skin.inverseBindMatrices is not None
+        else np.tile(np.eye(4), (len(skin.joints), 1, 1))
+    )
     mats = np.stack([world[j] for j in skin.joints]) @ ibm
     out = []
     for pos, sets in prims:
@@ -152,7 +175,9 @@ def _worse(a, b):
     return max(a, b)
 
 
-def independent_check(path, asset, report: ValidationReport, *, times_per_clip: int = 3, tolerance: float = 1e-5) -> None:
+def independent_check(
+    path, asset, report: ValidationReport, *, times_per_clip: int = 3, tolerance: float = 1e-5
+) -> None:
     """Append the independent evaluation's figures (and an error when above ``tolerance`` or not a number)
     to ``report``. A file the evaluation cannot follow (a structure the reader tolerated) is an error
     in the report, never an exception."""
@@ -161,10 +186,14 @@ def independent_check(path, asset, report: ValidationReport, *, times_per_clip: 
     except RigPaprError as exc:
         report.error(getattr(exc, "field", None) or "", f"independent check: {exc}")
     except Exception as exc:  # noqa: BLE001 -- pygltflib and numpy raise what they like on odd files
-        report.error("", f"the independent check cannot evaluate this file: {type(exc).__name__}: {exc}")
+        report.error(
+            "", f"the independent check cannot evaluate this file: {type(exc).__name__}: {exc}"
+        )
 
 
-def _independent_check(path, asset, report: ValidationReport, *, times_per_clip: int, tolerance: float) -> None:
+def _independent_check(
+    path, asset, report: ValidationReport, *, times_per_clip: int, tolerance: float
+) -> None:
     path = Path(path)
     try:
         f = _File(path)
@@ -180,7 +209,12 @@ def _independent_check(path, asset, report: ValidationReport, *, times_per_clip:
         prim_list = [g.meshes[ext["points"]["mesh"]].primitives[0]]
         anim_index = [c["animation"] for c in ext["animations"]]
     else:
-        prim_list = [p for i, n in enumerate(g.nodes) if n.skin == 0 and n.mesh is not None for p in g.meshes[n.mesh].primitives]
+        prim_list = [
+            p
+            for i, n in enumerate(g.nodes)
+            if n.skin == 0 and n.mesh is not None
+            for p in g.meshes[n.mesh].primitives
+        ]
         anim_index = list(range(len(g.animations)))
     prims = [_prim_data(f, p) for p in prim_list]
     pos0 = asset.points.positions.astype(np.float64)
@@ -191,16 +225,25 @@ def _independent_check(path, asset, report: ValidationReport, *, times_per_clip:
     rest_err = float(np.abs(_skin_prims(f, prims, _world(f, None, None), skin) - rest).max()) / size
     report.checks["independent.rest_rel_err"] = rest_err
     if not rest_err <= tolerance:  # NaN fails too
-        report.error("/nodes", f"independent glTF skinning of the rest pose differs from the project's LBS by "
-                     f"{rest_err:.3g} (relative to the cloud's size) > {tolerance:g}")
+        report.error(
+            "/nodes",
+            f"independent glTF skinning of the rest pose differs from the project's LBS by "
+            f"{rest_err:.3g} (relative to the cloud's size) > {tolerance:g}",
+        )
     worst, n_key, n_between = 0.0, 0, 0
     proxy_worst = None
     for ci, (clip, ai) in enumerate(zip(asset.animations, anim_index)):
         anim = g.animations[ai]
-        keys = np.unique(np.concatenate([f.acc(s.input)[:, 0] for s in anim.samplers])) if anim.samplers else np.zeros(1)
-        frames = sorted({0, clip.num_frames // 2, clip.num_frames - 1})[:max(1, times_per_clip)]
+        keys = (
+            np.unique(np.concatenate([f.acc(s.input)[:, 0] for s in anim.samplers]))
+            if anim.samplers
+            else np.zeros(1)
+        )
+        frames = sorted({0, clip.num_frames // 2, clip.num_frames - 1})[: max(1, times_per_clip)]
         todo = [(fr / clip.fps, fr) for fr in frames]
-        for fr in frames:  # between two keys: only where no original key lies strictly inside the frame interval
+        for fr in (
+            frames
+        ):  # between two keys: only where no original key lies strictly inside the frame interval
             if fr + 1 < clip.num_frames:
                 lo, hi = fr / clip.fps, (fr + 1) / clip.fps
                 if not np.any((keys > lo + 1e-6) & (keys < hi - 1e-6)):
@@ -217,7 +260,9 @@ def _independent_check(path, asset, report: ValidationReport, *, times_per_clip:
             else:
                 n_key += 1
             if ext is not None and ext.get("proxy") and fr is not None:
-                proxy_worst = _worse(proxy_worst, _proxy_err(f, g, ext, world, skin, asset, ci, fr, size))
+                proxy_worst = _worse(
+                    proxy_worst, _proxy_err(f, g, ext, world, skin, asset, ci, fr, size)
+                )
         report.checks[f"independent.{clip.name}.max_rel_err"] = cw
         worst = _worse(worst, cw)
     report.checks["independent.max_rel_err"] = worst if asset.animations else None
@@ -226,11 +271,17 @@ def _independent_check(path, asset, report: ValidationReport, *, times_per_clip:
     if proxy_worst is not None:
         report.checks["independent.proxy_max_rel_err"] = proxy_worst
     if not worst <= tolerance:
-        report.error("/skins/0", f"independent glTF skinning differs from the project's LBS by {worst:.3g} "
-                     f"(relative to the cloud's size) > {tolerance:g}")
+        report.error(
+            "/skins/0",
+            f"independent glTF skinning differs from the project's LBS by {worst:.3g} "
+            f"(relative to the cloud's size) > {tolerance:g}",
+        )
     if proxy_worst is not None and not proxy_worst <= tolerance:
-        report.error(f"/meshes/{ext['proxy']['mesh']}", f"proxy octahedron centroids differ from the project's "
-                     f"top-4 LBS by {proxy_worst:.3g} > {tolerance:g}")
+        report.error(
+            f"/meshes/{ext['proxy']['mesh']}",
+            f"proxy octahedron centroids differ from the project's "
+            f"top-4 LBS by {proxy_worst:.3g} > {tolerance:g}",
+        )
 
 
 def _proxy_err(f, g, ext, world, skin, asset, ci, fr, size) -> float:
@@ -243,8 +294,12 @@ def _proxy_err(f, g, ext, world, skin, asset, ci, fr, size) -> float:
     idx = (link[::6, 0] + link[::6, 1] * (1 << 24)).astype(np.int64)
     cent = verts.reshape(-1, 6, 3).mean(1)
     j4, w4 = proxy_weights(asset, idx)
-    ref = lbs(torch.as_tensor(asset.points.positions[idx]), torch.as_tensor(j4), torch.as_tensor(w4),
-              torch.as_tensor(asset.skinning_matrices(fr, ci), dtype=torch.float32)).numpy()
+    ref = lbs(
+        torch.as_tensor(asset.points.positions[idx]),
+        torch.as_tensor(j4),
+        torch.as_tensor(w4),
+        torch.as_tensor(asset.skinning_matrices(fr, ci), dtype=torch.float32),
+    ).numpy()
     return float(np.abs(cent - ref).max()) / size
 
 
@@ -263,16 +318,29 @@ def run_khronos_validator(path, max_issues: int = 200, timeout: float = 600.0) -
     if why:
         raise FormatError(path, f"cannot run the Khronos glTF validator: {why}")
     modules = find_package(GLTF_VALIDATOR).parent
-    proc = subprocess.run(["node", str(KHRONOS_SCRIPT), str(modules), str(Path(path).resolve()), str(max_issues)],
-                          capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run(
+        ["node", str(KHRONOS_SCRIPT), str(modules), str(Path(path).resolve()), str(max_issues)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
     if proc.returncode != 0:
-        raise FormatError(path, f"the Khronos validator failed (exit {proc.returncode}): {proc.stderr.strip()[-500:]}")
+        raise FormatError(
+            path,
+            f"the Khronos validator failed (exit {proc.returncode}): {proc.stderr.strip()[-500:]}",
+        )
     return json.loads(proc.stdout)
 
 
 # ----------------------------------------------------------------------------- validate
-def validate(path, *, khronos: bool | None = None, require_official: bool = False, times_per_clip: int = 3,
-             tolerance: float = 1e-5) -> ValidationReport:
+def validate(
+    path,
+    *,
+    khronos: bool | None = None,
+    require_official: bool = False,
+    times_per_clip: int = 3,
+    tolerance: float = 1e-5,
+) -> ValidationReport:
     """Khronos validator + an independent evaluation of nodes, skin and animation (``independent_check``).
 
     khronos: True = required (an error when it cannot run), None = run when available (a warning
@@ -283,7 +351,9 @@ def validate(path, *, khronos: bool | None = None, require_official: bool = Fals
     path = Path(path)
     report = ValidationReport(str(path))
     if khronos is False:
-        report.not_run("gltf-validator", "switched off (khronos=False)", require_official, asked_off=True)
+        report.not_run(
+            "gltf-validator", "switched off (khronos=False)", require_official, asked_off=True
+        )
     else:
         why = khronos_available()
         if why:
@@ -294,14 +364,21 @@ def validate(path, *, khronos: bool | None = None, require_official: bool = Fals
             sev = {0: "error", 1: "warning", 2: "info", 3: "info"}
             issues = res.get("issues", {})
             for m in issues.get("messages", []):
-                report.problems.append(_problem(sev.get(m.get("severity"), "error"), m.get("pointer", ""),
-                                                f"{m.get('code')}: {m.get('message')}"))
+                report.problems.append(
+                    _problem(
+                        sev.get(m.get("severity"), "error"),
+                        m.get("pointer", ""),
+                        f"{m.get('code')}: {m.get('message')}",
+                    )
+                )
             for k in ("numErrors", "numWarnings", "numInfos", "numHints"):
                 report.checks[f"khronos.{k}"] = issues.get(k, 0)
     try:
         asset = load(path)
     except RigPaprError as exc:
-        report.error(getattr(exc, "field", None) or "", f"the rigpapr reader refused the file: {exc}")
+        report.error(
+            getattr(exc, "field", None) or "", f"the rigpapr reader refused the file: {exc}"
+        )
         return report
     independent_check(path, asset, report, times_per_clip=times_per_clip, tolerance=tolerance)
     return report

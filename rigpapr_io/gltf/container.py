@@ -5,6 +5,7 @@ an index out of range, an accessor running past its buffer, attributes of differ
 raises ``FormatError`` naming the file and a JSON pointer, before any large array is touched.
 Used by the reader (``read``) and ``rigpapr view``; the independent check (``check``) does not use it.
 """
+
 from __future__ import annotations
 
 import base64
@@ -47,7 +48,9 @@ class GltfContainer:
         return arr[index]
 
     # ------------------------------------------------------------------ accessors
-    def accessor(self, index, pointer: str, *, as_float: bool = False, copy: bool = True) -> np.ndarray:
+    def accessor(
+        self, index, pointer: str, *, as_float: bool = False, copy: bool = True
+    ) -> np.ndarray:
         """Accessor ``index`` as an array [count, n] (or [count, 4, 4] for MAT4): a fresh writable array,
         or with ``copy=False`` possibly a read-only view of the buffer (for callers that copy anyway).
         Normalized integers become float32 when ``as_float``."""
@@ -55,7 +58,10 @@ class GltfContainer:
         where = f"/accessors/{index}"
         ctype, atype, count = acc.get("componentType"), acc.get("type"), acc.get("count")
         if not isinstance(ctype, int) or isinstance(ctype, bool) or ctype not in COMPONENT_DTYPES:
-            self.fail(f"componentType {ctype!r} is not one of {sorted(COMPONENT_DTYPES)}", where + "/componentType")
+            self.fail(
+                f"componentType {ctype!r} is not one of {sorted(COMPONENT_DTYPES)}",
+                where + "/componentType",
+            )
         if not isinstance(atype, str) or atype not in TYPE_SIZES:
             self.fail(f"type {atype!r} is not one of {sorted(TYPE_SIZES)}", where + "/type")
         if not isinstance(count, int) or isinstance(count, bool) or count < 1:
@@ -71,20 +77,38 @@ class GltfContainer:
             data = self._view_bytes(view, vwhere)
             stride = view.get("byteStride", elem)
             if not isinstance(stride, int) or stride < elem:
-                self.fail(f"byteStride {stride!r} smaller than the element size {elem}", vwhere + "/byteStride")
+                self.fail(
+                    f"byteStride {stride!r} smaller than the element size {elem}",
+                    vwhere + "/byteStride",
+                )
             off = acc.get("byteOffset", 0)
             if not isinstance(off, int) or off < 0 or off % dtype.itemsize:
-                self.fail(f"byteOffset {off!r} must be a non-negative multiple of {dtype.itemsize}", where + "/byteOffset")
+                self.fail(
+                    f"byteOffset {off!r} must be a non-negative multiple of {dtype.itemsize}",
+                    where + "/byteOffset",
+                )
             need = off + (count - 1) * stride + elem
             if need > len(data):
-                self.fail(f"accessor needs {need} bytes but its bufferView has {len(data)} "
-                          f"(count {count}, stride {stride})", where + "/count")
-            arr = np.ndarray((count, ncomp), dtype=dtype, buffer=data, offset=off, strides=(stride, dtype.itemsize))
+                self.fail(
+                    f"accessor needs {need} bytes but its bufferView has {len(data)} "
+                    f"(count {count}, stride {stride})",
+                    where + "/count",
+                )
+            arr = np.ndarray(
+                (count, ncomp),
+                dtype=dtype,
+                buffer=data,
+                offset=off,
+                strides=(stride, dtype.itemsize),
+            )
         else:  # all zeros (sparse values may follow): a size the file does not pay for, so it is bounded
             limit = current_limits().max_unbacked_bytes
             if count * elem > limit:
-                self.fail(f"accessor without a bufferView declares {count} x {elem} bytes, more than "
-                          f"ReadLimits.max_unbacked_bytes = {limit} (env RIGPAPR_MAX_UNBACKED_BYTES)", where + "/count")
+                self.fail(
+                    f"accessor without a bufferView declares {count} x {elem} bytes, more than "
+                    f"ReadLimits.max_unbacked_bytes = {limit} (env RIGPAPR_MAX_UNBACKED_BYTES)",
+                    where + "/count",
+                )
             arr = np.zeros((count, ncomp), dtype=dtype)
         if "sparse" in acc:
             arr = self._apply_sparse(arr.copy(), acc["sparse"], where + "/sparse")
@@ -102,26 +126,49 @@ class GltfContainer:
         single copy of the view; otherwise the accessors are read and concatenated."""
         accs = [self.item("accessors", i, pointer) for i in indices]
         first = accs[0]
+
         def plain_int(v):
             return isinstance(v, int) and not isinstance(v, bool)
 
-        same = all(a.get("bufferView") == first.get("bufferView") and "sparse" not in a and
-                   plain_int(a.get("byteOffset", 0)) and plain_int(a.get("componentType")) and
-                   isinstance(a.get("type"), str) and plain_int(a.get("count")) and
-                   a.get("componentType") == first.get("componentType") and a.get("count") == first.get("count") and
-                   a.get("type") == first.get("type") and not a.get("normalized", False) for a in accs)
-        if same and "bufferView" in first and first.get("componentType") in COMPONENT_DTYPES and first.get("type") in TYPE_SIZES:
+        same = all(
+            a.get("bufferView") == first.get("bufferView")
+            and "sparse" not in a
+            and plain_int(a.get("byteOffset", 0))
+            and plain_int(a.get("componentType"))
+            and isinstance(a.get("type"), str)
+            and plain_int(a.get("count"))
+            and a.get("componentType") == first.get("componentType")
+            and a.get("count") == first.get("count")
+            and a.get("type") == first.get("type")
+            and not a.get("normalized", False)
+            for a in accs
+        )
+        if (
+            same
+            and "bufferView" in first
+            and first.get("componentType") in COMPONENT_DTYPES
+            and first.get("type") in TYPE_SIZES
+        ):
             dtype = np.dtype(COMPONENT_DTYPES[first["componentType"]])
             elem = dtype.itemsize * TYPE_SIZES[first["type"]]
             view = self.item("bufferViews", first["bufferView"], pointer)
             offs = [a.get("byteOffset", 0) for a in accs]
-            if view.get("byteStride", elem) == elem * len(accs) and offs == [offs[0] + k * elem for k in range(len(accs))]:
-                for i in indices:  # the usual checks (bounds, types) on each accessor, without copying
+            if view.get("byteStride", elem) == elem * len(accs) and offs == [
+                offs[0] + k * elem for k in range(len(accs))
+            ]:
+                for (
+                    i
+                ) in indices:  # the usual checks (bounds, types) on each accessor, without copying
                     self.accessor(i, pointer, copy=False)
                 data = self._view_bytes(view, f"/bufferViews/{first['bufferView']}")
                 width = TYPE_SIZES[first["type"]] * len(accs)
-                arr = np.ndarray((first["count"], width), dtype=dtype.newbyteorder("<"), buffer=data, offset=offs[0],
-                                 strides=(elem * len(accs), dtype.itemsize))
+                arr = np.ndarray(
+                    (first["count"], width),
+                    dtype=dtype.newbyteorder("<"),
+                    buffer=data,
+                    offset=offs[0],
+                    strides=(elem * len(accs), dtype.itemsize),
+                )
                 arr = np.array(arr, order="C")
                 return _to_float(arr, False) if as_float else arr
         parts = [self.accessor(i, pointer, as_float=as_float, copy=False) for i in indices]
@@ -134,8 +181,11 @@ class GltfContainer:
         if not isinstance(off, int) or off < 0 or not isinstance(length, int) or length < 1:
             self.fail(f"byteOffset/byteLength must be integers (got {off!r}, {length!r})", where)
         if off + length > len(data):
-            self.fail(f"bufferView [{off}, {off + length}) runs past its buffer ({len(data)} bytes)", where + "/byteLength")
-        return memoryview(data)[off:off + length]
+            self.fail(
+                f"bufferView [{off}, {off + length}) runs past its buffer ({len(data)} bytes)",
+                where + "/byteLength",
+            )
+        return memoryview(data)[off : off + length]
 
     def _apply_sparse(self, arr: np.ndarray, sparse: dict, where: str) -> np.ndarray:
         n = sparse.get("count")
@@ -144,7 +194,10 @@ class GltfContainer:
         ind, val = sparse.get("indices", {}), sparse.get("values", {})
         it = {5121: np.uint8, 5123: np.uint16, 5125: np.uint32}.get(ind.get("componentType"))
         if it is None:
-            self.fail("sparse indices componentType must be 5121, 5123 or 5125", where + "/indices/componentType")
+            self.fail(
+                "sparse indices componentType must be 5121, 5123 or 5125",
+                where + "/indices/componentType",
+            )
         idx = self._raw(ind, np.dtype(it), n, 1, where + "/indices")[:, 0].astype(np.int64)
         if idx.size and (idx.max() >= len(arr) or np.any(np.diff(idx) <= 0)):
             self.fail("sparse indices must be strictly increasing and < count", where + "/indices")
@@ -158,9 +211,13 @@ class GltfContainer:
         need = off + n * ncomp * dtype.itemsize
         if not isinstance(off, int) or off < 0 or need > len(data):
             self.fail(f"needs {need} bytes, bufferView has {len(data)}", where)
-        return np.frombuffer(data, dtype=dtype.newbyteorder("<"), count=n * ncomp, offset=off).reshape(n, ncomp)
+        return np.frombuffer(
+            data, dtype=dtype.newbyteorder("<"), count=n * ncomp, offset=off
+        ).reshape(n, ncomp)
 
-    def raw_range(self, byte_offset, byte_length, dtype, shape, pointer: str, buffer: int = 0) -> np.ndarray:
+    def raw_range(
+        self, byte_offset, byte_length, dtype, shape, pointer: str, buffer: int = 0
+    ) -> np.ndarray:
         """A typed array over bytes [offset, offset+length) of buffer ``buffer`` (vendor data outside bufferViews)."""
         if not 0 <= buffer < len(self.buffers):
             self.fail(f"buffer {buffer} does not exist", pointer)
@@ -172,16 +229,23 @@ class GltfContainer:
         if dt is None or dt.kind not in "biuf" or dt.itemsize == 0:
             self.fail(f"dtype must name a numeric type, got {dtype!r}", pointer)
         if not isinstance(shape, (list, tuple)) or not all(
-                isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in shape):
+            isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in shape
+        ):
             self.fail(f"shape must be a list of non-negative integers, got {shape!r}", pointer)
         shape = tuple(shape)
         n = 1
         for s in shape:  # Python integers: no int64 overflow
             n *= s
         if not isinstance(byte_offset, int) or byte_offset < 0 or byte_length != n * dt.itemsize:
-            self.fail(f"byteLength {byte_length} does not match dtype {dt.name} x shape {list(shape)}", pointer)
+            self.fail(
+                f"byteLength {byte_length} does not match dtype {dt.name} x shape {list(shape)}",
+                pointer,
+            )
         if byte_offset + byte_length > len(data):
-            self.fail(f"range [{byte_offset}, {byte_offset + byte_length}) runs past the buffer ({len(data)} bytes)", pointer)
+            self.fail(
+                f"range [{byte_offset}, {byte_offset + byte_length}) runs past the buffer ({len(data)} bytes)",
+                pointer,
+            )
         return np.frombuffer(data, dtype=dt, count=n, offset=byte_offset).reshape(shape)
 
     # ------------------------------------------------------------------ node tree
@@ -195,9 +259,14 @@ class GltfContainer:
                 self.fail("children must be an array", f"/nodes/{i}/children")
             for c in kids:
                 if not isinstance(c, int) or not 0 <= c < len(nodes):
-                    self.fail(f"child {c!r} out of range ({len(nodes)} nodes)", f"/nodes/{i}/children")
+                    self.fail(
+                        f"child {c!r} out of range ({len(nodes)} nodes)", f"/nodes/{i}/children"
+                    )
                 if parent[c] != -1 or c == i:
-                    self.fail(f"node {c} has more than one parent (or is its own child)", f"/nodes/{i}/children")
+                    self.fail(
+                        f"node {c} has more than one parent (or is its own child)",
+                        f"/nodes/{i}/children",
+                    )
                 parent[c] = i
         # a cycle leaves nodes whose parent chain never reaches a root
         depth = np.full(len(nodes), -1, dtype=np.int64)
@@ -234,7 +303,11 @@ def read_container(path) -> GltfContainer:
         try:
             return _read_container(path, raw)
         except FormatError as exc:
-            if attempt == SIDECAR_RETRIES or exc.field is None or not exc.field.startswith("/buffers/"):
+            if (
+                attempt == SIDECAR_RETRIES
+                or exc.field is None
+                or not exc.field.startswith("/buffers/")
+            ):
                 raise
             again = _read_file(path)
             if bytes(again) == bytes(raw):  # the same document: its buffer really is missing
@@ -256,8 +329,10 @@ def _read_container(path: Path, raw) -> GltfContainer:
     c = GltfContainer(path, doc, [])
     asset = doc.get("asset")
     if not isinstance(asset, dict) or not str(asset.get("version", "")).startswith("2."):
-        c.fail(f"not a glTF 2.x document (asset.version = {asset.get('version') if isinstance(asset, dict) else None!r})",
-               "/asset/version")
+        c.fail(
+            f"not a glTF 2.x document (asset.version = {asset.get('version') if isinstance(asset, dict) else None!r})",
+            "/asset/version",
+        )
     for i, buf in enumerate(c.items("buffers")):
         c.buffers.append(_load_buffer(c, i, buf, bin_chunk))
     return c
@@ -283,17 +358,23 @@ def _parse_glb(path: Path, raw: bytes):
     if version != 2:
         raise FormatError(path, f"GLB container version {version}, expected 2", field="header")
     if length != len(raw):
-        raise FormatError(path, f"GLB header declares {length} bytes but the file has {len(raw)} (truncated?)",
-                          field="header")
+        raise FormatError(
+            path,
+            f"GLB header declares {length} bytes but the file has {len(raw)} (truncated?)",
+            field="header",
+        )
     chunks, pos = [], 12
     while pos < length:
         if pos + 8 > length:
             raise FormatError(path, f"truncated GLB chunk header at byte {pos}", field="chunks")
         clen, ctype = struct.unpack_from("<II", raw, pos)
         if pos + 8 + clen > length:
-            raise FormatError(path, f"GLB chunk at byte {pos} declares {clen} bytes, only {length - pos - 8} remain",
-                              field="chunks")
-        chunks.append((ctype, memoryview(raw)[pos + 8:pos + 8 + clen]))
+            raise FormatError(
+                path,
+                f"GLB chunk at byte {pos} declares {clen} bytes, only {length - pos - 8} remain",
+                field="chunks",
+            )
+        chunks.append((ctype, memoryview(raw)[pos + 8 : pos + 8 + clen]))
         pos += 8 + clen
     if not chunks or chunks[0][0] != CHUNK_JSON:
         raise FormatError(path, "the first GLB chunk must be JSON", field="chunks/0")
@@ -340,5 +421,8 @@ def _load_buffer(c: GltfContainer, i: int, buf: dict, bin_chunk):
         p = resolve_uri(c.path, uri, where + "/uri", "buffer")
         data = _read_file(p)
     if len(data) < length:
-        c.fail(f"buffer declares {length} bytes but holds {len(data)} (truncated?)", where + "/byteLength")
+        c.fail(
+            f"buffer declares {length} bytes but holds {len(data)} (truncated?)",
+            where + "/byteLength",
+        )
     return data

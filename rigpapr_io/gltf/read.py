@@ -2,6 +2,7 @@
 glTF (``_load_generic``), into a RiggedPointAsset. The containers (GLB/JSON, buffers, accessors) are
 parsed by ``container``; the layout is in ``schema``.
 """
+
 from __future__ import annotations
 
 import io
@@ -11,7 +12,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..asset import Animation, PointCloud, Provenance, RendererState, RiggedPointAsset, Skeleton, Skin
+from ..asset import (
+    Animation,
+    PointCloud,
+    Provenance,
+    RendererState,
+    RiggedPointAsset,
+    Skeleton,
+    Skin,
+)
 from ..camera import Camera, validate_json
 from ..errors import AssetError, FormatError
 from ..transforms import compose_trs, decompose_trs, xyzw_to_wxyz
@@ -52,15 +61,25 @@ def _node_rest(c: GltfContainer, i: int):
             t = np.asarray(node.get("translation", [0, 0, 0]), np.float64)
             r = np.asarray(node.get("rotation", [0, 0, 0, 1]), np.float64)
             if r.shape != (4,):
-                c.fail(f"rotation must be 4 numbers (x, y, z, w), got shape {list(r.shape)}", where + "/rotation")
+                c.fail(
+                    f"rotation must be 4 numbers (x, y, z, w), got shape {list(r.shape)}",
+                    where + "/rotation",
+                )
             q = xyzw_to_wxyz(r)
             s = np.asarray(node.get("scale", [1, 1, 1]), np.float64)
     except (TypeError, ValueError):
         c.fail("translation/rotation/scale must be arrays of numbers", where)
-    if t.shape != (3,) or q.shape != (4,) or s.shape != (3,) or not all(np.all(np.isfinite(v)) for v in (t, q, s)):
+    if (
+        t.shape != (3,)
+        or q.shape != (4,)
+        or s.shape != (3,)
+        or not all(np.all(np.isfinite(v)) for v in (t, q, s))
+    ):
         c.fail("translation [3], rotation [4], scale [3] must be finite numbers", where)
     if abs(np.linalg.norm(q) - 1) > 1e-3:
-        c.fail(f"rotation is not a unit quaternion (norm {np.linalg.norm(q):.6g})", where + "/rotation")
+        c.fail(
+            f"rotation is not a unit quaternion (norm {np.linalg.norm(q):.6g})", where + "/rotation"
+        )
     return t.astype(np.float32), _unit(q).astype(np.float32), s.astype(np.float32)
 
 
@@ -81,7 +100,11 @@ def _build_rig(c: GltfContainer, skin_index: int) -> _Rig:
     where = f"/skins/{skin_index}"
     joints = skin.get("joints")
     nodes = c.items("nodes")
-    if not isinstance(joints, list) or not joints or not all(isinstance(j, int) and 0 <= j < len(nodes) for j in joints):
+    if (
+        not isinstance(joints, list)
+        or not joints
+        or not all(isinstance(j, int) and 0 <= j < len(nodes) for j in joints)
+    ):
         c.fail("joints must be a non-empty array of node indices", where + "/joints")
     if len(set(joints)) != len(joints):
         c.fail("a node is listed twice in the skin's joints", where + "/joints")
@@ -128,7 +151,9 @@ def _build_rig(c: GltfContainer, skin_index: int) -> _Rig:
     if synthetic:
         order = [-1] + order
     index = {n: k for k, n in enumerate(order)}
-    parents = np.array([-1 if k == 0 else index.get(int(parent[n]), 0) for k, n in enumerate(order)], np.int32)
+    parents = np.array(
+        [-1 if k == 0 else index.get(int(parent[n]), 0) for k, n in enumerate(order)], np.int32
+    )
     fold = [] if synthetic else list(reversed(chain(root)[1:]))
     names, seen = [], set()
     for n in order:
@@ -139,18 +164,28 @@ def _build_rig(c: GltfContainer, skin_index: int) -> _Rig:
         seen.add(nm)
         names.append(nm)
     if "inverseBindMatrices" in skin:
-        ibm = c.accessor(skin["inverseBindMatrices"], where + "/inverseBindMatrices").astype(np.float64)
+        ibm = c.accessor(skin["inverseBindMatrices"], where + "/inverseBindMatrices").astype(
+            np.float64
+        )
         if ibm.shape != (len(joints), 4, 4):
-            c.fail(f"inverseBindMatrices must be {len(joints)} MAT4, got shape {list(ibm.shape)}", where + "/inverseBindMatrices")
+            c.fail(
+                f"inverseBindMatrices must be {len(joints)} MAT4, got shape {list(ibm.shape)}",
+                where + "/inverseBindMatrices",
+            )
         if not np.all(np.isfinite(ibm)):
             c.fail("inverseBindMatrices contain non-finite values", where + "/inverseBindMatrices")
         det = np.abs(np.linalg.det(ibm[:, :3, :3]))
         if np.any(det < 1e-12) or np.abs(ibm[:, 3] - [0, 0, 0, 1]).max() > 1e-6:
             bad = int(np.argmax((det < 1e-12) | (np.abs(ibm[:, 3] - [0, 0, 0, 1]).max(1) > 1e-6)))
-            c.fail(f"inverse bind matrix {bad} is singular or not affine", where + "/inverseBindMatrices")
+            c.fail(
+                f"inverse bind matrix {bad} is singular or not affine",
+                where + "/inverseBindMatrices",
+            )
     else:
         ibm = np.tile(np.eye(4), (len(joints), 1, 1))
-    return _Rig(order, names, parents, fold, np.array([index[j] for j in joints], np.int64), ibm, synthetic)
+    return _Rig(
+        order, names, parents, fold, np.array([index[j] for j in joints], np.int64), ibm, synthetic
+    )
 
 
 def _rig_rest(c: GltfContainer, rig: _Rig):
@@ -186,7 +221,9 @@ def _channel_data(c: GltfContainer, anim: dict, ai: int, si, path: str):
     smp = samplers[si]
     interp = smp.get("interpolation", "LINEAR")
     if interp not in INTERPOLATIONS:
-        c.fail(f"interpolation {interp!r} is not LINEAR, STEP or CUBICSPLINE", where + "/interpolation")
+        c.fail(
+            f"interpolation {interp!r} is not LINEAR, STEP or CUBICSPLINE", where + "/interpolation"
+        )
     times = c.accessor(smp.get("input"), where + "/input").astype(np.float64)
     if times.shape[1] != 1 or not np.all(np.isfinite(times)):
         c.fail("input must be finite SCALAR times", where + "/input")
@@ -197,8 +234,10 @@ def _channel_data(c: GltfContainer, anim: dict, ai: int, si, path: str):
     vals = c.accessor(smp.get("output"), where + "/output", as_float=True).astype(np.float64)
     need = len(times) * (3 if interp == "CUBICSPLINE" else 1)
     if vals.shape != (need, width):
-        c.fail(f"output must be {need} x VEC{width} for {len(times)} keys ({interp}), got {list(vals.shape)}",
-               where + "/output")
+        c.fail(
+            f"output must be {need} x VEC{width} for {len(times)} keys ({interp}), got {list(vals.shape)}",
+            where + "/output",
+        )
     if not np.all(np.isfinite(vals)):
         c.fail("output contains non-finite values", where + "/output")
     if path == "rotation":
@@ -206,7 +245,10 @@ def _channel_data(c: GltfContainer, anim: dict, ai: int, si, path: str):
         if interp != "CUBICSPLINE":  # (cubic tangents are not unit quaternions)
             n = np.linalg.norm(vals, axis=1)
             if np.any(np.abs(n - 1) > 1e-2):
-                c.fail(f"rotation output is not unit quaternions (norm {n[np.argmax(np.abs(n - 1))]:.4g})", where + "/output")
+                c.fail(
+                    f"rotation output is not unit quaternions (norm {n[np.argmax(np.abs(n - 1))]:.4g})",
+                    where + "/output",
+                )
             vals = _unit(vals)
     return times, vals, interp
 
@@ -224,9 +266,18 @@ def _detect_fps(times_list: list) -> tuple[float, int]:
     return fps, int(round(tmax * fps)) + 1
 
 
-def _clip_from_gltf(c: GltfContainer, rig: _Rig, rest, ai: int, name: str, fold: bool,
-                    fps: float | None = None, frames: int | None = None, require_all_rotations: bool = False,
-                    binding_frame=None) -> Animation:
+def _clip_from_gltf(
+    c: GltfContainer,
+    rig: _Rig,
+    rest,
+    ai: int,
+    name: str,
+    fold: bool,
+    fps: float | None = None,
+    frames: int | None = None,
+    require_all_rotations: bool = False,
+    binding_frame=None,
+) -> Animation:
     anim = c.items("animations")[ai]
     where = f"/animations/{ai}"
     index = {n: k for k, n in enumerate(rig.nodes)}
@@ -237,13 +288,20 @@ def _clip_from_gltf(c: GltfContainer, rig: _Rig, rest, ai: int, name: str, fold:
     data = {}
     for ci, ch in enumerate(chans):
         if not isinstance(ch, dict) or not isinstance(ch.get("target"), dict):
-            c.fail("a channel must be an object with a target object", f"{where}/channels/{ci}/target")
+            c.fail(
+                "a channel must be an object with a target object", f"{where}/channels/{ci}/target"
+            )
         tgt = ch["target"]
         node, path = tgt.get("node"), tgt.get("path")
         if node is not None and (not isinstance(node, int) or isinstance(node, bool)):
-            c.fail(f"target.node must be a node index, got {node!r}", f"{where}/channels/{ci}/target/node")
+            c.fail(
+                f"target.node must be a node index, got {node!r}",
+                f"{where}/channels/{ci}/target/node",
+            )
         if not isinstance(path, str):
-            c.fail(f"target.path must be a string, got {path!r}", f"{where}/channels/{ci}/target/path")
+            c.fail(
+                f"target.path must be a string, got {path!r}", f"{where}/channels/{ci}/target/path"
+            )
         if path not in ("translation", "rotation", "scale") or node not in wanted:
             continue  # morph weights, pointers, or nodes outside the rig
         if (node, path) in data:
@@ -266,19 +324,32 @@ def _clip_from_gltf(c: GltfContainer, rig: _Rig, rest, ai: int, name: str, fold:
     if require_all_rotations:
         missing = [rig.names[k] for k, n in enumerate(rig.nodes) if (n, "rotation") not in data]
         if missing:
-            c.fail(f"animation targets {len(rig.nodes) - len(missing)} of {len(rig.nodes)} joints with rotation "
-                   f"channels; missing {missing[:5]}", where + "/channels")
+            c.fail(
+                f"animation targets {len(rig.nodes) - len(missing)} of {len(rig.nodes)} joints with rotation "
+                f"channels; missing {missing[:5]}",
+                where + "/channels",
+            )
     if fold:  # root local(t) = ancestors(t) @ root(t)
         acc = np.tile(np.eye(4), (frames, 1, 1))
         for n in rig.fold:
-            t, q, s = (np.broadcast_to(v.astype(np.float64), (frames, v.shape[-1])).copy() for v in _node_rest(c, n))
+            t, q, s = (
+                np.broadcast_to(v.astype(np.float64), (frames, v.shape[-1])).copy()
+                for v in _node_rest(c, n)
+            )
             for path, arr in (("translation", t), ("rotation", q), ("scale", s)):
                 if (n, path) in data:
                     arr[:] = sample_channel(*data[(n, path)], query, path == "rotation")
             acc = acc @ compose_trs(t, q, s)
         tt, qq, ss = _decompose(acc @ compose_trs(tr[:, 0], rot[:, 0], sc[:, 0]), c, where)
         tr[:, 0], rot[:, 0], sc[:, 0] = tt, qq, ss
-    return Animation(name, fps, rot.astype(np.float32), tr.astype(np.float32), sc.astype(np.float32), binding_frame)
+    return Animation(
+        name,
+        fps,
+        rot.astype(np.float32),
+        tr.astype(np.float32),
+        sc.astype(np.float32),
+        binding_frame,
+    )
 
 
 # ----------------------------------------------------------------------------- load
@@ -294,7 +365,9 @@ def load(path) -> RiggedPointAsset:
             return _load_rigpapr(c, ext)
         return _load_generic(c)
     except AssetError as exc:
-        raise FormatError(path, f"the data do not form a valid asset: {exc}", field=exc.field) from None
+        raise FormatError(
+            path, f"the data do not form a valid asset: {exc}", field=exc.field
+        ) from None
 
 
 def _prim_attrs(c: GltfContainer, mi: int, pi: int) -> dict:
@@ -304,7 +377,9 @@ def _prim_attrs(c: GltfContainer, mi: int, pi: int) -> dict:
         c.fail(f"primitive {pi} missing", f"/meshes/{mi}/primitives")
     attrs = prims[pi].get("attributes")
     if not isinstance(attrs, dict) or "POSITION" not in attrs:
-        c.fail("a primitive needs attributes with POSITION", f"/meshes/{mi}/primitives/{pi}/attributes")
+        c.fail(
+            "a primitive needs attributes with POSITION", f"/meshes/{mi}/primitives/{pi}/attributes"
+        )
     counts = {}
     for name, ai in attrs.items():
         acc = c.item("accessors", ai, f"/meshes/{mi}/primitives/{pi}/attributes/{name}")
@@ -331,11 +406,16 @@ def _read_influences(c: GltfContainer, attrs: dict, where: str, n: int, nskin: i
             if acc.get("type") != "VEC4" or acc.get("count") != n:
                 c.fail(f"{name} must be VEC4 with count {n}", f"{where}/{name}")
     j = c.accessor_block([attrs[f"JOINTS_{s}"] for s in range(sets)], f"{where}/JOINTS_0")
-    w = c.accessor_block([attrs[f"WEIGHTS_{s}"] for s in range(sets)], f"{where}/WEIGHTS_0", as_float=True)
+    w = c.accessor_block(
+        [attrs[f"WEIGHTS_{s}"] for s in range(sets)], f"{where}/WEIGHTS_0", as_float=True
+    )
     if j.dtype.kind != "u":
         c.fail("JOINTS_n must be unsigned integers", f"{where}/JOINTS_0")
     if j.size and int(j.max()) >= nskin:
-        c.fail(f"joint index {int(j.max())} out of range for a skin of {nskin} joints", f"{where}/JOINTS_0")
+        c.fail(
+            f"joint index {int(j.max())} out of range for a skin of {nskin} joints",
+            f"{where}/JOINTS_0",
+        )
     if not np.all(np.isfinite(w)) or w.min() < 0:
         c.fail("weights must be finite and non-negative", f"{where}/WEIGHTS_0")
     return j, w
@@ -345,8 +425,11 @@ def _load_rigpapr(c: GltfContainer, ext: dict) -> RiggedPointAsset:
     rig = _build_rig(c, 0)
     skin = c.items("skins")[0]
     if rig.synthetic_root or rig.nodes != skin["joints"] or rig.fold:
-        c.fail("the skin's joints must be exactly the joint tree, parents first, at the scene root "
-               "(as the rigpapr writer lays it out)", "/skins/0/joints")
+        c.fail(
+            "the skin's joints must be exactly the joint tree, parents first, at the scene root "
+            "(as the rigpapr writer lays it out)",
+            "/skins/0/joints",
+        )
     b = len(rig.nodes)
     rest = _rig_rest(c, rig)
     pe = ext["points"]
@@ -356,17 +439,27 @@ def _load_rigpapr(c: GltfContainer, ext: dict) -> RiggedPointAsset:
     n = len(pos)
     if pos.shape != (n, 3) or pos.dtype != np.float32 or n != pe["count"]:
         c.fail(f"POSITION must be {pe['count']} float VEC3", pw + "/POSITION")
-    for name in pe["joints"] + pe["weights"] + pe["features"] + [pe["influence"]["attribute"]] + \
-            ([pe["colors"]] if pe.get("colors") else []):
+    for name in (
+        pe["joints"]
+        + pe["weights"]
+        + pe["features"]
+        + [pe["influence"]["attribute"]]
+        + ([pe["colors"]] if pe.get("colors") else [])
+    ):
         if name not in attrs:
             c.fail(f"attribute {name} named by the extras is missing", pw)
     k, d = pe["influenceCount"], pe["featureDim"]
     j, w = _read_influences(c, attrs, pw, n, b)
     if k > j.shape[1] or 4 * len(pe["joints"]) != j.shape[1]:
-        c.fail(f"influenceCount {k} does not fit {j.shape[1]} JOINTS/WEIGHTS columns", "/extras/" + EXTRAS_KEY + "/points")
+        c.fail(
+            f"influenceCount {k} does not fit {j.shape[1]} JOINTS/WEIGHTS columns",
+            "/extras/" + EXTRAS_KEY + "/points",
+        )
     if len(pe["features"]) != -(-d // 4):
-        c.fail(f"featureDim {d} needs {-(-d // 4)} _FEATURE_k attributes, the extras name {len(pe['features'])}",
-               "/extras/" + EXTRAS_KEY + "/points/features")
+        c.fail(
+            f"featureDim {d} needs {-(-d // 4)} _FEATURE_k attributes, the extras name {len(pe['features'])}",
+            "/extras/" + EXTRAS_KEY + "/points/features",
+        )
     feats = np.zeros((n, 0), np.float32)
     if d:
         feats = c.accessor_block([attrs[a] for a in pe["features"]], f"{pw}/{pe['features'][0]}")
@@ -374,7 +467,10 @@ def _load_rigpapr(c: GltfContainer, ext: dict) -> RiggedPointAsset:
     inf = c.accessor(attrs[pe["influence"]["attribute"]], pw + "/" + pe["influence"]["attribute"])
     comp = pe["influence"]["component"]
     if comp >= inf.shape[1]:
-        c.fail(f"influence component {comp} out of range", "/extras/" + EXTRAS_KEY + "/points/influence")
+        c.fail(
+            f"influence component {comp} out of range",
+            "/extras/" + EXTRAS_KEY + "/points/influence",
+        )
     colors = None
     if pe.get("colors"):
         colors = c.accessor(attrs[pe["colors"]], pw + "/" + pe["colors"], as_float=True)[:, :3]
@@ -383,7 +479,13 @@ def _load_rigpapr(c: GltfContainer, ext: dict) -> RiggedPointAsset:
 
     bind = np.linalg.inv(rig.ibm)
     be = ext["bindMatrices"]
-    exact = c.raw_range(be["byteOffset"], be["byteLength"], be["dtype"], be["shape"], "/extras/" + EXTRAS_KEY + "/bindMatrices")
+    exact = c.raw_range(
+        be["byteOffset"],
+        be["byteLength"],
+        be["dtype"],
+        be["shape"],
+        "/extras/" + EXTRAS_KEY + "/bindMatrices",
+    )
     if exact.shape == (b, 4, 4) and np.all(np.isfinite(exact)):
         inv_exact = np.linalg.inv(exact)
         scale = np.maximum(1.0, np.abs(rig.ibm).max(axis=(1, 2), keepdims=True))
@@ -396,24 +498,65 @@ def _load_rigpapr(c: GltfContainer, ext: dict) -> RiggedPointAsset:
     for ce in ext["animations"]:
         ai = ce["animation"]
         c.item("animations", ai, "/extras/" + EXTRAS_KEY + "/animations")
-        clip = _clip_from_gltf(c, rig, rest, ai, ce["name"], False, float(ce["fps"]), int(ce["frames"]),
-                               require_all_rotations=True, binding_frame=ce.get("bindingFrame"))
-        inp = _channel_data(c, c.items("animations")[ai], ai, c.items("animations")[ai]["channels"][0]["sampler"], "rotation")[0]
-        if len(inp) != ce["frames"] or np.abs(inp - np.arange(len(inp)) / ce["fps"]).max() > 1e-3 / ce["fps"]:
-            c.fail(f"key times are not the {ce['frames']} frames at {ce['fps']} fps the extras declare", f"/animations/{ai}")
+        clip = _clip_from_gltf(
+            c,
+            rig,
+            rest,
+            ai,
+            ce["name"],
+            False,
+            float(ce["fps"]),
+            int(ce["frames"]),
+            require_all_rotations=True,
+            binding_frame=ce.get("bindingFrame"),
+        )
+        inp = _channel_data(
+            c,
+            c.items("animations")[ai],
+            ai,
+            c.items("animations")[ai]["channels"][0]["sampler"],
+            "rotation",
+        )[0]
+        if (
+            len(inp) != ce["frames"]
+            or np.abs(inp - np.arange(len(inp)) / ce["fps"]).max() > 1e-3 / ce["fps"]
+        ):
+            c.fail(
+                f"key times are not the {ce['frames']} frames at {ce['fps']} fps the extras declare",
+                f"/animations/{ai}",
+            )
         clips.append(clip)
     cams = []
     for ce in ext["cameras"]:
-        cams.append(Camera.from_json({k_: v for k_, v in ce.items() if k_ not in ("node", "camera")}, c.path))
+        cams.append(
+            Camera.from_json(
+                {k_: v for k_, v in ce.items() if k_ not in ("node", "camera")}, c.path
+            )
+        )
     renderer = None
     if ext.get("renderer") is not None:
         weights = {}
         for i, we in enumerate(ext["renderer"]["weights"]):
-            weights[we["name"]] = c.raw_range(we["byteOffset"], we["byteLength"], we["dtype"], we["shape"],
-                                              f"/extras/{EXTRAS_KEY}/renderer/weights/{i}").copy()
+            weights[we["name"]] = c.raw_range(
+                we["byteOffset"],
+                we["byteLength"],
+                we["dtype"],
+                we["shape"],
+                f"/extras/{EXTRAS_KEY}/renderer/weights/{i}",
+            ).copy()
         renderer = RendererState(ext["renderer"]["settings"], weights)
-    return RiggedPointAsset(points, skel, skin_, clips, renderer, cams, Provenance.from_dict(ext["provenance"]),
-                            ext["name"], ext["upAxis"], ext["metersPerUnit"])
+    return RiggedPointAsset(
+        points,
+        skel,
+        skin_,
+        clips,
+        renderer,
+        cams,
+        Provenance.from_dict(ext["provenance"]),
+        ext["name"],
+        ext["upAxis"],
+        ext["metersPerUnit"],
+    )
 
 
 def _load_generic(c: GltfContainer) -> RiggedPointAsset:
@@ -427,7 +570,9 @@ def _load_generic(c: GltfContainer) -> RiggedPointAsset:
     animation becomes a clip resampled at its detected uniform key rate (exact at keys)."""
     skins = c.items("skins")
     if not skins:
-        c.fail("the file has no skin: nothing to rig (a static mesh is not a rigged asset)", "/skins")
+        c.fail(
+            "the file has no skin: nothing to rig (a static mesh is not a rigged asset)", "/skins"
+        )
     rig = _build_rig(c, 0)
     nodes = c.items("nodes")
     mesh_nodes = [i for i, nd in enumerate(nodes) if nd.get("skin") == 0 and "mesh" in nd]
@@ -451,17 +596,26 @@ def _load_generic(c: GltfContainer) -> RiggedPointAsset:
             w_l.append(w)
             col_l.append(_vertex_colors(c, mesh["primitives"][pi], attrs, pw, len(pos)))
     if not pos_l:
-        c.fail("the skinned meshes have no primitives", f"/meshes/{nodes[mesh_nodes[0]]['mesh']}/primitives")
+        c.fail(
+            "the skinned meshes have no primitives",
+            f"/meshes/{nodes[mesh_nodes[0]]['mesh']}/primitives",
+        )
     kmax = max(j.shape[1] for j in j_l)
     j_all = np.concatenate([np.pad(j, ((0, 0), (0, kmax - j.shape[1]))) for j in j_l])
-    w_all = np.concatenate([np.pad(w, ((0, 0), (0, kmax - w.shape[1]))) for w in w_l]).astype(np.float64)
+    w_all = np.concatenate([np.pad(w, ((0, 0), (0, kmax - w.shape[1]))) for w in w_l]).astype(
+        np.float64
+    )
     pos = np.concatenate(pos_l)
     if not np.all(np.isfinite(pos)):
-        c.fail(f"POSITION contains non-finite values (vertex {int(np.flatnonzero(~np.isfinite(pos).all(1))[0])})",
-               "/accessors")
+        c.fail(
+            f"POSITION contains non-finite values (vertex {int(np.flatnonzero(~np.isfinite(pos).all(1))[0])})",
+            "/accessors",
+        )
     keff = max(1, int((w_all > 0).sum(1).max()))
     skin = Skin.from_topk(j_all, w_all)
-    skin = Skin(skin.joint_indices[:, :keff], skin.joint_weights[:, :keff]) if keff < skin.k else skin
+    skin = (
+        Skin(skin.joint_indices[:, :keff], skin.joint_weights[:, :keff]) if keff < skin.k else skin
+    )
     colors = np.clip(np.concatenate(col_l), 0, 1).astype(np.float32)
     points = PointCloud(pos, colors, np.zeros(len(pos), np.float32), colors)
 
@@ -471,14 +625,20 @@ def _load_generic(c: GltfContainer) -> RiggedPointAsset:
     animated = set()
     for a in anims:
         for ch in a.get("channels", []) if isinstance(a.get("channels"), list) else []:
-            if isinstance(ch, dict) and isinstance(ch.get("target"), dict) and isinstance(ch["target"].get("node"), int):
+            if (
+                isinstance(ch, dict)
+                and isinstance(ch.get("target"), dict)
+                and isinstance(ch["target"].get("node"), int)
+            ):
                 animated.add(ch["target"]["node"])
     fold = _fold_needed(c, rig, animated)
     if fold:
         acc = np.eye(4)
         for n in rig.fold:
             acc = acc @ compose_trs(*_node_rest(c, n))
-        tt, qq, ss = _decompose(acc @ compose_trs(rest[0][0], rest[1][0], rest[2][0]), c, f"/nodes/{rig.nodes[0]}")
+        tt, qq, ss = _decompose(
+            acc @ compose_trs(rest[0][0], rest[1][0], rest[2][0]), c, f"/nodes/{rig.nodes[0]}"
+        )
         rest[0][0], rest[1][0], rest[2][0] = tt, qq, ss
     # bind: inv(IBM) for skin joints; the rest world transform for joints the skin does not list
     from ..kinematics import forward_kinematics
@@ -490,13 +650,20 @@ def _load_generic(c: GltfContainer) -> RiggedPointAsset:
     skel = Skeleton(rig.names, rig.parents, *rest, bind)
     clips, used = [], set()
     for ai, a in enumerate(anims):
-        name = a.get("name") if isinstance(a.get("name"), str) and a.get("name") else f"animation_{ai}"
+        name = (
+            a.get("name") if isinstance(a.get("name"), str) and a.get("name") else f"animation_{ai}"
+        )
         while name in used:
             name = f"{name}_{ai}"
         used.add(name)
         clips.append(_clip_from_gltf(c, rig, node_rest, ai, name, fold))
-    prov = Provenance(created=Provenance.file_time(c.path), notes={"imported_from": "glTF",
-                             "generator": str((c.doc.get("asset") or {}).get("generator", ""))})
+    prov = Provenance(
+        created=Provenance.file_time(c.path),
+        notes={
+            "imported_from": "glTF",
+            "generator": str((c.doc.get("asset") or {}).get("generator", "")),
+        },
+    )
     prov.add_source(c.path, "gltf")
     return RiggedPointAsset(points, skel, skin, clips, None, [], prov, c.path.stem)
 
@@ -555,19 +722,28 @@ def _sample_texture(c: GltfContainer, ti, uv: np.ndarray) -> np.ndarray:
 
     limit = current_limits().max_image_pixels
     try:
-        with warnings.catch_warnings():  # the size is checked here against ReadLimits.max_image_pixels
+        with (
+            warnings.catch_warnings()
+        ):  # the size is checked here against ReadLimits.max_image_pixels
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
             pil = Image.open(io.BytesIO(data))
         w, h = pil.size
         if w * h > limit:
-            c.fail(f"the image declares {w}x{h} pixels, more than ReadLimits.max_image_pixels = {limit} "
-                   "(env RIGPAPR_MAX_IMAGE_PIXELS)", f"/images/{tex.get('source')}")
+            c.fail(
+                f"the image declares {w}x{h} pixels, more than ReadLimits.max_image_pixels = {limit} "
+                "(env RIGPAPR_MAX_IMAGE_PIXELS)",
+                f"/images/{tex.get('source')}",
+            )
         im = srgb_to_linear(np.asarray(pil.convert("RGB"), np.float64) / 255.0)
     except FormatError:
         raise
     except Exception as exc:  # PIL raises many types
         c.fail(f"cannot decode the base colour image: {exc}", "/images")
-    smp = c.items("samplers")[tex["sampler"]] if isinstance(tex.get("sampler"), int) and tex["sampler"] < len(c.items("samplers")) else {}
+    smp = (
+        c.items("samplers")[tex["sampler"]]
+        if isinstance(tex.get("sampler"), int) and tex["sampler"] < len(c.items("samplers"))
+        else {}
+    )
     h, w = im.shape[:2]
 
     def wrap(x, size, mode):
@@ -585,5 +761,9 @@ def _sample_texture(c: GltfContainer, ti, uv: np.ndarray) -> np.ndarray:
     ws, wt = smp.get("wrapS", REPEAT), smp.get("wrapT", REPEAT)
     xa, xb = wrap(x0, w, ws).astype(np.int64), wrap(x0 + 1, w, ws).astype(np.int64)
     ya, yb = wrap(y0, h, wt).astype(np.int64), wrap(y0 + 1, h, wt).astype(np.int64)
-    return ((1 - fx) * (1 - fy) * im[ya, xa] + fx * (1 - fy) * im[ya, xb] + (1 - fx) * fy * im[yb, xa]
-            + fx * fy * im[yb, xb])
+    return (
+        (1 - fx) * (1 - fy) * im[ya, xa]
+        + fx * (1 - fy) * im[ya, xb]
+        + (1 - fx) * fy * im[yb, xa]
+        + fx * fy * im[yb, xb]
+    )

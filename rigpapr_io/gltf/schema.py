@@ -27,6 +27,7 @@ validator reports an unknown extension (UNSUPPORTED_EXTENSION) and every bufferV
 uses (UNUSED_OBJECT) as infos; extras and unreferenced buffer bytes give 0 errors, 0 warnings,
 0 infos.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -48,8 +49,14 @@ GLB_MAGIC = 0x46546C67  # b"glTF"
 CHUNK_JSON = 0x4E4F534A
 CHUNK_BIN = 0x004E4942
 BYTE, UBYTE, SHORT, USHORT, UINT, FLOAT = 5120, 5121, 5122, 5123, 5125, 5126
-COMPONENT_DTYPES = {BYTE: np.int8, UBYTE: np.uint8, SHORT: np.int16, USHORT: np.uint16, UINT: np.uint32,
-                    FLOAT: np.float32}
+COMPONENT_DTYPES = {
+    BYTE: np.int8,
+    UBYTE: np.uint8,
+    SHORT: np.int16,
+    USHORT: np.uint16,
+    UINT: np.uint32,
+    FLOAT: np.float32,
+}
 TYPE_SIZES = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 MAX_VERTEX_STRIDE = 252  # glTF byteStride limit for vertex attributes

@@ -1,4 +1,5 @@
 """Options of the glTF writer: ``GltfSettings``, its named presets and how a call resolves them."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -3,6 +3,7 @@
 Builds the glTF JSON and a list of byte chunks (numpy buffers, written without concatenation),
 then writes ``.glb`` or ``.gltf`` (+ sidecar ``.bin`` or a data URI) atomically.
 """
+
 from __future__ import annotations
 
 import base64
@@ -22,9 +23,25 @@ from ..asset import RiggedPointAsset, normalize_float32
 from ..atomic import atomic_path
 from ..errors import AssetError, FormatError
 from ..proxy import OCTA_OFFSETS, octahedron_proxy
-from .schema import (ARRAY_BUFFER, CHUNK_BIN, CHUNK_JSON, ELEMENT_ARRAY_BUFFER, EXTRAS_KEY, FLOAT, GLB_MAGIC,
-                     INFLUENCE_ATTR, MAX_VERTEX_STRIDE, POINT_INDEX_ATTR, POINT_INDEX_BASE,
-                     SCHEMA_ID, UBYTE, UINT, USHORT, proxy_subset, proxy_weights)
+from .schema import (
+    ARRAY_BUFFER,
+    CHUNK_BIN,
+    CHUNK_JSON,
+    ELEMENT_ARRAY_BUFFER,
+    EXTRAS_KEY,
+    FLOAT,
+    GLB_MAGIC,
+    INFLUENCE_ATTR,
+    MAX_VERTEX_STRIDE,
+    POINT_INDEX_ATTR,
+    POINT_INDEX_BASE,
+    SCHEMA_ID,
+    UBYTE,
+    UINT,
+    USHORT,
+    proxy_subset,
+    proxy_weights,
+)
 from ..settings_base import pick_settings
 from .settings import GltfSettings, resolve_settings
 
@@ -65,8 +82,16 @@ class _Builder:
             v["target"] = target
         return self.add("bufferViews", v)
 
-    def accessor(self, view: int, ctype: int, count: int, atype: str, offset: int = 0, minmax=None,
-                 normalized: bool = False) -> int:
+    def accessor(
+        self,
+        view: int,
+        ctype: int,
+        count: int,
+        atype: str,
+        offset: int = 0,
+        minmax=None,
+        normalized: bool = False,
+    ) -> int:
         a = {"bufferView": view, "componentType": ctype, "count": int(count), "type": atype}
         if offset:
             a["byteOffset"] = int(offset)
@@ -76,12 +101,20 @@ class _Builder:
             a["min"], a["max"] = [float(v) for v in minmax[0]], [float(v) for v in minmax[1]]
         return self.add("accessors", a)
 
-    def array(self, arr: np.ndarray, atype: str, target: int | None = None, minmax: bool = False) -> int:
+    def array(
+        self, arr: np.ndarray, atype: str, target: int | None = None, minmax: bool = False
+    ) -> int:
         """One tightly packed accessor [count, n] in its own bufferView."""
-        ctype = {np.dtype(np.float32): FLOAT, np.dtype(np.uint8): UBYTE, np.dtype(np.uint16): USHORT,
-                 np.dtype(np.uint32): UINT}[arr.dtype]
+        ctype = {
+            np.dtype(np.float32): FLOAT,
+            np.dtype(np.uint8): UBYTE,
+            np.dtype(np.uint16): USHORT,
+            np.dtype(np.uint32): UINT,
+        }[arr.dtype]
         mm = None
-        if minmax:  # per column on a transposed copy: an axis-0 reduction of [N, 3] is several times slower
+        if (
+            minmax
+        ):  # per column on a transposed copy: an axis-0 reduction of [N, 3] is several times slower
             cols = np.ascontiguousarray(arr.T)
             mm = (cols.min(1), cols.max(1))
         return self.accessor(self.view(arr, target), ctype, len(arr), atype, minmax=mm)
@@ -94,12 +127,22 @@ class _Builder:
         per_view = max(1, MAX_VERTEX_STRIDE // (arr.dtype.itemsize * atype_width))
         out = []
         for g in range(0, cols // atype_width, per_view):
-            block = arr[:, g * atype_width:(g + per_view) * atype_width]
+            block = arr[:, g * atype_width : (g + per_view) * atype_width]
             stride = block.shape[1] * arr.dtype.itemsize
-            view = self.view(block, ARRAY_BUFFER, stride=stride if block.shape[1] > atype_width else None)
+            view = self.view(
+                block, ARRAY_BUFFER, stride=stride if block.shape[1] > atype_width else None
+            )
             for k in range(block.shape[1] // atype_width):
-                out.append(self.accessor(view, ctype, n, "VEC4", offset=k * atype_width * arr.dtype.itemsize,
-                                         normalized=False))
+                out.append(
+                    self.accessor(
+                        view,
+                        ctype,
+                        n,
+                        "VEC4",
+                        offset=k * atype_width * arr.dtype.itemsize,
+                        normalized=False,
+                    )
+                )
         return out
 
 
@@ -150,10 +193,16 @@ def _camera_trs(cam) -> tuple:
     r = m[:3, :3]
     s = np.linalg.norm(r, axis=0)
     if np.linalg.det(r) <= 0 or np.any(s < 1e-12):
-        raise AssetError(f"camera[{cam.name}].cam_to_world", "must be a proper rotation (det > 0) with translation")
+        raise AssetError(
+            f"camera[{cam.name}].cam_to_world",
+            "must be a proper rotation (det > 0) with translation",
+        )
     rn = r / s
     if np.abs(rn.T @ rn - np.eye(3)).max() > 1e-6:
-        raise AssetError(f"camera[{cam.name}].cam_to_world", "has shear; glTF nodes need translation/rotation/scale")
+        raise AssetError(
+            f"camera[{cam.name}].cam_to_world",
+            "has shear; glTF nodes need translation/rotation/scale",
+        )
     from ..kinematics import matrix_to_quat
 
     q = matrix_to_quat(torch.as_tensor(rn)).numpy()
@@ -164,7 +213,9 @@ def _validator_normalized(w: np.ndarray) -> np.ndarray:
     """Weights [N, K] float32 whose float64 row sums are within 1e-7 of 1 (the validator allows about
     2e-7 per non-zero weight): returned as they are when they already are (no copy), else renormalized."""
     s = w[:, 0].astype(np.float64)
-    for k in range(1, w.shape[1]):  # column adds: much faster than a float64 row reduction of float32
+    for k in range(
+        1, w.shape[1]
+    ):  # column adds: much faster than a float64 row reduction of float32
         s += w[:, k]
     if np.abs(s - 1).max() <= 1e-7:
         return w
@@ -180,21 +231,41 @@ def build(asset: RiggedPointAsset, settings) -> tuple[dict, _Builder]:
     nb, n, k, d = sk.num_joints, pts.num_points, skin.k, pts.feature_dim
     if nb > 65536:
         raise AssetError("skeleton.names", f"glTF joints are at most 16-bit: {nb} joints")
-    ext: dict = {"schema": SCHEMA_ID, "name": asset.name, "upAxis": asset.up_axis,
-                 "metersPerUnit": asset.meters_per_unit, "buffer": 0}
+    ext: dict = {
+        "schema": SCHEMA_ID,
+        "name": asset.name,
+        "upAxis": asset.up_axis,
+        "metersPerUnit": asset.meters_per_unit,
+        "buffer": 0,
+    }
 
     # joints: node j is joint j
     for j in range(nb):
-        node = _node_trs({"name": sk.names[j]}, sk.rest_translations[j], sk.rest_rotations[j], sk.rest_scales[j])
+        node = _node_trs(
+            {"name": sk.names[j]}, sk.rest_translations[j], sk.rest_rotations[j], sk.rest_scales[j]
+        )
         kids = sk.children(j)
         if kids:
             node["children"] = kids
         b.add("nodes", node)
     ibm = inverse_bind_matrices(sk.bind_matrices)
     ibm_acc = b.accessor(b.view(np.ascontiguousarray(ibm.transpose(0, 2, 1))), FLOAT, nb, "MAT4")
-    b.add("skins", {"name": f"{asset.name}_skin", "joints": list(range(nb)), "inverseBindMatrices": ibm_acc, "skeleton": 0})
+    b.add(
+        "skins",
+        {
+            "name": f"{asset.name}_skin",
+            "joints": list(range(nb)),
+            "inverseBindMatrices": ibm_acc,
+            "skeleton": 0,
+        },
+    )
     off, length = b.blob(sk.bind_matrices.astype("<f8"), align=8)
-    ext["bindMatrices"] = {"dtype": "float64", "shape": [nb, 4, 4], "byteOffset": off, "byteLength": length}
+    ext["bindMatrices"] = {
+        "dtype": "float64",
+        "shape": [nb, 4, 4],
+        "byteOffset": off,
+        "byteLength": length,
+    }
     scene_nodes = [0]
 
     # the point primitive
@@ -222,14 +293,24 @@ def build(asset: RiggedPointAsset, settings) -> tuple[dict, _Builder]:
     attrs[INFLUENCE_ATTR] = b.array(infl, "VEC4", ARRAY_BUFFER)
     if pts.colors is not None:
         attrs["COLOR_0"] = b.array(pts.colors, "VEC3", ARRAY_BUFFER)
-    mesh = b.add("meshes", {"name": f"{asset.name}_points", "primitives": [{"attributes": attrs, "mode": 0}]})
+    mesh = b.add(
+        "meshes", {"name": f"{asset.name}_points", "primitives": [{"attributes": attrs, "mode": 0}]}
+    )
     node = b.add("nodes", {"name": f"{asset.name}_points", "mesh": mesh, "skin": 0})
     scene_nodes.append(node)
-    ext["points"] = {"mesh": mesh, "node": node, "count": n, "radius": pts.radius, "featureDim": d,
-                     "features": feats, "influence": {"attribute": INFLUENCE_ATTR, "component": 0},
-                     "influenceCount": k, "joints": [f"JOINTS_{s}" for s in range(kpad // 4)],
-                     "weights": [f"WEIGHTS_{s}" for s in range(kpad // 4)],
-                     "colors": "COLOR_0" if pts.colors is not None else None}
+    ext["points"] = {
+        "mesh": mesh,
+        "node": node,
+        "count": n,
+        "radius": pts.radius,
+        "featureDim": d,
+        "features": feats,
+        "influence": {"attribute": INFLUENCE_ATTR, "component": 0},
+        "influenceCount": k,
+        "joints": [f"JOINTS_{s}" for s in range(kpad // 4)],
+        "weights": [f"WEIGHTS_{s}" for s in range(kpad // 4)],
+        "colors": "COLOR_0" if pts.colors is not None else None,
+    }
 
     # the skinned triangle proxy
     ext["proxy"] = None
@@ -248,8 +329,19 @@ def build(asset: RiggedPointAsset, settings) -> tuple[dict, _Builder]:
         t, q, s = _camera_trs(cam)
         yfov = 2.0 * math.atan(0.5 * cam.height / cam.fy)
         aspect = (cam.width / cam.fx) / (cam.height / cam.fy)
-        ci = b.add("cameras", {"name": cam.name, "type": "perspective",
-                               "perspective": {"yfov": yfov, "aspectRatio": aspect, "znear": cam.near, "zfar": cam.far}})
+        ci = b.add(
+            "cameras",
+            {
+                "name": cam.name,
+                "type": "perspective",
+                "perspective": {
+                    "yfov": yfov,
+                    "aspectRatio": aspect,
+                    "znear": cam.near,
+                    "zfar": cam.far,
+                },
+            },
+        )
         node = {"name": cam.name, "camera": ci}
         if np.any(t != 0):
             node["translation"] = [float(v) for v in t]
@@ -268,9 +360,19 @@ def build(asset: RiggedPointAsset, settings) -> tuple[dict, _Builder]:
         for name, arr in asset.renderer.weights.items():
             a = np.ascontiguousarray(arr)
             off, length = b.blob(a.astype(a.dtype.newbyteorder("<")), align=8)
-            weights.append({"name": name, "dtype": a.dtype.newbyteorder("<").str, "shape": list(a.shape),
-                            "byteOffset": off, "byteLength": length})
-        ext["renderer"] = {"settings": _json_ok(asset.renderer.settings, "renderer.settings"), "weights": weights}
+            weights.append(
+                {
+                    "name": name,
+                    "dtype": a.dtype.newbyteorder("<").str,
+                    "shape": list(a.shape),
+                    "byteOffset": off,
+                    "byteLength": length,
+                }
+            )
+        ext["renderer"] = {
+            "settings": _json_ok(asset.renderer.settings, "renderer.settings"),
+            "weights": weights,
+        }
     ext["provenance"] = _json_ok(asset.provenance.to_dict(), "provenance")
 
     b.doc["scene"] = 0
@@ -289,10 +391,12 @@ def _build_proxy(b: _Builder, asset: RiggedPointAsset, settings) -> dict:
     pos, faces = octahedron_proxy(pts.positions[idx], r)
     j4, w4 = proxy_weights(asset, idx)
     jt = np.uint8 if asset.num_joints <= 256 else np.uint16
-    attrs = {"POSITION": b.array(pos, "VEC3", ARRAY_BUFFER, minmax=True),
-             "NORMAL": b.array(np.tile(OCTA_OFFSETS, (m, 1)), "VEC3", ARRAY_BUFFER),
-             "JOINTS_0": b.array(np.repeat(j4.astype(jt), 6, axis=0), "VEC4", ARRAY_BUFFER),
-             "WEIGHTS_0": b.array(np.repeat(w4, 6, axis=0), "VEC4", ARRAY_BUFFER)}
+    attrs = {
+        "POSITION": b.array(pos, "VEC3", ARRAY_BUFFER, minmax=True),
+        "NORMAL": b.array(np.tile(OCTA_OFFSETS, (m, 1)), "VEC3", ARRAY_BUFFER),
+        "JOINTS_0": b.array(np.repeat(j4.astype(jt), 6, axis=0), "VEC4", ARRAY_BUFFER),
+        "WEIGHTS_0": b.array(np.repeat(w4, 6, axis=0), "VEC4", ARRAY_BUFFER),
+    }
     link = np.zeros((m, 4), np.float32)
     link[:, 0] = idx % POINT_INDEX_BASE
     link[:, 1] = idx // POINT_INDEX_BASE
@@ -302,18 +406,40 @@ def _build_proxy(b: _Builder, asset: RiggedPointAsset, settings) -> dict:
     faces = faces.reshape(-1, 1)
     it = np.uint16 if 6 * m <= 65535 else np.uint32
     indices = b.array(faces.astype(it), "SCALAR", ELEMENT_ARRAY_BUFFER)
-    mat = b.add("materials", {"name": f"{asset.name}_proxy", "doubleSided": False,
-                              "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, 1.0], "metallicFactor": 0.0,
-                                                       "roughnessFactor": 1.0},
-                              "extensions": {"KHR_materials_unlit": {}}})
+    mat = b.add(
+        "materials",
+        {
+            "name": f"{asset.name}_proxy",
+            "doubleSided": False,
+            "pbrMetallicRoughness": {
+                "baseColorFactor": [1.0, 1.0, 1.0, 1.0],
+                "metallicFactor": 0.0,
+                "roughnessFactor": 1.0,
+            },
+            "extensions": {"KHR_materials_unlit": {}},
+        },
+    )
     used = b.doc.setdefault("extensionsUsed", [])
     if "KHR_materials_unlit" not in used:
         used.append("KHR_materials_unlit")
-    mesh = b.add("meshes", {"name": f"{asset.name}_proxy",
-                            "primitives": [{"attributes": attrs, "indices": indices, "material": mat, "mode": 4}]})
+    mesh = b.add(
+        "meshes",
+        {
+            "name": f"{asset.name}_proxy",
+            "primitives": [{"attributes": attrs, "indices": indices, "material": mat, "mode": 4}],
+        },
+    )
     node = b.add("nodes", {"name": f"{asset.name}_proxy", "mesh": mesh, "skin": 0})
-    return {"mesh": mesh, "node": node, "count": m, "verticesPerPoint": 6, "pointIndexAttribute": POINT_INDEX_ATTR,
-            "pointIndexEncoding": "index = x + 16777216 * y", "halfSize": float(r), "influenceCount": 4}
+    return {
+        "mesh": mesh,
+        "node": node,
+        "count": m,
+        "verticesPerPoint": 6,
+        "pointIndexAttribute": POINT_INDEX_ATTR,
+        "pointIndexEncoding": "index = x + 16777216 * y",
+        "halfSize": float(r),
+        "influenceCount": 4,
+    }
 
 
 def _build_clip(b: _Builder, asset: RiggedPointAsset, clip) -> dict:
@@ -321,12 +447,18 @@ def _build_clip(b: _Builder, asset: RiggedPointAsset, clip) -> dict:
     nb, t = clip.num_joints, clip.num_frames
     times = (np.arange(t, dtype=np.float64) / clip.fps).astype(np.float32)
     if t > 1 and np.any(np.diff(times) <= 0):
-        raise AssetError(f"animation[{clip.name}].fps", f"{clip.fps} fps gives non-increasing float32 key times")
-    inp = b.accessor(b.view(times.reshape(-1, 1)), FLOAT, t, "SCALAR", minmax=([times.min()], [times.max()]))
+        raise AssetError(
+            f"animation[{clip.name}].fps", f"{clip.fps} fps gives non-increasing float32 key times"
+        )
+    inp = b.accessor(
+        b.view(times.reshape(-1, 1)), FLOAT, t, "SCALAR", minmax=([times.min()], [times.max()])
+    )
     samplers, channels = [], []
 
     def channel(view: int, j: int, path: str, width: int):
-        acc = b.accessor(view, FLOAT, t, "VEC4" if width == 4 else "VEC3", offset=j_offsets[j] * t * width * 4)
+        acc = b.accessor(
+            view, FLOAT, t, "VEC4" if width == 4 else "VEC3", offset=j_offsets[j] * t * width * 4
+        )
         samplers.append({"input": inp, "output": acc, "interpolation": "LINEAR"})
         channels.append({"sampler": len(samplers) - 1, "target": {"node": int(j), "path": path}})
 
@@ -350,13 +482,20 @@ def _build_clip(b: _Builder, asset: RiggedPointAsset, clip) -> dict:
         for j in sj:
             channel(sv, j, "scale", 3)
     ai = b.add("animations", {"name": clip.name, "samplers": samplers, "channels": channels})
-    return {"animation": ai, "name": clip.name, "fps": clip.fps, "frames": t, "bindingFrame": clip.binding_frame}
+    return {
+        "animation": ai,
+        "name": clip.name,
+        "fps": clip.fps,
+        "frames": t,
+        "bindingFrame": clip.binding_frame,
+    }
 
 
 # ----------------------------------------------------------------------------- files
 def _json_bytes(doc: dict, indent=None) -> bytes:
-    return json.dumps(doc, allow_nan=False, separators=(",", ":") if indent is None else None,
-                      indent=indent).encode("utf-8")
+    return json.dumps(
+        doc, allow_nan=False, separators=(",", ":") if indent is None else None, indent=indent
+    ).encode("utf-8")
 
 
 def write_glb(path: Path, doc: dict, b: _Builder) -> None:
@@ -393,7 +532,9 @@ def write_gltf(path: Path, doc: dict, b: _Builder, embed: bool) -> None:
     another's ``.gltf`` is about to refer to; a reader that finds the sidecar gone reads again."""
     if embed:
         data = b"".join(bytes(c) for c in b.chunks)
-        doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(data).decode("ascii")
+        doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(
+            data
+        ).decode("ascii")
         with atomic_path(path) as tmp:
             Path(tmp).write_bytes(_json_bytes(doc, indent=1))
         return
@@ -469,8 +610,14 @@ def _our_sidecar(path: Path) -> Path | None:
     return None
 
 
-def save(asset: RiggedPointAsset, path, settings: GltfSettings | str | None = None, *,
-         preset: str | GltfSettings | None = None, **options) -> Path:
+def save(
+    asset: RiggedPointAsset,
+    path,
+    settings: GltfSettings | str | None = None,
+    *,
+    preset: str | GltfSettings | None = None,
+    **options,
+) -> Path:
     """Write ``asset`` as ``.glb`` or ``.gltf`` (atomically). ``settings``: a GltfSettings or a preset
     name (``PRESETS``; ``preset=`` is the same by another name); ``options`` override its fields, e.g.
     ``save(asset, "a.glb", proxy=False)``, as the USD writer's do. Bad options raise InputError."""

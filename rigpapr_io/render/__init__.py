@@ -14,13 +14,30 @@ Public API::
 
 Nothing heavy happens at import: numba kernels are compiled (and cached) on first use.
 """
+
 from .settings import PRESETS, RendererSettings
 from .select import Selection, select_topk, select_topk_bruteforce, select_topk_numba
-from .renderer import ImageResult, PAPRRenderer, RenderResult, papr_attention, renderer_from_asset_state
+from .renderer import (
+    ImageResult,
+    PAPRRenderer,
+    RenderResult,
+    papr_attention,
+    renderer_from_asset_state,
+)
 from .official import OfficialCheckpoint, load_official_checkpoint
 
 __all__ = [
-    "PRESETS", "RendererSettings", "Selection", "select_topk", "select_topk_bruteforce", "select_topk_numba",
-    "ImageResult", "PAPRRenderer", "RenderResult", "papr_attention", "renderer_from_asset_state",
-    "OfficialCheckpoint", "load_official_checkpoint",
+    "PRESETS",
+    "RendererSettings",
+    "Selection",
+    "select_topk",
+    "select_topk_bruteforce",
+    "select_topk_numba",
+    "ImageResult",
+    "PAPRRenderer",
+    "RenderResult",
+    "papr_attention",
+    "renderer_from_asset_state",
+    "OfficialCheckpoint",
+    "load_official_checkpoint",
 ]

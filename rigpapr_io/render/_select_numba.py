@@ -8,6 +8,7 @@ result does not depend on the order candidates are visited), sorted ascending.
 Eligibility of point p for ray (o, d), |d| = 1: ``s = (p - o).d > 0`` and
 ``|(p - o) - s d|^2 <= r2``.
 """
+
 from __future__ import annotations
 
 import math

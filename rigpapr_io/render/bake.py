@@ -13,6 +13,7 @@ The renderer's output is sRGB-encoded (it is trained on PNG values taken as they
 un-composited from the background and averaged after conversion to linear, and returned linear,
 as glTF ``COLOR_0`` and USD ``displayColor`` store them.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -51,9 +52,13 @@ class BakeSettings:
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InputError(f"BakeSettings.{k}: expected an integer >= 1, got {v!r}")
         if not (0 < self.fov_deg < 180):
-            raise InputError(f"BakeSettings.fov_deg: expected degrees in (0, 180), got {self.fov_deg}")
+            raise InputError(
+                f"BakeSettings.fov_deg: expected degrees in (0, 180), got {self.fov_deg}"
+            )
         if not (0 <= self.min_alpha < 1):
-            raise InputError(f"BakeSettings.min_alpha: expected a value in [0, 1), got {self.min_alpha}")
+            raise InputError(
+                f"BakeSettings.min_alpha: expected a value in [0, 1), got {self.min_alpha}"
+            )
 
 
 @dataclass
@@ -95,7 +100,9 @@ def bake_cameras(positions: np.ndarray, settings: BakeSettings) -> list:
     return cams
 
 
-def bake_colors(renderer, positions, features, influence, settings: BakeSettings | None = None) -> BakedColors:
+def bake_colors(
+    renderer, positions, features, influence, settings: BakeSettings | None = None
+) -> BakedColors:
     """Per-point linear colours of a cloud under ``renderer`` (a PAPRRenderer), from the views of
     ``bake_cameras`` (see the module docstring). positions [N, 3], features [N, D], influence [N]."""
     from scipy.spatial import cKDTree
@@ -117,8 +124,14 @@ def bake_colors(renderer, positions, features, influence, settings: BakeSettings
     with torch.no_grad():
         for cam in cams:
             r = renderer.render_camera(P, F, T, cam, batch_rays=s.batch_rays)
-            results.append((r.rgb.double().cpu().numpy(), r.alpha.double().cpu().numpy(), r.indices.cpu().numpy(),
-                            r.weights.double().cpu().numpy()))
+            results.append(
+                (
+                    r.rgb.double().cpu().numpy(),
+                    r.alpha.double().cpu().numpy(),
+                    r.indices.cpu().numpy(),
+                    r.weights.double().cpu().numpy(),
+                )
+            )
     # a renderer that is nowhere opaque (e.g. barely trained) falls back to every ray it draws on
     min_alpha = s.min_alpha if any((al >= s.min_alpha).any() for _, al, _, _ in results) else 1e-6
     for rgb, alpha, idx, w in results:
@@ -137,8 +150,11 @@ def bake_colors(renderer, positions, features, influence, settings: BakeSettings
     colors[seen] = acc[seen] / wsum[seen, None]
     filled = int(n - seen.sum())
     if not seen.any():
-        raise AssetError("renderer", "no point is visible in any baking view (is the renderer empty or the cloud "
-                         "degenerate?)")
+        raise AssetError(
+            "renderer",
+            "no point is visible in any baking view (is the renderer empty or the cloud "
+            "degenerate?)",
+        )
     if filled:
         _, nearest = cKDTree(pos[seen]).query(pos[~seen])
         colors[~seen] = colors[seen][nearest]
@@ -156,7 +172,9 @@ def with_baked_colors(asset, settings: BakeSettings | None = None, *, replace: b
         return asset
     r = renderer_from_asset_state(asset.renderer)
     try:
-        baked = bake_colors(r, asset.points.positions, asset.points.features, asset.points.influence, settings)
+        baked = bake_colors(
+            r, asset.points.positions, asset.points.features, asset.points.influence, settings
+        )
     except AssetError as exc:  # a renderer that draws nothing: the asset stays without colours
         import warnings
 

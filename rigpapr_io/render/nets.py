@@ -4,6 +4,7 @@ Pure functions plus three small modules; no selection, no rays. Layouts follow t
 published method (Zhang et al., PAPR, NeurIPS 2023, and its public reference code) so an official checkpoint maps
 onto them one tensor to one tensor (``official.py``).
 """
+
 from __future__ import annotations
 
 import math
@@ -69,7 +70,11 @@ class _LayerNormFn(torch.autograd.Function):
         gx = gw = gb = None
         if ctx.needs_input_grad[0]:
             gp = g * weight
-            k = torch.where(std > 0, (gp * xh).sum(-1, keepdim=True) / (std * max(n - 1, 1)), torch.zeros_like(std))
+            k = torch.where(
+                std > 0,
+                (gp * xh).sum(-1, keepdim=True) / (std * max(n - 1, 1)),
+                torch.zeros_like(std),
+            )
             gx = (gp - gp.mean(-1, keepdim=True)) * inv - xh * k
         lead = tuple(range(g.dim() - 1))
         if ctx.needs_input_grad[1]:
@@ -138,8 +143,17 @@ class MLP(nn.Module):
     input and on the output.
     """
 
-    def __init__(self, in_dim: int, width: int, out_dim: int, depth: int, act: str,
-                 skip: int | None = None, layernorm: bool = False, eps: float = 1e-6):
+    def __init__(
+        self,
+        in_dim: int,
+        width: int,
+        out_dim: int,
+        depth: int,
+        act: str,
+        skip: int | None = None,
+        layernorm: bool = False,
+        eps: float = 1e-6,
+    ):
         super().__init__()
         self.act = act
         self.skip = skip
@@ -180,9 +194,36 @@ class PAPRNetworks(nn.Module):
 
     def __init__(self, s: RendererSettings):
         super().__init__()
-        self.key = MLP(s.key_in_dim, s.kq_width, s.kq_out, s.kq_depth, s.activation, None, s.kq_layernorm, s.eps)
-        self.query = MLP(s.query_in_dim, s.kq_width, s.kq_out, s.kq_depth, s.activation, None, s.kq_layernorm, s.eps)
-        self.value = MLP(s.value_in_dim, s.value_width, 3, s.value_depth, s.activation, s.value_skip, False, s.eps)
+        self.key = MLP(
+            s.key_in_dim,
+            s.kq_width,
+            s.kq_out,
+            s.kq_depth,
+            s.activation,
+            None,
+            s.kq_layernorm,
+            s.eps,
+        )
+        self.query = MLP(
+            s.query_in_dim,
+            s.kq_width,
+            s.kq_out,
+            s.kq_depth,
+            s.activation,
+            None,
+            s.kq_layernorm,
+            s.eps,
+        )
+        self.value = MLP(
+            s.value_in_dim,
+            s.value_width,
+            3,
+            s.value_depth,
+            s.activation,
+            s.value_skip,
+            False,
+            s.eps,
+        )
         self.w_k = nn.Linear(s.kq_out, s.attn_dim)
         self.w_q = nn.Linear(s.kq_out, s.attn_dim)
         nn.init.xavier_uniform_(self.w_k.weight)
@@ -191,7 +232,11 @@ class PAPRNetworks(nn.Module):
 
     def flops_per_pair(self) -> tuple[int, int]:
         """(multiply-adds per (ray, point) pair, multiply-adds per ray) of the linear layers."""
-        per_pair = self.key.matmul_flops() + self.w_k.in_features * self.w_k.out_features \
-            + self.value.matmul_flops() + self.w_k.out_features
+        per_pair = (
+            self.key.matmul_flops()
+            + self.w_k.in_features * self.w_k.out_features
+            + self.value.matmul_flops()
+            + self.w_k.out_features
+        )
         per_ray = self.query.matmul_flops() + self.w_q.in_features * self.w_q.out_features
         return per_pair, per_ray

@@ -13,6 +13,7 @@ rays renders exactly as the same rays inside a full image, in any batch size.
 Units: the public API takes world units; coordinates are multiplied by
 ``settings.coord_scale`` before they enter the networks.
 """
+
 from __future__ import annotations
 
 import math
@@ -57,21 +58,24 @@ class ImageResult(NamedTuple):
 def _check(name: str, x, shape: tuple, spec: str):
     if not isinstance(x, torch.Tensor):
         raise InputError(f"{name}: expected a torch.Tensor of shape {spec}, got {type(x).__name__}")
-    if x.ndim != len(shape) or any(want is not None and got != want for got, want in zip(x.shape, shape)):
+    if x.ndim != len(shape) or any(
+        want is not None and got != want for got, want in zip(x.shape, shape)
+    ):
         raise InputError(f"{name}: expected shape {spec}, got {list(x.shape)}")
 
 
-def papr_attention(nets: PAPRNetworks,
-                   s: RendererSettings,
-                   points: torch.Tensor,  # [N, 3] world
-                   features: torch.Tensor,  # [N, D]
-                   influence: torch.Tensor,  # [N]
-                   origins: torch.Tensor,  # [R, 3] world
-                   dirs: torch.Tensor,  # [R, 3] unit
-                   indices: torch.Tensor,  # [R, K] int64, -1 = empty
-                   forward: torch.Tensor | None = None,  # [R, 3] or [3] unit camera forward (-Z axis)
-                   key_points: torch.Tensor | None = None,  # [N, 3]: positions for the key's PE(p) term
-                   ) -> RenderResult:
+def papr_attention(
+    nets: PAPRNetworks,
+    s: RendererSettings,
+    points: torch.Tensor,  # [N, 3] world
+    features: torch.Tensor,  # [N, D]
+    influence: torch.Tensor,  # [N]
+    origins: torch.Tensor,  # [R, 3] world
+    dirs: torch.Tensor,  # [R, 3] unit
+    indices: torch.Tensor,  # [R, K] int64, -1 = empty
+    forward: torch.Tensor | None = None,  # [R, 3] or [3] unit camera forward (-Z axis)
+    key_points: torch.Tensor | None = None,  # [N, 3]: positions for the key's PE(p) term
+) -> RenderResult:
     """Proximity attention for a given selection (differentiable w.r.t. points, features,
     influence and the network weights; not w.r.t. the selection).
 
@@ -123,15 +127,23 @@ def papr_attention(nets: PAPRNetworks,
     tau = influence[pid]
     logit = score * tau if s.tau_mode == "multiply" else score + tau
 
-    point_logits = torch.full((R, K), -math.inf, device=dev, dtype=dt).index_put((ray_id, slot), logit)
+    point_logits = torch.full((R, K), -math.inf, device=dev, dtype=dt).index_put(
+        (ray_id, slot), logit
+    )
     bkg = torch.full((R, 1), float(s.bkg_logit), device=dev, dtype=dt)
     w = torch.softmax(torch.cat([point_logits, bkg], dim=-1), dim=-1)  # [R, K + 1]
     a_bg = w[:, K]
     wp = w[:, :K]
     wn = wp / wp.sum(-1, keepdim=True).clamp_min(torch.finfo(dt).tiny)
 
-    val_in = torch.cat([pe_s if Vs == Ls else positional_encoding(s_vec, Vs),
-                        pe_t if Vt == Lt else positional_encoding(t_vec, Vt), features[pid]], dim=-1)
+    val_in = torch.cat(
+        [
+            pe_s if Vs == Ls else positional_encoding(s_vec, Vs),
+            pe_t if Vt == Lt else positional_encoding(t_vec, Vt),
+            features[pid],
+        ],
+        dim=-1,
+    )
     vals = nets.value(val_in)  # [M, 3]
     coef = (wn if s.renormalize else wp)[ray_id, slot]
     fused = torch.zeros(R, 3, device=dev, dtype=dt).index_add(0, ray_id, coef[:, None] * vals)
@@ -176,28 +188,39 @@ class PAPRRenderer(nn.Module):
         ref = self.nets.w_k.weight
         for name, x in (("points", points), ("features", features), ("influence", influence)):
             if x.device != ref.device:
-                raise InputError(f"{name}: on {x.device}, but the renderer's weights are on {ref.device} "
-                                 "(move the renderer with .to(device))")
+                raise InputError(
+                    f"{name}: on {x.device}, but the renderer's weights are on {ref.device} "
+                    "(move the renderer with .to(device))"
+                )
             if not x.is_floating_point():
                 raise InputError(f"{name}: expected a floating-point tensor, got {x.dtype}")
         return points.to(ref.dtype), features.to(ref.dtype), influence.to(ref.dtype)
 
-    def select(self, points: torch.Tensor, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
+    def select(
+        self, points: torch.Tensor, origins: torch.Tensor, dirs: torch.Tensor
+    ) -> torch.Tensor:
         """Indices [R, K] of the selected points (see ``select.py`` for the definition)."""
         s = self.settings
-        return select_topk(points.detach(), origins.detach(), dirs.detach(), s.K,
-                           s.max_ray_distance_world, self.selection).indices
+        return select_topk(
+            points.detach(),
+            origins.detach(),
+            dirs.detach(),
+            s.K,
+            s.max_ray_distance_world,
+            self.selection,
+        ).indices
 
     # ------------------------------------------------------------------ rendering
-    def render_rays(self,
-                    points: torch.Tensor,  # [N, 3] world
-                    features: torch.Tensor,  # [N, D]
-                    influence: torch.Tensor,  # [N]
-                    origins: torch.Tensor,  # [R, 3] world
-                    dirs: torch.Tensor,  # [R, 3] (normalised here)
-                    forward: torch.Tensor | None = None,  # [3] or [R, 3]: camera -Z axis for z-depth
-                    indices: torch.Tensor | None = None,  # [R, K]: a precomputed selection
-                    ) -> RenderResult:
+    def render_rays(
+        self,
+        points: torch.Tensor,  # [N, 3] world
+        features: torch.Tensor,  # [N, D]
+        influence: torch.Tensor,  # [N]
+        origins: torch.Tensor,  # [R, 3] world
+        dirs: torch.Tensor,  # [R, 3] (normalised here)
+        forward: torch.Tensor | None = None,  # [3] or [R, 3]: camera -Z axis for z-depth
+        indices: torch.Tensor | None = None,  # [R, K]: a precomputed selection
+    ) -> RenderResult:
         """Render arbitrary rays. ``depth`` is z-depth along ``forward`` (ray distance if None)."""
         points, features, influence = self._prepare(points, features, influence)
         _check("origins", origins, (None, 3), "[R, 3]")
@@ -214,26 +237,34 @@ class PAPRRenderer(nn.Module):
         if forward is not None:
             forward = torch.as_tensor(forward, device=points.device, dtype=points.dtype)
             if forward.shape not in ((3,), (R, 3)):
-                raise InputError(f"forward: expected shape [3] or [R={R}, 3], got {list(forward.shape)}")
+                raise InputError(
+                    f"forward: expected shape [3] or [R={R}, 3], got {list(forward.shape)}"
+                )
             forward = forward / torch.linalg.vector_norm(forward, dim=-1, keepdim=True)
         if indices is None:
             indices = self.select(points, origins, dirs)
         else:
             _check("indices", indices, (R, self.settings.K), f"[R={R}, K={self.settings.K}]")
             if indices.dtype != torch.int64 or indices.device != points.device:
-                raise InputError(f"indices: expected int64 on {points.device}, got {indices.dtype} on {indices.device}")
+                raise InputError(
+                    f"indices: expected int64 on {points.device}, got {indices.dtype} on {indices.device}"
+                )
             if indices.numel() and int(indices.max()) >= points.shape[0]:
                 raise InputError(f"indices: refer to points beyond N={points.shape[0]}")
-        return papr_attention(self.nets, self.settings, points, features, influence, origins, dirs, indices, forward)
+        return papr_attention(
+            self.nets, self.settings, points, features, influence, origins, dirs, indices, forward
+        )
 
-    def render_camera(self,
-                      points: torch.Tensor,  # [N, 3] world
-                      features: torch.Tensor,  # [N, D]
-                      influence: torch.Tensor,  # [N]
-                      camera,
-                      pixels=None,  # None (all pixels, row-major) or [R, 2] (u, v) incl. the +0.5
-                      batch_rays: int = 16384,
-                      progress: bool = False) -> RenderResult:
+    def render_camera(
+        self,
+        points: torch.Tensor,  # [N, 3] world
+        features: torch.Tensor,  # [N, D]
+        influence: torch.Tensor,  # [N]
+        camera,
+        pixels=None,  # None (all pixels, row-major) or [R, 2] (u, v) incl. the +0.5
+        batch_rays: int = 16384,
+        progress: bool = False,
+    ) -> RenderResult:
         """Render a camera's rays through pixel centres, ``batch_rays`` rays at a time.
 
         Under ``torch.no_grad()`` memory is bounded by one batch; with autograd every batch's
@@ -243,7 +274,11 @@ class PAPRRenderer(nn.Module):
         if isinstance(batch_rays, bool) or not isinstance(batch_rays, int) or batch_rays < 1:
             raise InputError(f"batch_rays: expected an integer >= 1, got {batch_rays!r}")
         if pixels is not None:
-            px = pixels.detach().cpu().numpy() if isinstance(pixels, torch.Tensor) else np.asarray(pixels)
+            px = (
+                pixels.detach().cpu().numpy()
+                if isinstance(pixels, torch.Tensor)
+                else np.asarray(pixels)
+            )
             if px.ndim != 2 or px.shape[1] != 2:
                 raise InputError(f"pixels: expected shape [R, 2] (u, v), got {list(px.shape)}")
             pixels = px
@@ -255,12 +290,22 @@ class PAPRRenderer(nn.Module):
             from tqdm import tqdm
 
             starts = tqdm(starts, desc=f"render {camera.name}", unit="batch", leave=False)
-        parts = [self.render_rays(points, features, influence, origins[a:a + batch_rays], dirs[a:a + batch_rays], fwd)
-                 for a in starts]
+        parts = [
+            self.render_rays(
+                points,
+                features,
+                influence,
+                origins[a : a + batch_rays],
+                dirs[a : a + batch_rays],
+                fwd,
+            )
+            for a in starts
+        ]
         return RenderResult(*(torch.cat([p[i] for p in parts], dim=0) for i in range(5)))
 
-    def render_image(self, points, features, influence, camera, batch_rays: int = 16384,
-                     progress: bool = False) -> ImageResult:
+    def render_image(
+        self, points, features, influence, camera, batch_rays: int = 16384, progress: bool = False
+    ) -> ImageResult:
         """Full image: rgb [H, W, 3], alpha [H, W], depth [H, W]."""
         r = self.render_camera(points, features, influence, camera, None, batch_rays, progress)
         H, W = camera.height, camera.width
@@ -269,19 +314,25 @@ class PAPRRenderer(nn.Module):
     # ------------------------------------------------------------------ state
     def to_state(self) -> tuple[dict, dict[str, np.ndarray]]:
         """(settings dict, weights {name: float32 array}) -- exactly what an asset stores."""
-        weights = {k: v.detach().to("cpu", torch.float32).numpy().copy() for k, v in self.nets.state_dict().items()}
+        weights = {
+            k: v.detach().to("cpu", torch.float32).numpy().copy()
+            for k, v in self.nets.state_dict().items()
+        }
         return self.settings.to_dict(), weights
 
     @classmethod
-    def from_state(cls, settings: dict, weights: dict, selection: str = "auto",
-                   where: str = "renderer") -> "PAPRRenderer":
+    def from_state(
+        cls, settings: dict, weights: dict, selection: str = "auto", where: str = "renderer"
+    ) -> "PAPRRenderer":
         """Rebuild a renderer from :meth:`to_state`'s output. Strict: a missing, unknown,
         mis-shaped or non-finite weight raises AssetError naming it."""
         s = RendererSettings.from_dict(settings, where=f"{where}.settings")
         r = cls(s, selection)
         expected = r.nets.state_dict()
         if not isinstance(weights, dict):
-            raise AssetError(f"{where}.weights", f"expected a dict of arrays, got {type(weights).__name__}")
+            raise AssetError(
+                f"{where}.weights", f"expected a dict of arrays, got {type(weights).__name__}"
+            )
         unknown = sorted(set(weights) - set(expected))
         if unknown:
             raise AssetError(f"{where}.weights.{unknown[0]}", "unknown weight for these settings")
@@ -292,9 +343,14 @@ class PAPRRenderer(nn.Module):
         for name, ref in expected.items():
             a = np.asarray(weights[name])
             if a.dtype.kind != "f":
-                raise AssetError(f"{where}.weights.{name}", f"expected float32 values, got dtype {a.dtype}")
+                raise AssetError(
+                    f"{where}.weights.{name}", f"expected float32 values, got dtype {a.dtype}"
+                )
             if tuple(a.shape) != tuple(ref.shape):
-                raise AssetError(f"{where}.weights.{name}", f"expected shape {list(ref.shape)}, got {list(a.shape)}")
+                raise AssetError(
+                    f"{where}.weights.{name}",
+                    f"expected shape {list(ref.shape)}, got {list(a.shape)}",
+                )
             if not np.all(np.isfinite(a)):
                 raise AssetError(f"{where}.weights.{name}", "contains non-finite values")
             loaded[name] = torch.from_numpy(np.array(a, dtype=np.float32))
@@ -306,5 +362,8 @@ def renderer_from_asset_state(state, selection: str = "auto") -> PAPRRenderer:
     """Renderer from any object with ``.settings`` (dict) and ``.weights`` (dict of arrays),
     e.g. ``rigpapr_io.asset.RendererState``."""
     if not hasattr(state, "settings") or not hasattr(state, "weights"):
-        raise AssetError("renderer", f"expected an object with .settings and .weights, got {type(state).__name__}")
+        raise AssetError(
+            "renderer",
+            f"expected an object with .settings and .weights, got {type(state).__name__}",
+        )
     return PAPRRenderer.from_state(state.settings, state.weights, selection)

@@ -14,6 +14,7 @@ geometry of the selected points with autograd.
 binning with a conservative footprint, so it is exact); on any other device it runs the
 chunked torch brute force (no numba-cuda dependency).
 """
+
 from __future__ import annotations
 
 import math
@@ -37,17 +38,25 @@ def _check_inputs(points, origins, dirs, k, max_distance):
         if not isinstance(x, torch.Tensor):
             raise InputError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
         if x.ndim != 2 or x.shape[1] != 3:
-            raise InputError(f"{name}: expected shape [{'N' if name == 'points' else 'R'}, 3], got {list(x.shape)}")
+            raise InputError(
+                f"{name}: expected shape [{'N' if name == 'points' else 'R'}, 3], got {list(x.shape)}"
+            )
         if not x.is_floating_point():
             raise InputError(f"{name}: expected a floating-point tensor, got {x.dtype}")
     if origins.shape[0] != dirs.shape[0]:
-        raise InputError(f"origins/dirs: expected the same number of rays, got {origins.shape[0]} and {dirs.shape[0]}")
+        raise InputError(
+            f"origins/dirs: expected the same number of rays, got {origins.shape[0]} and {dirs.shape[0]}"
+        )
     if not (points.device == origins.device == dirs.device):
-        raise InputError(f"points/origins/dirs: expected one device, got {points.device}, {origins.device}, {dirs.device}")
+        raise InputError(
+            f"points/origins/dirs: expected one device, got {points.device}, {origins.device}, {dirs.device}"
+        )
     if isinstance(k, bool) or not isinstance(k, int) or k < 1:
         raise InputError(f"k: expected an integer >= 1, got {k!r}")
     if max_distance is not None and not (math.isfinite(max_distance) and max_distance > 0):
-        raise InputError(f"max_distance: expected None or a finite number > 0, got {max_distance!r}")
+        raise InputError(
+            f"max_distance: expected None or a finite number > 0, got {max_distance!r}"
+        )
 
 
 def _unit(d: torch.Tensor) -> torch.Tensor:
@@ -58,13 +67,15 @@ def _unit(d: torch.Tensor) -> torch.Tensor:
 
 
 @torch.no_grad()
-def select_topk_bruteforce(points: torch.Tensor,  # [N, 3]
-                           origins: torch.Tensor,  # [R, 3]
-                           dirs: torch.Tensor,  # [R, 3], normalised here
-                           k: int,
-                           max_distance: float | None = None,
-                           chunk_elems: int = 1 << 18,
-                           compute_dtype: torch.dtype | None = None) -> Selection:
+def select_topk_bruteforce(
+    points: torch.Tensor,  # [N, 3]
+    origins: torch.Tensor,  # [R, 3]
+    dirs: torch.Tensor,  # [R, 3], normalised here
+    k: int,
+    max_distance: float | None = None,
+    chunk_elems: int = 1 << 18,
+    compute_dtype: torch.dtype | None = None,
+) -> Selection:
     """The oracle: every point against every ray, on the inputs' device, ``chunk_elems``
     (rays x points) at a time to bound memory. Computed in ``compute_dtype`` (default float64,
     the inputs' dtype on devices without float64 such as MPS), the precision of the numba path."""
@@ -164,13 +175,15 @@ def _faces(D: np.ndarray, rays: np.ndarray):
     return out
 
 
-def select_topk_numba(points: torch.Tensor,  # [N, 3]
-                      origins: torch.Tensor,  # [R, 3]
-                      dirs: torch.Tensor,  # [R, 3]
-                      k: int,
-                      max_distance: float | None = None,
-                      cell_rays: float = 4.0,
-                      max_groups: int = 16) -> Selection:
+def select_topk_numba(
+    points: torch.Tensor,  # [N, 3]
+    origins: torch.Tensor,  # [R, 3]
+    dirs: torch.Tensor,  # [R, 3]
+    k: int,
+    max_distance: float | None = None,
+    cell_rays: float = 4.0,
+    max_groups: int = 16,
+) -> Selection:
     """Exact accelerated selection (CPU, float64, numba, parallel over rays).
 
     Rays are grouped by origin (more than ``max_groups`` distinct origins: compiled brute force)
@@ -199,22 +212,27 @@ def select_topk_numba(points: torch.Tensor,  # [N, 3]
         else:
             uniq, inv = np.unique(O, axis=0, return_inverse=True)
             inv = inv.reshape(-1)
-            groups = [] if len(uniq) > max_groups else \
-                [(uniq[g], np.nonzero(inv == g)[0].astype(np.int64)) for g in range(len(uniq))]
+            groups = (
+                []
+                if len(uniq) > max_groups
+                else [(uniq[g], np.nonzero(inv == g)[0].astype(np.int64)) for g in range(len(uniq))]
+            )
             if not groups:
                 exhaustive = np.arange(R, dtype=np.int64)
         if max_distance is not None:
             radii = [float(max_distance)]
         else:
             ext = float(np.linalg.norm(P.max(0) - P.min(0))) or 1.0
-            radii = [ext * 0.01 * 4 ** i for i in range(3)]
+            radii = [ext * 0.01 * 4**i for i in range(3)]
         rest_all = [exhaustive]
         for o, rays in groups:
             o = np.ascontiguousarray(o)
             todo = rays
             for r in radii:
                 for axis, sel in _faces(D, todo):
-                    pairs += _select_face(kern, P, o, D, sel, k, r, out_idx, out_d2, axis, cell_rays)
+                    pairs += _select_face(
+                        kern, P, o, D, sel, k, r, out_idx, out_d2, axis, cell_rays
+                    )
                     faces_n += 1
                 if max_distance is not None:
                     break
@@ -234,12 +252,14 @@ def select_topk_numba(points: torch.Tensor,  # [N, 3]
     return Selection(idx, dist)
 
 
-def select_topk(points: torch.Tensor,  # [N, 3]
-                origins: torch.Tensor,  # [R, 3]
-                dirs: torch.Tensor,  # [R, 3]
-                k: int,
-                max_distance: float | None = None,
-                method: str = "auto") -> Selection:
+def select_topk(
+    points: torch.Tensor,  # [N, 3]
+    origins: torch.Tensor,  # [R, 3]
+    dirs: torch.Tensor,  # [R, 3]
+    k: int,
+    max_distance: float | None = None,
+    method: str = "auto",
+) -> Selection:
     """Top-K selection; ``method`` = ``"auto"`` (numba on CPU tensors, torch brute force elsewhere),
     ``"numba"`` or ``"bruteforce"``. Same result up to exact distance ties."""
     if method == "auto":

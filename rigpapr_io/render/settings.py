@@ -5,10 +5,11 @@ the weights) is a field here. Runtime choices that do not change the output (whi
 selection implementation runs, ray batch size) are arguments of the renderer, not
 settings.
 """
+
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 
 from ..errors import AssetError
 
@@ -117,7 +118,9 @@ class RendererSettings:
         """Named presets: ``"paper"`` (published widths), ``"official"`` (the official code's default
         U-Net-free config: as paper without the value skip, no cut-off) and ``"cpu"`` (small, fast)."""
         if name not in PRESETS:
-            raise AssetError("renderer.preset", f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
+            raise AssetError(
+                "renderer.preset", f"unknown preset {name!r}; known: {', '.join(PRESETS)}"
+            )
         return cls(**PRESETS[name])
 
     # ------------------------------------------------------------------ JSON
@@ -137,7 +140,9 @@ class RendererSettings:
         names = [f.name for f in fields(cls)]
         unknown = sorted(set(d) - set(names))
         if unknown:
-            raise AssetError(f"{where}.{unknown[0]}", f"unknown renderer setting (known: {', '.join(names)})")
+            raise AssetError(
+                f"{where}.{unknown[0]}", f"unknown renderer setting (known: {', '.join(names)})"
+            )
         missing = [n for n in names if n not in d]
         if missing:
             raise AssetError(f"{where}.{missing[0]}", "missing renderer setting")
@@ -183,12 +188,17 @@ class RendererSettings:
             bad("coord_scale", f"must be > 0, got {self.coord_scale}")
         if self.eps < 0:
             bad("eps", f"must be >= 0, got {self.eps}")
-        if len(self.bkg_colour) != 3 or not all(isinstance(c, (int, float)) and math.isfinite(c) for c in self.bkg_colour):
+        if len(self.bkg_colour) != 3 or not all(
+            isinstance(c, (int, float)) and math.isfinite(c) for c in self.bkg_colour
+        ):
             bad("bkg_colour", f"expected 3 finite numbers, got {self.bkg_colour!r}")
         if self.activation not in _ACTIVATIONS:
             bad("activation", f"expected one of {_ACTIVATIONS}, got {self.activation!r}")
         if self.score_activation not in _SCORE_ACTIVATIONS:
-            bad("score_activation", f"expected one of {_SCORE_ACTIVATIONS}, got {self.score_activation!r}")
+            bad(
+                "score_activation",
+                f"expected one of {_SCORE_ACTIVATIONS}, got {self.score_activation!r}",
+            )
         if self.tau_mode not in _TAU_MODES:
             bad("tau_mode", f"expected one of {_TAU_MODES}, got {self.tau_mode!r}")
         if not isinstance(self.kq_layernorm, bool):
@@ -196,19 +206,32 @@ class RendererSettings:
         if not isinstance(self.renormalize, bool):
             bad("renormalize", f"expected a bool, got {self.renormalize!r}")
         if self.value_skip is not None:
-            if isinstance(self.value_skip, bool) or not isinstance(self.value_skip, int) \
-                    or not 1 <= self.value_skip < self.value_depth:
-                bad("value_skip", f"expected None or an integer in [1, value_depth), got {self.value_skip!r}")
+            if (
+                isinstance(self.value_skip, bool)
+                or not isinstance(self.value_skip, int)
+                or not 1 <= self.value_skip < self.value_depth
+            ):
+                bad(
+                    "value_skip",
+                    f"expected None or an integer in [1, value_depth), got {self.value_skip!r}",
+                )
         if self.max_ray_distance is not None:
             v = self.max_ray_distance
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not (math.isfinite(v) and v > 0)
+            ):
                 bad("max_ray_distance", f"expected None or a finite number > 0, got {v!r}")
 
     def __post_init__(self):
         self.pe_key = tuple(self.pe_key)
         self.pe_value = tuple(self.pe_value)
-        self.bkg_colour = tuple(float(c) for c in self.bkg_colour) if isinstance(self.bkg_colour, (list, tuple)) \
+        self.bkg_colour = (
+            tuple(float(c) for c in self.bkg_colour)
+            if isinstance(self.bkg_colour, (list, tuple))
             else self.bkg_colour
+        )
         self.validate()
 
     # ------------------------------------------------------------------ derived sizes
@@ -238,6 +261,14 @@ PRESETS: dict[str, dict] = {
     # use_renderer false, value d_ff_out 3): no skip, no cut-off.
     "official": dict(value_skip=None, max_ray_distance=None),
     # Small networks for a 2-core CPU: ~40x fewer FLOPs per point than "paper".
-    "cpu": dict(feature_dim=32, kq_width=64, kq_depth=3, kq_out=64, value_width=64, value_depth=4,
-                value_skip=None, attn_dim=64),
+    "cpu": dict(
+        feature_dim=32,
+        kq_width=64,
+        kq_depth=3,
+        kq_out=64,
+        value_width=64,
+        value_depth=4,
+        value_skip=None,
+        attn_dim=64,
+    ),
 }

@@ -9,11 +9,23 @@ with the project's). Imports run one way: schema/stage <- read <- check, and sch
 <- write. USD stores row-vector matrices and ``GfQuatf`` as (x, y, z, w): ``schema`` converts, and
 nothing else does.
 """
+
 from .check import UsdValidateSettings, usdskel_skinned_points, validate
 from .read import UsdReadResult, load, read
 from .schema import USD_SUFFIXES
 from .settings import PRESETS, UsdWriteSettings, resolve_settings
 from .write import save
 
-__all__ = ["UsdWriteSettings", "UsdValidateSettings", "UsdReadResult", "PRESETS", "USD_SUFFIXES",
-           "resolve_settings", "save", "load", "read", "validate", "usdskel_skinned_points"]
+__all__ = [
+    "UsdWriteSettings",
+    "UsdValidateSettings",
+    "UsdReadResult",
+    "PRESETS",
+    "USD_SUFFIXES",
+    "resolve_settings",
+    "save",
+    "load",
+    "read",
+    "validate",
+    "usdskel_skinned_points",
+]

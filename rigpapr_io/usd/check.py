@@ -5,6 +5,7 @@ ComputeSkinningTransforms`` -> ``SkinningQuery.ComputeSkinnedPoints``, then the 
 local-to-world) and compares it with the project's LBS (``asset.pose``) of the loaded asset, for
 every clip (extra clips are bound in the stage's session layer, never in the file) at several frames.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
@@ -19,7 +20,13 @@ from .read import _check_zip, read
 from .schema import A_FEATURE_DIM, A_FORMAT_VERSION, NS, PV_FEATURES
 from .stage import open_stage, require_pxr
 
-__all__ = ["UsdValidateSettings", "validate", "usdskel_skinned_points", "usdskel_skin_stage", "run_usd_validators"]
+__all__ = [
+    "UsdValidateSettings",
+    "validate",
+    "usdskel_skinned_points",
+    "usdskel_skin_stage",
+    "run_usd_validators",
+]
 
 
 @dataclass(frozen=True)
@@ -60,8 +67,11 @@ def run_usd_validators(stage, report: ValidationReport, required: bool = False) 
     try:
         from pxr import UsdValidation
     except ImportError as exc:
-        report.not_run("UsdValidation", f"this usd-core has no pxr.UsdValidation ({exc}); pip install -U usd-core",
-                       required)
+        report.not_run(
+            "UsdValidation",
+            f"this usd-core has no pxr.UsdValidation ({exc}); pip install -U usd-core",
+            required,
+        )
         return 0
     report.official["UsdValidation"] = None
     reg = UsdValidation.ValidationRegistry()
@@ -73,11 +83,16 @@ def run_usd_validators(stage, report: ValidationReport, required: bool = False) 
         if e.HasNoError():
             continue
         t = e.GetType()
-        sev = "error" if t == UsdValidation.ValidationErrorType.Error else (
-            "warning" if t == UsdValidation.ValidationErrorType.Warn else "info")
+        sev = (
+            "error"
+            if t == UsdValidation.ValidationErrorType.Error
+            else ("warning" if t == UsdValidation.ValidationErrorType.Warn else "info")
+        )
         sites = [_where(s) for s in e.GetSites()] or ["<stage>"]
         name = e.GetIdentifier() if hasattr(e, "GetIdentifier") else e.GetName()
-        report.problems.append(_problem(sev, ", ".join(sites[:3]), f"{name}: {e.GetMessage()}", "UsdValidation"))
+        report.problems.append(
+            _problem(sev, ", ".join(sites[:3]), f"{name}: {e.GetMessage()}", "UsdValidation")
+        )
         n += 1
     return n
 
@@ -99,21 +114,39 @@ def structural_checks(stage, report: ValidationReport, ours: bool) -> None:
                 report.error(f"{where}.joints", "joint paths repeat")
             bt = UsdSkel.Skeleton(prim).GetBindTransformsAttr().Get()
             if bt is None or len(bt) != len(toks):
-                report.error(f"{where}.bindTransforms", f"{0 if bt is None else len(bt)} matrices for {len(toks)} joints")
+                report.error(
+                    f"{where}.bindTransforms",
+                    f"{0 if bt is None else len(bt)} matrices for {len(toks)} joints",
+                )
         if prim.IsA(UsdSkel.Animation):
             _check_animation(prim, report)
         if prim.HasAPI(UsdSkel.BindingAPI) and prim.IsA(UsdGeom.PointBased):
             _check_influences(prim, report, ours)
-        pv = UsdGeom.PrimvarsAPI(prim).GetPrimvar(PV_FEATURES) if prim.IsA(UsdGeom.Imageable) else None
+        pv = (
+            UsdGeom.PrimvarsAPI(prim).GetPrimvar(PV_FEATURES)
+            if prim.IsA(UsdGeom.Imageable)
+            else None
+        )
         if pv and pv.HasAuthoredValue():
-            n = len(UsdGeom.PointBased(prim).GetPointsAttr().Get() or []) if prim.IsA(UsdGeom.PointBased) else None
+            n = (
+                len(UsdGeom.PointBased(prim).GetPointsAttr().Get() or [])
+                if prim.IsA(UsdGeom.PointBased)
+                else None
+            )
             d, size = pv.GetElementSize(), len(pv.Get())
-            declared = prim.GetAttribute(A_FEATURE_DIM).Get() if prim.GetAttribute(A_FEATURE_DIM) else None
+            declared = (
+                prim.GetAttribute(A_FEATURE_DIM).Get() if prim.GetAttribute(A_FEATURE_DIM) else None
+            )
             if n is not None and size != n * d:
-                report.error(f"{where}.primvars:{PV_FEATURES}",
-                             f"{size} floats with elementSize {d}; expected N*D = {n}*{d} = {n * d}")
+                report.error(
+                    f"{where}.primvars:{PV_FEATURES}",
+                    f"{size} floats with elementSize {d}; expected N*D = {n}*{d} = {n * d}",
+                )
             if declared is not None and int(declared) != d:
-                report.error(f"{where}.primvars:{PV_FEATURES}", f"elementSize {d} but {NS}:featureDim = {declared}")
+                report.error(
+                    f"{where}.primvars:{PV_FEATURES}",
+                    f"elementSize {d} but {NS}:featureDim = {declared}",
+                )
 
 
 def _check_influences(prim, report: ValidationReport, ours: bool) -> None:
@@ -129,31 +162,41 @@ def _check_influences(prim, report: ValidationReport, ours: bool) -> None:
         return
     ki, kw = ji.GetElementSize(), jw.GetElementSize()
     if ki != kw:
-        report.error(f"{where}.primvars:skel:jointIndices",
-                     f"elementSize {ki} differs from primvars:skel:jointWeights elementSize {kw} (UsdSkel then "
-                     "refuses to skin, with only a run-time warning)")
+        report.error(
+            f"{where}.primvars:skel:jointIndices",
+            f"elementSize {ki} differs from primvars:skel:jointWeights elementSize {kw} (UsdSkel then "
+            "refuses to skin, with only a run-time warning)",
+        )
         return
     idx, w = np.asarray(ji.Get(), dtype=np.int64), np.asarray(jw.Get(), dtype=np.float64)
     n = len(UsdGeom.PointBased(prim).GetPointsAttr().Get() or [])
     rigid = ji.GetInterpolation() == "constant"
     if len(idx) != len(w) or (not rigid and len(idx) != n * ki) or (rigid and len(idx) != ki):
-        report.error(f"{where}.primvars:skel:jointWeights",
-                     f"{len(idx)} indices / {len(w)} weights; expected {'K' if rigid else 'N*K'} = "
-                     f"{ki if rigid else f'{n}*{ki}'}")
+        report.error(
+            f"{where}.primvars:skel:jointWeights",
+            f"{len(idx)} indices / {len(w)} weights; expected {'K' if rigid else 'N*K'} = "
+            f"{ki if rigid else f'{n}*{ki}'}",
+        )
         return
     w = w.reshape(-1, ki)
     s = w.sum(1)
     bad = np.flatnonzero(np.abs(s - 1) > 1e-5)
     if len(bad):
-        report.error(f"{where}.primvars:skel:jointWeights",
-                     f"{len(bad)} points' weights do not sum to 1 (point {bad[0]}: {s[bad[0]]:.6g}); UsdSkel does not normalize")
+        report.error(
+            f"{where}.primvars:skel:jointWeights",
+            f"{len(bad)} points' weights do not sum to 1 (point {bad[0]}: {s[bad[0]]:.6g}); UsdSkel does not normalize",
+        )
     if np.any(w < 0):
-        report.error(f"{where}.primvars:skel:jointWeights", f"negative weights at point {int(np.argwhere(w < 0)[0][0])}")
+        report.error(
+            f"{where}.primvars:skel:jointWeights",
+            f"negative weights at point {int(np.argwhere(w < 0)[0][0])}",
+        )
     uns = np.flatnonzero(np.any(np.diff(w, axis=1) > 0, axis=1))
     if len(uns):
         (report.error if ours else report.warning)(
-            f"{where}.primvars:skel:jointWeights", f"{len(uns)} points' weights are not sorted by decreasing weight "
-                                                    f"(point {uns[0]})")
+            f"{where}.primvars:skel:jointWeights",
+            f"{len(uns)} points' weights are not sorted by decreasing weight (point {uns[0]})",
+        )
     if np.any(idx < 0):
         report.error(f"{where}.primvars:skel:jointIndices", "negative joint index")
 
@@ -164,11 +207,18 @@ def _check_animation(prim, report: ValidationReport) -> None:
     where = str(prim.GetPath())
     an = UsdSkel.Animation(prim)
     nj = len(an.GetJointsAttr().Get() or [])
-    attrs = {"translations": an.GetTranslationsAttr(), "rotations": an.GetRotationsAttr(), "scales": an.GetScalesAttr()}
+    attrs = {
+        "translations": an.GetTranslationsAttr(),
+        "rotations": an.GetRotationsAttr(),
+        "scales": an.GetScalesAttr(),
+    }
     samples = {}
     for nm, a in attrs.items():
         if not a or not a.HasAuthoredValue():
-            report.error(f"{where}.{nm}", "not authored: UsdSkel silently falls back to the rest pose for the whole animation")
+            report.error(
+                f"{where}.{nm}",
+                "not authored: UsdSkel silently falls back to the rest pose for the whole animation",
+            )
             continue
         samples[nm] = list(a.GetTimeSamples())
     if not samples:
@@ -177,11 +227,17 @@ def _check_animation(prim, report: ValidationReport) -> None:
     for nm, s in samples.items():
         missing = sorted(set(times) - set(s))
         if missing and s:
-            report.error(f"{where}.{nm}", f"not authored at {len(missing)} of the {len(times)} frames (first: {missing[0]}); "
-                                          "all three arrays must be authored at every frame")
+            report.error(
+                f"{where}.{nm}",
+                f"not authored at {len(missing)} of the {len(times)} frames (first: {missing[0]}); "
+                "all three arrays must be authored at every frame",
+            )
         elif missing and not s and len(times):
-            report.warning(f"{where}.{nm}", "authored once (not time-sampled) while the other arrays are animated")
-        for t in ([times[0], times[-1]] if times else [None]):
+            report.warning(
+                f"{where}.{nm}",
+                "authored once (not time-sampled) while the other arrays are animated",
+            )
+        for t in [times[0], times[-1]] if times else [None]:
             from pxr import Usd
 
             v = attrs[nm].Get(Usd.TimeCode(t) if t is not None else Usd.TimeCode.Default())
@@ -191,8 +247,9 @@ def _check_animation(prim, report: ValidationReport) -> None:
 
 
 # ----------------------------------------------------------------------------- UsdSkel skinning
-def usdskel_skin_stage(stage, root_path: str, skel_path: str, target_path: str, anim_path: str | None,
-                       time_codes) -> np.ndarray:
+def usdskel_skin_stage(
+    stage, root_path: str, skel_path: str, target_path: str, anim_path: str | None, time_codes
+) -> np.ndarray:
     """UsdSkel's own skinning of ``target_path`` with ``anim_path`` bound (session layer) at ``time_codes``.
 
     Returns [F, V, 3] float64 world positions (skeleton space times the Skeleton's local-to-world)."""
@@ -203,7 +260,9 @@ def usdskel_skin_stage(stage, root_path: str, skel_path: str, target_path: str, 
     try:
         if anim_path is not None:
             with Usd.EditContext(stage, session):
-                UsdSkel.BindingAPI.Apply(skel_prim).CreateAnimationSourceRel().SetTargets([anim_path])
+                UsdSkel.BindingAPI.Apply(skel_prim).CreateAnimationSourceRel().SetTargets(
+                    [anim_path]
+                )
         cache = UsdSkel.Cache()
         root = UsdSkel.Root(stage.GetPrimAtPath(root_path))
         cache.Populate(root, Usd.TraverseInstanceProxies())
@@ -211,7 +270,11 @@ def usdskel_skin_stage(stage, root_path: str, skel_path: str, target_path: str, 
         tprim = stage.GetPrimAtPath(target_path)
         sq = cache.GetSkinningQuery(tprim)
         if not skq or not sq:
-            raise FormatError(stage.GetRootLayer().realPath, "UsdSkel could not build the skinning queries", target_path)
+            raise FormatError(
+                stage.GetRootLayer().realPath,
+                "UsdSkel could not build the skinning queries",
+                target_path,
+            )
         pts_attr = UsdGeom.PointBased(tprim).GetPointsAttr()
         out = []
         for tc in time_codes:
@@ -219,8 +282,14 @@ def usdskel_skin_stage(stage, root_path: str, skel_path: str, target_path: str, 
             xf = skq.ComputeSkinningTransforms(t)
             p = pts_attr.Get(t)
             if xf is None or p is None or not sq.ComputeSkinnedPoints(xf, p, t):
-                raise FormatError(stage.GetRootLayer().realPath, f"UsdSkel could not skin at time {tc}", target_path)
-            l2w = np.asarray(UsdGeom.Xformable(skel_prim).ComputeLocalToWorldTransform(t), dtype=np.float64)
+                raise FormatError(
+                    stage.GetRootLayer().realPath,
+                    f"UsdSkel could not skin at time {tc}",
+                    target_path,
+                )
+            l2w = np.asarray(
+                UsdGeom.Xformable(skel_prim).ComputeLocalToWorldTransform(t), dtype=np.float64
+            )
             q = np.asarray(p, dtype=np.float64)
             out.append(q @ l2w[:3, :3] + l2w[3, :3])
         return np.stack(out)
@@ -240,8 +309,14 @@ def usdskel_skinned_points(path, clip: int = 0, frames=None, prim: str | None = 
     frames = range(a.num_frames) if frames is None else frames
     stage = open_stage(path)
     root_path = _skel_root_of(stage, res.skeleton_prim)
-    return usdskel_skin_stage(stage, root_path, res.skeleton_prim, prim or res.points_prim, res.clip_prims[clip],
-                              [res.clip_time_codes[clip][f] for f in frames])
+    return usdskel_skin_stage(
+        stage,
+        root_path,
+        res.skeleton_prim,
+        prim or res.points_prim,
+        res.clip_prims[clip],
+        [res.clip_time_codes[clip][f] for f in frames],
+    )
 
 
 def _skel_root_of(stage, skel_path: str) -> str:
@@ -251,7 +326,9 @@ def _skel_root_of(stage, skel_path: str) -> str:
     while p and not p.IsA(UsdSkel.Root):
         p = p.GetParent()
     if not p:
-        raise FormatError(stage.GetRootLayer().realPath, "the skeleton is not inside a SkelRoot", skel_path)
+        raise FormatError(
+            stage.GetRootLayer().realPath, "the skeleton is not inside a SkelRoot", skel_path
+        )
     return str(p.GetPath())
 
 
@@ -271,8 +348,11 @@ def validate(path, **options) -> ValidationReport:
 
     bad = sorted(set(options) - set(UsdValidateSettings.__dataclass_fields__))
     if bad:
-        raise AssetError("validate.options", f"unknown option(s) {bad}; expected some of "
-                                             f"{sorted(UsdValidateSettings.__dataclass_fields__)}")
+        raise AssetError(
+            "validate.options",
+            f"unknown option(s) {bad}; expected some of "
+            f"{sorted(UsdValidateSettings.__dataclass_fields__)}",
+        )
     st = replace(UsdValidateSettings(), **options)
     path = Path(path)
     report = ValidationReport(str(path))
@@ -304,7 +384,12 @@ def _validate(path: Path, st: UsdValidateSettings, report: ValidationReport) -> 
         if st.usd_validators:
             run_usd_validators(stage, report, st.require_official)
         else:
-            report.not_run("UsdValidation", "switched off (usd_validators=False)", st.require_official, asked_off=True)
+            report.not_run(
+                "UsdValidation",
+                "switched off (usd_validators=False)",
+                st.require_official,
+                asked_off=True,
+            )
         structural_checks(stage, report, ours)
     except Tf.ErrorException as exc:
         report.error(str(path), f"USD raised while validating: {' '.join(str(exc).split())[:400]}")
@@ -335,7 +420,9 @@ def _validate(path: Path, st: UsdValidateSettings, report: ValidationReport) -> 
             frames = check_frames(a.num_frames, st.frames_per_clip, a.binding_frame)
             tcs = [res.clip_time_codes[ci][f] for f in frames]
             anim_path = None if ci == 0 else res.clip_prims[ci]
-            usd_pts = usdskel_skin_stage(stage, root_path, res.skeleton_prim, res.points_prim, anim_path, tcs)
+            usd_pts = usdskel_skin_stage(
+                stage, root_path, res.skeleton_prim, res.points_prim, anim_path, tcs
+            )
             ours_pts = np.stack([asset.pose(f, ci) for f in frames]).astype(np.float64)
             err = np.linalg.norm(usd_pts - ours_pts, axis=-1).max(axis=-1) / diag  # [F]
             per_clip[a.name] = float(err.max())
@@ -345,7 +432,10 @@ def _validate(path: Path, st: UsdValidateSettings, report: ValidationReport) -> 
             half = a.scales.astype(np.float16).astype(np.float32)
             err_half = None
             if not np.array_equal(half, a.scales) and np.any(err > st.tolerance):
-                qa = replace(asset, animations=[Animation(a.name, a.fps, a.rotations, a.translations, half, None)])
+                qa = replace(
+                    asset,
+                    animations=[Animation(a.name, a.fps, a.rotations, a.translations, half, None)],
+                )
                 q_pts = np.stack([qa.pose(f, 0) for f in frames]).astype(np.float64)
                 err_half = np.linalg.norm(usd_pts - q_pts, axis=-1).max(axis=-1) / diag
                 worst_half = max(worst_half or 0.0, float(err_half.max()))
@@ -353,27 +443,41 @@ def _validate(path: Path, st: UsdValidateSettings, report: ValidationReport) -> 
                 if e <= st.tolerance:
                     continue
                 if err_half is not None and err_half[i] <= st.tolerance:
-                    report.warning(f"{res.clip_prims[ci]} frame {f}",
-                                   f"UsdSkel's skinning differs from the project's LBS by {e:.3g} of the bbox diagonal "
-                                   f"only because SkelAnimation scales are half3 (with the half-rounded scales: "
-                                   f"{err_half[i]:.3g}); USD consumers see the rounded scales, RigPAPR's reader the exact ones")
+                    report.warning(
+                        f"{res.clip_prims[ci]} frame {f}",
+                        f"UsdSkel's skinning differs from the project's LBS by {e:.3g} of the bbox diagonal "
+                        f"only because SkelAnimation scales are half3 (with the half-rounded scales: "
+                        f"{err_half[i]:.3g}); USD consumers see the rounded scales, RigPAPR's reader the exact ones",
+                    )
                 else:
-                    report.error(f"{res.clip_prims[ci]} frame {f}",
-                                 f"UsdSkel's skinning differs from the project's LBS by {e:.3g} of the bbox diagonal "
-                                 f"(tolerance {st.tolerance:g})")
+                    report.error(
+                        f"{res.clip_prims[ci]} frame {f}",
+                        f"UsdSkel's skinning differs from the project's LBS by {e:.3g} of the bbox diagonal "
+                        f"(tolerance {st.tolerance:g})",
+                    )
             if st.check_proxy and res.proxy_prim is not None:
-                prox = usdskel_skin_stage(stage, root_path, res.skeleton_prim, res.proxy_prim, anim_path, tcs)
+                prox = usdskel_skin_stage(
+                    stage, root_path, res.skeleton_prim, res.proxy_prim, anim_path, tcs
+                )
                 if prox.shape[1] != 6 * asset.num_points:
-                    report.warning(res.proxy_prim, f"proxy has {prox.shape[1]} vertices, not 6 per point; not compared")
+                    report.warning(
+                        res.proxy_prim,
+                        f"proxy has {prox.shape[1]} vertices, not 6 per point; not compared",
+                    )
                 else:
                     cen = prox.reshape(len(tcs), asset.num_points, 6, 3).mean(2)
                     pe = float((np.linalg.norm(cen - usd_pts, axis=-1).max()) / diag)
                     worst_proxy = pe if worst_proxy is None else max(worst_proxy, pe)
                     if pe > st.tolerance:
-                        report.warning(res.proxy_prim, f"skinned proxy centroids differ from the skinned points by {pe:.3g} "
-                                                       "of the bbox diagonal (a top-4 proxy of a K>4 skin does)")
+                        report.warning(
+                            res.proxy_prim,
+                            f"skinned proxy centroids differ from the skinned points by {pe:.3g} "
+                            "of the bbox diagonal (a top-4 proxy of a K>4 skin does)",
+                        )
     except (FormatError, Tf.ErrorException) as exc:
-        report.error(res.points_prim, f"UsdSkel skinning failed: {' '.join(str(exc).split())[:400]}")
+        report.error(
+            res.points_prim, f"UsdSkel skinning failed: {' '.join(str(exc).split())[:400]}"
+        )
     if worst_half is not None:
         report.checks["usdskel_max_rel_error_half_scales"] = worst_half
     report.checks["usdskel_max_rel_error"] = worst

@@ -24,6 +24,7 @@ Every ``rigpapr:`` attribute is listed in ``schemas/usd_namespace.md``. USD stor
 matrices, so matrices are transposed here and nowhere else; USD's ``GfQuatf`` memory order is
 (x, y, z, w), so quaternion arrays are reordered here and nowhere else.
 """
+
 from __future__ import annotations
 
 import re
@@ -35,7 +36,14 @@ FORMAT_VERSION = 1
 USD_SUFFIXES = (".usdc", ".usda", ".usdz", ".usd")
 
 # prim names below the root
-SKEL, CLOUD, PROXY, ANIMS, CAMERAS, RENDERER = "Skel", "Cloud", "Proxy", "Animations", "Cameras", "Renderer"
+SKEL, CLOUD, PROXY, ANIMS, CAMERAS, RENDERER = (
+    "Skel",
+    "Cloud",
+    "Proxy",
+    "Animations",
+    "Cameras",
+    "Renderer",
+)
 
 # attribute names (documented in schemas/usd_namespace.md)
 A_FORMAT_VERSION = f"{NS}:formatVersion"
@@ -58,7 +66,10 @@ A_FEATURE_DIM = f"{NS}:featureDim"
 PV_FEATURES = f"{NS}:features"  # primvar base name -> attribute primvars:rigpapr:features
 PV_INFLUENCE = f"{NS}:influence"
 PV_POINT_INDEX = f"{NS}:pointIndex"
-A_CAM = {k: f"{NS}:{k}" for k in ("name", "index", "fx", "fy", "cx", "cy", "width", "height", "near", "far")}
+A_CAM = {
+    k: f"{NS}:{k}"
+    for k in ("name", "index", "fx", "fy", "cx", "cy", "width", "height", "near", "far")
+}
 A_R_SETTINGS = f"{NS}:renderer:settings"
 A_R_NAMES = f"{NS}:renderer:weightNames"
 A_R_DTYPES = f"{NS}:renderer:weightDtypes"
@@ -71,9 +82,15 @@ HORIZONTAL_APERTURE = 36.0
 
 # numpy dtype -> (Sdf type name attribute, Vt array class name); the reader casts back to the dtype
 WEIGHT_TYPES = {
-    "float32": ("FloatArray", "FloatArray"), "int8": ("IntArray", "IntArray"), "int16": ("IntArray", "IntArray"),
-    "int32": ("IntArray", "IntArray"), "int64": ("Int64Array", "Int64Array"), "uint8": ("UCharArray", "UCharArray"),
-    "uint16": ("UIntArray", "UIntArray"), "uint32": ("UIntArray", "UIntArray"), "uint64": ("UInt64Array", "UInt64Array"),
+    "float32": ("FloatArray", "FloatArray"),
+    "int8": ("IntArray", "IntArray"),
+    "int16": ("IntArray", "IntArray"),
+    "int32": ("IntArray", "IntArray"),
+    "int64": ("Int64Array", "Int64Array"),
+    "uint8": ("UCharArray", "UCharArray"),
+    "uint16": ("UIntArray", "UIntArray"),
+    "uint32": ("UIntArray", "UIntArray"),
+    "uint64": ("UInt64Array", "UInt64Array"),
 }
 WEIGHT_STORE = {"int8": np.int32, "int16": np.int32, "uint16": np.uint32}
 
@@ -129,9 +146,13 @@ def camera_lens(c) -> dict:
     hap = HORIZONTAL_APERTURE
     focal = c.fx * hap / c.width
     vap = focal * c.height / c.fy
-    return {"focalLength": focal, "horizontalAperture": hap, "verticalAperture": vap,
-            "horizontalApertureOffset": (0.5 * c.width - c.cx) * hap / c.width,
-            "verticalApertureOffset": (c.cy - 0.5 * c.height) * vap / c.height}
+    return {
+        "focalLength": focal,
+        "horizontalAperture": hap,
+        "verticalAperture": vap,
+        "horizontalApertureOffset": (0.5 * c.width - c.cx) * hap / c.width,
+        "verticalApertureOffset": (c.cy - 0.5 * c.height) * vap / c.height,
+    }
 
 
 def intrinsics_from_lens(lens: dict, width: int, height: int) -> tuple[float, float, float, float]:

@@ -1,4 +1,5 @@
 """Options of the USD writer: ``UsdWriteSettings``, its named presets and how a call resolves them."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -16,7 +17,9 @@ class UsdWriteSettings:
     """Also write a skinned ``UsdGeom.Mesh`` proxy (an octahedron per point, 6 vertices / 8 triangles,
     scaled by the point radius) bound to the same skeleton, so DCCs (Blender) show it moving. The
     reader ignores it."""
-    proxy_influences: int | None = option(None, ge=1, integer=True, none_ok=True, unit="influences per vertex")
+    proxy_influences: int | None = option(
+        None, ge=1, integer=True, none_ok=True, unit="influences per vertex"
+    )
     """Influences per proxy vertex: None keeps all K (the proxy centroids then equal the skinned
     points); 4 keeps the top 4 renormalized (for importers limited to 4)."""
     proxy_scale: float = option(1.0, gt=0, unit="x point radius")

@@ -1,5 +1,6 @@
 """USD plumbing shared by the reader, the writer and the checks: importing usd-core, turning its
 errors into FormatError, opening a stage as the file is on disk now."""
+
 from __future__ import annotations
 
 import contextlib
@@ -27,8 +28,12 @@ def tf_errors_as_format_errors(path, action: str):
     try:
         yield
     except Tf.ErrorException as exc:
-        msgs = [" ".join(str(a.commentary).split()) for a in exc.args if getattr(a, "commentary", None)]
-        msgs = [re.sub(r"pxrInternal_v\d+_\d+_\d+__pxrReserved__::", "", m) for m in msgs] or [" ".join(str(exc).split())]
+        msgs = [
+            " ".join(str(a.commentary).split()) for a in exc.args if getattr(a, "commentary", None)
+        ]
+        msgs = [re.sub(r"pxrInternal_v\d+_\d+_\d+__pxrReserved__::", "", m) for m in msgs] or [
+            " ".join(str(exc).split())
+        ]
         detail = msgs[0] if len(msgs) == 1 else f"{msgs[0]} ({msgs[-1]})"
         raise FormatError(path, f"USD could not {action}: {detail[:600]}") from None
 
@@ -45,7 +50,9 @@ def open_stage(path, warnings_out: list | None = None):
         if existing:
             if existing.dirty:
                 if warnings_out is not None:
-                    warnings_out.append("the file is open in this process with unsaved edits; reading those edits")
+                    warnings_out.append(
+                        "the file is open in this process with unsaved edits; reading those edits"
+                    )
             else:
                 existing.Reload(True)
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)

@@ -1,5 +1,6 @@
 """USD (UsdSkel) writer for RiggedPointAsset (the layout: ``rigpapr_io.usd.schema``; the options:
 ``settings``). Bad input raises AssetError before anything is written; files are written atomically."""
+
 from __future__ import annotations
 
 import json
@@ -13,12 +14,52 @@ from ..atomic import atomic_path, partial_dir
 from ..errors import AssetError, FormatError
 from ..proxy import octahedron_proxy
 from ..transforms import compose_trs
-from .schema import (A_ASSET_NAME, A_BINDING_FRAME, A_CAM, A_CLIP_INDEX, A_CLIP_NAME, A_FEATURE_DIM, A_FORMAT_VERSION,
-                     A_FPS, A_JOINT_NAMES, A_NUM_FRAMES, A_PROVENANCE, A_R_DTYPES, A_R_NAMES, A_R_SETTINGS, A_R_WEIGHT,
-                     A_RADIUS, A_REST_R, A_REST_S, A_REST_T, A_ROLE, A_SCALES, A_WRITER, ANIMS, CAMERAS, CLOUD,
-                     FORMAT_VERSION, HALF_MAX, PROXY, PV_FEATURES, PV_INFLUENCE, PV_POINT_INDEX, RENDERER, ROLE_POINTS,
-                     ROLE_PROXY, SKEL, USD_SUFFIXES, WEIGHT_STORE, WEIGHT_TYPES, camera_lens, joint_paths, row_matrices,
-                     sanitize_identifier, unique_identifiers, wxyz_to_quatf_layout)
+from .schema import (
+    A_ASSET_NAME,
+    A_BINDING_FRAME,
+    A_CAM,
+    A_CLIP_INDEX,
+    A_CLIP_NAME,
+    A_FEATURE_DIM,
+    A_FORMAT_VERSION,
+    A_FPS,
+    A_JOINT_NAMES,
+    A_NUM_FRAMES,
+    A_PROVENANCE,
+    A_R_DTYPES,
+    A_R_NAMES,
+    A_R_SETTINGS,
+    A_R_WEIGHT,
+    A_RADIUS,
+    A_REST_R,
+    A_REST_S,
+    A_REST_T,
+    A_ROLE,
+    A_SCALES,
+    A_WRITER,
+    ANIMS,
+    CAMERAS,
+    CLOUD,
+    FORMAT_VERSION,
+    HALF_MAX,
+    PROXY,
+    PV_FEATURES,
+    PV_INFLUENCE,
+    PV_POINT_INDEX,
+    RENDERER,
+    ROLE_POINTS,
+    ROLE_PROXY,
+    SKEL,
+    USD_SUFFIXES,
+    WEIGHT_STORE,
+    WEIGHT_TYPES,
+    camera_lens,
+    joint_paths,
+    row_matrices,
+    sanitize_identifier,
+    unique_identifiers,
+    wxyz_to_quatf_layout,
+)
 from ..settings_base import pick_settings
 from .settings import UsdWriteSettings, resolve_settings
 from .stage import require_pxr, tf_errors_as_format_errors
@@ -47,14 +88,24 @@ def check_asset(asset) -> None:
     for a in asset.animations:
         big = np.abs(a.scales) > HALF_MAX
         if big.any():
-            raise AssetError(f"animation[{a.name}].scales", f"|scale| > {HALF_MAX} cannot be stored in UsdSkel's half3 scales")
+            raise AssetError(
+                f"animation[{a.name}].scales",
+                f"|scale| > {HALF_MAX} cannot be stored in UsdSkel's half3 scales",
+            )
 
 
 def _check_skin_fast(skin) -> None:
     """``Skin``'s invariants, re-checked without temporaries (Skin.__post_init__ costs ~0.3 s at 1M x 8)."""
     idx, w = skin.joint_indices, skin.joint_weights
-    if not (isinstance(idx, np.ndarray) and isinstance(w, np.ndarray) and idx.dtype == np.int32
-            and w.dtype == np.float32 and idx.ndim == 2 and idx.shape == w.shape and w.shape[1] >= 1):
+    if not (
+        isinstance(idx, np.ndarray)
+        and isinstance(w, np.ndarray)
+        and idx.dtype == np.int32
+        and w.dtype == np.float32
+        and idx.ndim == 2
+        and idx.shape == w.shape
+        and w.shape[1] >= 1
+    ):
         skin.__post_init__()  # coerces or raises the precise AssetError
         idx, w = skin.joint_indices, skin.joint_weights
     if not np.isfinite(w).all() or w.min() < 0:
@@ -62,7 +113,9 @@ def _check_skin_fast(skin) -> None:
     s = w.sum(axis=1, dtype=np.float64)
     if np.abs(s - 1).max() > WEIGHT_SUM_TOL:
         i = int(np.argmax(np.abs(s - 1)))
-        raise AssetError("skin.joint_weights", f"weights must sum to 1 per point; point {i} sums to {s[i]:.6g}")
+        raise AssetError(
+            "skin.joint_weights", f"weights must sum to 1 per point; point {i} sums to {s[i]:.6g}"
+        )
     if w.shape[1] > 1 and np.any(w[:, 1:] > w[:, :-1]):
         raise AssetError("skin.joint_weights", "weights must be sorted by decreasing weight")
     if idx.min() < 0:
@@ -70,8 +123,14 @@ def _check_skin_fast(skin) -> None:
 
 
 # ----------------------------------------------------------------------------- writer
-def save(asset: RiggedPointAsset, path, settings: UsdWriteSettings | str | None = None, *,
-         preset: str | UsdWriteSettings | None = None, **options) -> Path:
+def save(
+    asset: RiggedPointAsset,
+    path,
+    settings: UsdWriteSettings | str | None = None,
+    *,
+    preset: str | UsdWriteSettings | None = None,
+    **options,
+) -> Path:
     """Write ``asset`` to ``path`` (``.usdc``, ``.usda``, ``.usd`` = crate, or ``.usdz``), atomically.
 
     settings: a UsdWriteSettings or a preset name (``PRESETS``: "default", "dcc", "engine"; ``preset=`` is
@@ -80,11 +139,17 @@ def save(asset: RiggedPointAsset, path, settings: UsdWriteSettings | str | None 
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in USD_SUFFIXES:
-        raise FormatError(path, f"not a USD suffix '{path.suffix}'; expected one of {list(USD_SUFFIXES)}")
+        raise FormatError(
+            path, f"not a USD suffix '{path.suffix}'; expected one of {list(USD_SUFFIXES)}"
+        )
     settings = resolve_settings(pick_settings(settings, preset), **options)
     check_asset(asset)
     prov_json = _json_dumps(asset.provenance.to_dict(), "provenance")
-    settings_json = _json_dumps(asset.renderer.settings, "renderer.settings") if asset.renderer is not None else None
+    settings_json = (
+        _json_dumps(asset.renderer.settings, "renderer.settings")
+        if asset.renderer is not None
+        else None
+    )
     require_pxr()
     try:
         with tf_errors_as_format_errors(path, "write the file"):
@@ -114,15 +179,19 @@ def _package_usdz(usdc: Path, out: Path) -> None:
         raise FormatError(out, "could not write the usdz package")
 
 
-def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov_json: str,
-                 settings_json: str | None) -> None:
+def _write_stage(
+    asset: RiggedPointAsset,
+    path: Path,
+    st: UsdWriteSettings,
+    prov_json: str,
+    settings_json: str | None,
+) -> None:
     from pxr import Kind, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
     stage = Usd.Stage.CreateNew(str(path))
     if stage is None:
         raise FormatError(path, "USD could not create the file")
     skel_ = asset.skeleton
-    b = skel_.num_joints
     anims = asset.animations
     primary = anims[0] if anims else None
 
@@ -130,7 +199,9 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
     UsdGeom.SetStageMetersPerUnit(stage, asset.meters_per_unit)
     stage.SetTimeCodesPerSecond(primary.fps if primary else 30.0)
     stage.SetFramesPerSecond(primary.fps if primary else 30.0)
-    if primary is not None and primary.num_frames > 1:  # a one-frame clip is a pose, not a time range
+    if (
+        primary is not None and primary.num_frames > 1
+    ):  # a one-frame clip is a pose, not a time range
         stage.SetStartTimeCode(0)
         stage.SetEndTimeCode(primary.num_frames - 1)
 
@@ -139,7 +210,9 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
     stage.SetDefaultPrim(root.GetPrim())
     rp = root.GetPrim()
     rp.CreateAttribute(A_FORMAT_VERSION, Sdf.ValueTypeNames.Int, custom=True).Set(FORMAT_VERSION)
-    rp.CreateAttribute(A_WRITER, Sdf.ValueTypeNames.String, custom=True).Set(f"rigpapr {__version__}")
+    rp.CreateAttribute(A_WRITER, Sdf.ValueTypeNames.String, custom=True).Set(
+        f"rigpapr {__version__}"
+    )
     rp.CreateAttribute(A_ASSET_NAME, Sdf.ValueTypeNames.String, custom=True).Set(asset.name)
     rp.CreateAttribute(A_PROVENANCE, Sdf.ValueTypeNames.String, custom=True).Set(prov_json)
     Usd.ModelAPI(rp).SetKind(Kind.Tokens.component)
@@ -154,14 +227,19 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
     skel.CreateBindTransformsAttr(Vt.Matrix4dArray.FromNumpy(row_matrices(skel_.bind_matrices)))
     rest_local = compose_trs(skel_.rest_translations, skel_.rest_rotations, skel_.rest_scales)
     skel.CreateRestTransformsAttr(Vt.Matrix4dArray.FromNumpy(row_matrices(rest_local)))
-    sp.CreateAttribute(A_JOINT_NAMES, Sdf.ValueTypeNames.StringArray, custom=True).Set(Vt.StringArray(skel_.names))
+    sp.CreateAttribute(A_JOINT_NAMES, Sdf.ValueTypeNames.StringArray, custom=True).Set(
+        Vt.StringArray(skel_.names)
+    )
     if st.exact_copies:
         sp.CreateAttribute(A_REST_T, Sdf.ValueTypeNames.Float3Array, custom=True).Set(
-            Vt.Vec3fArray.FromNumpy(skel_.rest_translations))
+            Vt.Vec3fArray.FromNumpy(skel_.rest_translations)
+        )
         sp.CreateAttribute(A_REST_R, Sdf.ValueTypeNames.QuatfArray, custom=True).Set(
-            Vt.QuatfArray.FromNumpy(wxyz_to_quatf_layout(skel_.rest_rotations)))
+            Vt.QuatfArray.FromNumpy(wxyz_to_quatf_layout(skel_.rest_rotations))
+        )
         sp.CreateAttribute(A_REST_S, Sdf.ValueTypeNames.Float3Array, custom=True).Set(
-            Vt.Vec3fArray.FromNumpy(skel_.rest_scales))
+            Vt.Vec3fArray.FromNumpy(skel_.rest_scales)
+        )
 
     # -- animations
     if anims:
@@ -179,9 +257,14 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
         p.CreateAttribute(A_FPS, Sdf.ValueTypeNames.Double, custom=True).Set(a.fps)
         p.CreateAttribute(A_NUM_FRAMES, Sdf.ValueTypeNames.Int, custom=True).Set(a.num_frames)
         p.CreateAttribute(A_BINDING_FRAME, Sdf.ValueTypeNames.Int, custom=True).Set(
-            -1 if a.binding_frame is None else a.binding_frame)
+            -1 if a.binding_frame is None else a.binding_frame
+        )
         tr, rot, sc = an.CreateTranslationsAttr(), an.CreateRotationsAttr(), an.CreateScalesAttr()
-        exact = p.CreateAttribute(A_SCALES, Sdf.ValueTypeNames.Float3Array, custom=True) if st.exact_copies else None
+        exact = (
+            p.CreateAttribute(A_SCALES, Sdf.ValueTypeNames.Float3Array, custom=True)
+            if st.exact_copies
+            else None
+        )
         q_layout = wxyz_to_quatf_layout(a.rotations)
         s_half = a.scales.astype(np.float16)
         with Sdf.ChangeBlock():
@@ -198,7 +281,7 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
 
     # -- points
     pc, skin = asset.points, asset.skin
-    n, k = pc.num_points, skin.k
+    n = pc.num_points
     pts = UsdGeom.Points.Define(stage, root_path.AppendChild(CLOUD))
     pp = pts.GetPrim()
     pp.CreateAttribute(A_ROLE, Sdf.ValueTypeNames.Token, custom=True).Set(ROLE_POINTS)
@@ -206,7 +289,10 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
     pts.CreateWidthsAttr(Vt.FloatArray([2.0 * pc.radius]))
     pts.SetWidthsInterpolation(UsdGeom.Tokens.constant)
     pts.CreateIdsAttr(Vt.Int64Array.FromNumpy(np.arange(n, dtype=np.int64)))
-    lo, hi = pc.positions.min(0).astype(np.float64) - pc.radius, pc.positions.max(0).astype(np.float64) + pc.radius
+    lo, hi = (
+        pc.positions.min(0).astype(np.float64) - pc.radius,
+        pc.positions.max(0).astype(np.float64) + pc.radius,
+    )
     pts.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([lo, hi]).astype(np.float32)))
     pp.CreateAttribute(A_RADIUS, Sdf.ValueTypeNames.Double, custom=True).Set(pc.radius)
     _bind(pp, skel, skin.joint_indices, skin.joint_weights)
@@ -214,10 +300,12 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
     d = pc.feature_dim
     if d > 0:
         pv.CreatePrimvar(PV_FEATURES, Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex, d).Set(
-            Vt.FloatArray.FromNumpy(pc.features.reshape(-1)))
+            Vt.FloatArray.FromNumpy(pc.features.reshape(-1))
+        )
     pp.CreateAttribute(A_FEATURE_DIM, Sdf.ValueTypeNames.Int, custom=True).Set(d)
     pv.CreatePrimvar(PV_INFLUENCE, Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex).Set(
-        Vt.FloatArray.FromNumpy(pc.influence))
+        Vt.FloatArray.FromNumpy(pc.influence)
+    )
     if pc.colors is not None:
         pts.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex).Set(Vt.Vec3fArray.FromNumpy(pc.colors))
 
@@ -231,7 +319,9 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
 
     # -- bounds: extentsHint on the SkelRoot at every frame of the primary clip (UsdSkel does not
     # skin the Points' extent, so bounds from the rest extent miss the moving points)
-    n_box = len(asset.animations) if asset.cameras else min(1, len(asset.animations))  # cameras see every clip
+    n_box = (
+        len(asset.animations) if asset.cameras else min(1, len(asset.animations))
+    )  # cameras see every clip
     clip_boxes = [_frame_boxes(asset, ci) for ci in range(n_box)]
     hints = skinned_extents_hint(asset, st, clip_boxes[0] if clip_boxes else None)
     model = UsdGeom.ModelAPI(rp)
@@ -244,7 +334,9 @@ def _write_stage(asset: RiggedPointAsset, path: Path, st: UsdWriteSettings, prov
         cam_root = Sdf.Path("/" + (CAMERAS if root_path.name != CAMERAS else CAMERAS + "_"))
         UsdGeom.Scope.Define(stage, cam_root)
         lo, hi = _bounds_over_clips(asset, clip_boxes)
-        for ci, (c, cid) in enumerate(zip(asset.cameras, unique_identifiers(c.name for c in asset.cameras))):
+        for ci, (c, cid) in enumerate(
+            zip(asset.cameras, unique_identifiers(c.name for c in asset.cameras))
+        ):
             _write_camera(stage, cam_root.AppendChild(cid), c, ci, st, clipping_range(c, lo, hi))
 
     # -- renderer
@@ -261,15 +353,19 @@ def _bind(prim, skel, idx: np.ndarray, w: np.ndarray) -> None:
     k = idx.shape[1]
     b = UsdSkel.BindingAPI.Apply(prim)
     b.CreateSkeletonRel().SetTargets([skel.GetPath()])
-    b.CreateJointIndicesPrimvar(constant=False, elementSize=k).Set(Vt.IntArray.FromNumpy(np.ascontiguousarray(idx, np.int32).reshape(-1)))
-    b.CreateJointWeightsPrimvar(constant=False, elementSize=k).Set(Vt.FloatArray.FromNumpy(np.ascontiguousarray(w, np.float32).reshape(-1)))
+    b.CreateJointIndicesPrimvar(constant=False, elementSize=k).Set(
+        Vt.IntArray.FromNumpy(np.ascontiguousarray(idx, np.int32).reshape(-1))
+    )
+    b.CreateJointWeightsPrimvar(constant=False, elementSize=k).Set(
+        Vt.FloatArray.FromNumpy(np.ascontiguousarray(w, np.float32).reshape(-1))
+    )
     b.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
 
 
 def _write_proxy(stage, path, skel, asset: RiggedPointAsset, st: UsdWriteSettings):
     from pxr import Sdf, UsdGeom, Vt
 
-    pc, skin = asset.points, asset.skin
+    pc = asset.points
     n = pc.num_points
     verts, faces = octahedron_proxy(pc.positions, pc.radius * st.proxy_scale)
     faces = faces.astype(np.int32).reshape(-1)
@@ -286,13 +382,18 @@ def _write_proxy(stage, path, skel, asset: RiggedPointAsset, st: UsdWriteSetting
     idx, w = ps.joint_indices, ps.joint_weights
     _bind(mp, skel, np.repeat(idx, 6, axis=0), np.repeat(w, 6, axis=0))
     col = pc.colors if pc.colors is not None else np.full((n, 3), 0.6, np.float32)
-    mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex).Set(Vt.Vec3fArray.FromNumpy(np.repeat(col, 6, axis=0)))
-    UsdGeom.PrimvarsAPI(mp).CreatePrimvar(PV_POINT_INDEX, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex).Set(
-        Vt.IntArray.FromNumpy(np.repeat(np.arange(n, dtype=np.int32), 6)))
+    mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex).Set(
+        Vt.Vec3fArray.FromNumpy(np.repeat(col, 6, axis=0))
+    )
+    UsdGeom.PrimvarsAPI(mp).CreatePrimvar(
+        PV_POINT_INDEX, Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex
+    ).Set(Vt.IntArray.FromNumpy(np.repeat(np.arange(n, dtype=np.int32), 6)))
     return mesh
 
 
-def _write_camera(stage, path, c, index: int, st: UsdWriteSettings, clip_range: tuple[float, float]) -> None:
+def _write_camera(
+    stage, path, c, index: int, st: UsdWriteSettings, clip_range: tuple[float, float]
+) -> None:
     from pxr import Gf, Sdf, UsdGeom
 
     cam = UsdGeom.Camera.Define(stage, path)
@@ -312,7 +413,9 @@ def _write_camera(stage, path, c, index: int, st: UsdWriteSettings, clip_range: 
     p.CreateAttribute(A_CAM["height"], Sdf.ValueTypeNames.Int, custom=True).Set(c.height)
     if st.exact_copies:
         for k in ("fx", "fy", "cx", "cy", "near", "far"):
-            p.CreateAttribute(A_CAM[k], Sdf.ValueTypeNames.Double, custom=True).Set(float(getattr(c, k)))
+            p.CreateAttribute(A_CAM[k], Sdf.ValueTypeNames.Double, custom=True).Set(
+                float(getattr(c, k))
+            )
 
 
 def _frame_boxes(asset: RiggedPointAsset, clip: int, skin: Skin | None = None) -> np.ndarray:
@@ -345,12 +448,16 @@ def _proxy_skin(asset: RiggedPointAsset, st: UsdWriteSettings) -> Skin:
     """The skin of the mesh proxy's vertices (all K, or the top ``proxy_influences`` renormalized)."""
     skin = asset.skin
     if st.proxy_influences is not None and st.proxy_influences < skin.k:
-        return Skin.from_topk(skin.joint_indices[:, :st.proxy_influences], skin.joint_weights[:, :st.proxy_influences])
+        return Skin.from_topk(
+            skin.joint_indices[:, : st.proxy_influences],
+            skin.joint_weights[:, : st.proxy_influences],
+        )
     return skin
 
 
-def skinned_extents_hint(asset: RiggedPointAsset, st: UsdWriteSettings, boxes: np.ndarray | None = None
-                         ) -> list[np.ndarray]:
+def skinned_extents_hint(
+    asset: RiggedPointAsset, st: UsdWriteSettings, boxes: np.ndarray | None = None
+) -> list[np.ndarray]:
     """The SkelRoot's ``extentsHint`` at each frame of the primary clip (one entry when the asset has
     no clip or a one-frame one): float32 [2 * P, 3] min/max pairs in UsdGeom's purpose order
     (default, render, proxy; an empty purpose is the box (+inf, -inf)). The Points' box is the skinned
@@ -363,17 +470,24 @@ def skinned_extents_hint(asset: RiggedPointAsset, st: UsdWriteSettings, boxes: n
     if asset.animations:
         boxes = _frame_boxes(asset, 0) if boxes is None else boxes
         pskin = _proxy_skin(asset, st)
-        pboxes = _frame_boxes(asset, 0, pskin) if st.mesh_proxy and pskin is not asset.skin else boxes
+        pboxes = (
+            _frame_boxes(asset, 0, pskin) if st.mesh_proxy and pskin is not asset.skin else boxes
+        )
     else:
-        boxes = pboxes = np.stack([pc.positions.min(0), pc.positions.max(0), np.ones(3)])[None].astype(np.float64)
+        boxes = pboxes = np.stack([pc.positions.min(0), pc.positions.max(0), np.ones(3)])[
+            None
+        ].astype(np.float64)
     empty = np.array([[np.inf] * 3, [-np.inf] * 3], np.float32)
     hints = []
     for box, pbox in zip(boxes, pboxes):
         pts = _grow(box[0], box[1], pc.radius)
         if st.mesh_proxy:
             prx = _grow(pbox[0], pbox[1], pc.radius * st.proxy_scale * pbox[2, 0])
-            hints.append(np.concatenate([empty, pts, prx]) if st.proxy_purpose == "proxy" else
-                         np.stack([np.minimum(pts[0], prx[0]), np.maximum(pts[1], prx[1])]))
+            hints.append(
+                np.concatenate([empty, pts, prx])
+                if st.proxy_purpose == "proxy"
+                else np.stack([np.minimum(pts[0], prx[0]), np.maximum(pts[1], prx[1])])
+            )
         else:
             hints.append(pts)
     return hints
@@ -418,14 +532,24 @@ def _write_renderer(stage, path, r, settings_json: str) -> None:
     dtypes = [r.weights[k].dtype.name for k in names]
     for k, dt in zip(names, dtypes):
         if dt not in WEIGHT_TYPES:
-            raise AssetError(f"renderer.weights[{k}]", f"dtype {dt} has no USD array type; expected one of {sorted(WEIGHT_TYPES)}")
-    p.CreateAttribute(A_R_NAMES, Sdf.ValueTypeNames.StringArray, custom=True).Set(Vt.StringArray(names))
-    p.CreateAttribute(A_R_DTYPES, Sdf.ValueTypeNames.StringArray, custom=True).Set(Vt.StringArray(dtypes))
+            raise AssetError(
+                f"renderer.weights[{k}]",
+                f"dtype {dt} has no USD array type; expected one of {sorted(WEIGHT_TYPES)}",
+            )
+    p.CreateAttribute(A_R_NAMES, Sdf.ValueTypeNames.StringArray, custom=True).Set(
+        Vt.StringArray(names)
+    )
+    p.CreateAttribute(A_R_DTYPES, Sdf.ValueTypeNames.StringArray, custom=True).Set(
+        Vt.StringArray(dtypes)
+    )
     for i, (k, dt) in enumerate(zip(names, dtypes)):
         a = r.weights[k]
         tname, vname = WEIGHT_TYPES[dt]
         flat = np.ascontiguousarray(a.reshape(-1).astype(WEIGHT_STORE.get(dt, a.dtype), copy=False))
         attr = A_R_WEIGHT.format(i)
-        p.CreateAttribute(attr, getattr(Sdf.ValueTypeNames, tname), custom=True).Set(getattr(Vt, vname).FromNumpy(flat))
+        p.CreateAttribute(attr, getattr(Sdf.ValueTypeNames, tname), custom=True).Set(
+            getattr(Vt, vname).FromNumpy(flat)
+        )
         p.CreateAttribute(attr + ":shape", Sdf.ValueTypeNames.Int64Array, custom=True).Set(
-            Vt.Int64Array.FromNumpy(np.asarray(a.shape, dtype=np.int64)))
+            Vt.Int64Array.FromNumpy(np.asarray(a.shape, dtype=np.int64))
+        )

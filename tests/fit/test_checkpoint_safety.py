@@ -1,5 +1,6 @@
 """--resume never unpickles: a checkpoint holds tensors and plain values only and is read with
 torch.load(weights_only=True); a planted pickle that would run code is refused and its code never runs."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -23,7 +24,9 @@ class _Planted:
 
 
 def _plant(path, marker):
-    torch.save({"version": CHECKPOINT_VERSION, "fingerprint": "x", "payload": _Planted(marker)}, path)
+    torch.save(
+        {"version": CHECKPOINT_VERSION, "fingerprint": "x", "payload": _Planted(marker)}, path
+    )
 
 
 def test_the_planted_file_really_runs_code_when_unpickled(tmp_path):
@@ -52,10 +55,14 @@ def test_pretrain_resume_refuses_a_planted_pickle(tmp_path):
 
 def test_an_old_format_checkpoint_gets_a_clear_message(tmp_path):
     ck = tmp_path / "checkpoint.pt"
-    torch.save({"version": 1, "fingerprint": "x", "lr": np.float64(0.1)}, ck)  # numpy scalars pickled
+    torch.save(
+        {"version": 1, "fingerprint": "x", "lr": np.float64(0.1)}, ck
+    )  # numpy scalars pickled
     with pytest.raises(InputError, match="older version of rigpapr"):
         Checkpointer(ck, "x").load()
-    save_state(ck, {"version": 1, "fingerprint": "x"})  # readable, but a version this one does not read
+    save_state(
+        ck, {"version": 1, "fingerprint": "x"}
+    )  # readable, but a version this one does not read
     with pytest.raises(InputError, match="version 1.*reads version 2"):
         Checkpointer(ck, "x").load()
 
@@ -73,17 +80,25 @@ def test_garbage_and_non_files_are_refused(tmp_path):
 
 def test_state_round_trips_bit_for_bit(tmp_path):
     rng = np.random.default_rng(3)
-    st = {"version": CHECKPOINT_VERSION, "fingerprint": "f",
-          "a": rng.standard_normal((3, 4)).astype(np.float32), "i": np.arange(5, dtype=np.int64)[::2],
-          "s": np.float32(0.1), "u": np.uint32(7), "rng": rng.bit_generator.state, "t": torch.randn(3),
-          "nested": [(1, 2.5, None), {"k": np.array([True, False])}], "big": 2 ** 127 + 1}
+    st = {
+        "version": CHECKPOINT_VERSION,
+        "fingerprint": "f",
+        "a": rng.standard_normal((3, 4)).astype(np.float32),
+        "i": np.arange(5, dtype=np.int64)[::2],
+        "s": np.float32(0.1),
+        "u": np.uint32(7),
+        "rng": rng.bit_generator.state,
+        "t": torch.randn(3),
+        "nested": [(1, 2.5, None), {"k": np.array([True, False])}],
+        "big": 2**127 + 1,
+    }
     save_state(tmp_path / "s.pt", st)
     back = load_state(tmp_path / "s.pt")
     assert back["a"].dtype == np.float32 and np.array_equal(back["a"], st["a"])
     assert np.array_equal(back["i"], [0, 2, 4]) and back["i"].dtype == np.int64
     assert type(back["s"]) is np.float32 and back["s"] == st["s"]
     assert type(back["u"]) is np.uint32 and back["u"] == 7
-    assert back["rng"] == st["rng"] and back["big"] == 2 ** 127 + 1
+    assert back["rng"] == st["rng"] and back["big"] == 2**127 + 1
     assert torch.equal(back["t"], st["t"])
     assert back["nested"][0] == (1, 2.5, None) and back["nested"][1]["k"].tolist() == [True, False]
     r2 = np.random.default_rng()

@@ -1,4 +1,5 @@
 """`rigpapr fit` end to end from files (frame folder, camera JSON, depth EXR, masks, tracks .npz)."""
+
 from __future__ import annotations
 
 import json
@@ -17,8 +18,14 @@ def test_load_video_inputs_reads_every_prior(tmp_path):
     cloud, rig = tiny_assets()
     video = _video3((cloud, rig, tiny_camera()))
     _write_inputs(tmp_path, video)
-    v = load_video_inputs(tmp_path / "frames", tmp_path / "camera.json", masks=tmp_path / "masks",
-                          depth=tmp_path / "depth", tracks=tmp_path / "tracks.npz", fps=12)
+    v = load_video_inputs(
+        tmp_path / "frames",
+        tmp_path / "camera.json",
+        masks=tmp_path / "masks",
+        depth=tmp_path / "depth",
+        tracks=tmp_path / "tracks.npz",
+        fps=12,
+    )
     assert v.frames.shape == video.frames.shape and v.fps == 12
     np.testing.assert_array_equal(v.masks, video.masks)
     np.testing.assert_array_equal(v.depth, video.depth.astype(np.float32))  # EXR float32 is exact
@@ -48,11 +55,35 @@ def test_cli_fit_writes_outputs(tmp_path, capsys):
     s = _small_settings()
     (tmp_path / "fit.json").write_text(s.to_json())
     out = tmp_path / "out"
-    rc = main(["fit", "--cloud", str(tmp_path / "cloud.usdc"), "--rig", str(tmp_path / "rig.usdc"),
-               "--video", str(tmp_path / "frames"), "--camera", str(tmp_path / "camera.json"),
-               "--masks", str(tmp_path / "masks"), "--depth", str(tmp_path / "depth"),
-               "--tracks", str(tmp_path / "tracks.npz"), "--settings", str(tmp_path / "fit.json"),
-               "--out", str(out), "--quiet", "--no-preview", "--seed", "3", "--set", 'track_balance="joint"'])
+    rc = main(
+        [
+            "fit",
+            "--cloud",
+            str(tmp_path / "cloud.usdc"),
+            "--rig",
+            str(tmp_path / "rig.usdc"),
+            "--video",
+            str(tmp_path / "frames"),
+            "--camera",
+            str(tmp_path / "camera.json"),
+            "--masks",
+            str(tmp_path / "masks"),
+            "--depth",
+            str(tmp_path / "depth"),
+            "--tracks",
+            str(tmp_path / "tracks.npz"),
+            "--settings",
+            str(tmp_path / "fit.json"),
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-preview",
+            "--seed",
+            "3",
+            "--set",
+            'track_balance="joint"',
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     assert "final" in text and "PSNR" in text
@@ -62,16 +93,48 @@ def test_cli_fit_writes_outputs(tmp_path, capsys):
     assert set(roles) >= {"video", "camera", "masks", "depth", "tracks", "cloud", "rig"}
     assert len(roles["camera"]["sha256"]) == 64
     written = json.loads((out / "fit_settings.json").read_text())
-    assert written["seed"] == 3 and written["track_balance"] == "joint"  # --set applies on top of --settings
+    assert (
+        written["seed"] == 3 and written["track_balance"] == "joint"
+    )  # --set applies on top of --settings
     # a bad input is an error message and exit code 1, not a traceback
-    rc = main(["fit", "--cloud", str(tmp_path / "cloud.usdc"), "--video", str(tmp_path / "frames"),
-               "--camera", str(tmp_path / "camera.json"), "--masks", str(tmp_path / "masks"),
-               "--depth", str(tmp_path / "depth"), "--binding-frame", "7", "--out", str(tmp_path / "o2"), "--quiet"])
+    rc = main(
+        [
+            "fit",
+            "--cloud",
+            str(tmp_path / "cloud.usdc"),
+            "--video",
+            str(tmp_path / "frames"),
+            "--camera",
+            str(tmp_path / "camera.json"),
+            "--masks",
+            str(tmp_path / "masks"),
+            "--depth",
+            str(tmp_path / "depth"),
+            "--binding-frame",
+            "7",
+            "--out",
+            str(tmp_path / "o2"),
+            "--quiet",
+        ]
+    )
     assert rc == 1
     assert "binding_frame: 7 is outside" in capsys.readouterr().err
-    rc = main(["fit", "--cloud", str(tmp_path / "cloud.usdc"), "--video", str(tmp_path / "frames"),
-               "--camera", str(tmp_path / "camera.json"), "--set", "phase1.w_dpth=1", "--out", str(tmp_path / "o3"),
-               "--quiet"])
+    rc = main(
+        [
+            "fit",
+            "--cloud",
+            str(tmp_path / "cloud.usdc"),
+            "--video",
+            str(tmp_path / "frames"),
+            "--camera",
+            str(tmp_path / "camera.json"),
+            "--set",
+            "phase1.w_dpth=1",
+            "--out",
+            str(tmp_path / "o3"),
+            "--quiet",
+        ]
+    )
     assert rc == 1 and "unknown setting phase1.w_dpth" in capsys.readouterr().err
     assert not (tmp_path / "o3").exists()  # refused before anything is written
 

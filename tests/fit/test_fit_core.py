@@ -1,4 +1,5 @@
 """Unit tests of the fit's pieces against independent float64 computations."""
+
 from __future__ import annotations
 
 import json
@@ -31,7 +32,9 @@ def _skeleton_with_rest_rotation():
     # a skeleton whose rest rotations are not identity (bind = FK of the rest): exercises base_R
     from rigpapr_io.kinematics import axis_angle_to_quat, compose_trs, forward_kinematics
 
-    q = axis_angle_to_quat(torch.tensor([[0.0, 0.0, 0.3], [0.2, -0.1, 0.0], [0.0, 0.4, 0.1]], dtype=torch.float64))
+    q = axis_angle_to_quat(
+        torch.tensor([[0.0, 0.0, 0.3], [0.2, -0.1, 0.0], [0.0, 0.4, 0.1]], dtype=torch.float64)
+    )
     t = torch.tensor([[0.5, 0.1, 0.0], [1.0, 0.0, 0.0], [1.0, 0.2, 0.0]], dtype=torch.float64)
     s = torch.ones(3, 3, dtype=torch.float64)
     bind = forward_kinematics(PARENTS, compose_trs(t, q, s)).numpy()
@@ -51,15 +54,22 @@ def test_rig_bind_pose_is_identity_and_matches_asset_lbs():
     rt = np.array([0.3, -0.2, 0.1])
     pts = chain_points(200)
     w = chain_weights(pts)
-    got = rig.deform(torch.as_tensor(pts, dtype=torch.float64), torch.as_tensor(w, dtype=torch.float64),
-                     torch.as_tensor(om), torch.as_tensor(rt), torch.as_tensor(de)).numpy()
+    got = rig.deform(
+        torch.as_tensor(pts, dtype=torch.float64),
+        torch.as_tensor(w, dtype=torch.float64),
+        torch.as_tensor(om),
+        torch.as_tensor(rt),
+        torch.as_tensor(de),
+    ).numpy()
     quats = rig.quaternions(torch.as_tensor(om)[None], torch.as_tensor(de)[None]).numpy()
     tr = np.tile(rig.base_t.numpy()[None], (1, 1, 1))
     tr[0, 0] = rt
     anim = Animation("fit", 10, quats, tr, np.ones((1, 3, 3)), None)
     from rigpapr_io.asset import PointCloud
 
-    asset = RiggedPointAsset(PointCloud(pts, np.zeros((200, 0)), np.ones(200)), skel, Skin.from_dense(w, 3), [anim])
+    asset = RiggedPointAsset(
+        PointCloud(pts, np.zeros((200, 0)), np.ones(200)), skel, Skin.from_dense(w, 3), [anim]
+    )
     want = asset.pose(0)
     assert np.abs(got - want).max() < 2e-5  # asset stores float32 quaternions
     # and against a hand-written float64 FK: local_b = T(base_t) R(base_R exp(ω) exp(δ))
@@ -82,7 +92,9 @@ def test_rig_gradcheck():
     om = torch.randn(3, 3, dtype=torch.float64, requires_grad=True)
     rt = torch.randn(3, dtype=torch.float64, requires_grad=True)
     de = torch.randn(3, 3, dtype=torch.float64, requires_grad=True) * 0.1
-    assert torch.autograd.gradcheck(lambda o, r, d: rig.deform(pts, w, o, r, d), (om, rt, de.detach().requires_grad_()))
+    assert torch.autograd.gradcheck(
+        lambda o, r, d: rig.deform(pts, w, o, r, d), (om, rt, de.detach().requires_grad_())
+    )
 
 
 def test_rig_shape_errors():
@@ -155,16 +167,26 @@ def test_depth_term_of_a_subsample_ignores_points_occluded_by_unsampled_ones():
     mask = torch.ones(h, w, dtype=torch.bool)
     uv = np.stack(np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5), -1).reshape(-1, 2)
     uv_all = torch.as_tensor(np.r_[uv, uv])
-    z_all = torch.as_tensor(np.r_[true_depth.reshape(-1), true_depth.reshape(-1) + 1.0], dtype=torch.float64)
+    z_all = torch.as_tensor(
+        np.r_[true_depth.reshape(-1), true_depth.reshape(-1) + 1.0], dtype=torch.float64
+    )
     front = terms.visible_front(uv_all, z_all, w, h, cell=1)
-    assert front[:h * w].all() and not front[h * w:].any()
-    back = torch.arange(h * w, 2 * h * w)  # a subsample that happens to hold only the occluded layer
+    assert front[: h * w].all() and not front[h * w :].any()
+    back = torch.arange(
+        h * w, 2 * h * w
+    )  # a subsample that happens to hold only the occluded layer
     zb = z_all[back].clone().requires_grad_(True)
     pts = torch.zeros(len(back), 3, dtype=torch.float64)
-    loss, _, n = terms.depth_loss(pts, uv_all[back], zb, prior, mask, w, h, cell=1, scale=1.0, front=front[back])
+    loss, _, n = terms.depth_loss(
+        pts, uv_all[back], zb, prior, mask, w, h, cell=1, scale=1.0, front=front[back]
+    )
     assert n == 0 and float(loss) == 0.0
-    naive, _, n_naive = terms.depth_loss(pts, uv_all[back], zb, prior, mask, w, h, cell=1, scale=1.0)
-    assert n_naive == h * w and float(naive) > 0  # the subsample-only test: every hidden point "visible"
+    naive, _, n_naive = terms.depth_loss(
+        pts, uv_all[back], zb, prior, mask, w, h, cell=1, scale=1.0
+    )
+    assert (
+        n_naive == h * w and float(naive) > 0
+    )  # the subsample-only test: every hidden point "visible"
 
 
 def test_depth_loss_median_scale_has_no_drift_along_the_global_scale():
@@ -176,7 +198,9 @@ def test_depth_loss_median_scale_has_no_drift_along_the_global_scale():
     true_depth = rng.uniform(2.0, 3.0, (h, w))
     prior = torch.as_tensor(true_depth * 4.0, dtype=torch.float64)
     mask = torch.ones(h, w, dtype=torch.bool)
-    uv = torch.as_tensor(np.stack(np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5), -1).reshape(-1, 2))
+    uv = torch.as_tensor(
+        np.stack(np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5), -1).reshape(-1, 2)
+    )
     z = true_depth.reshape(-1) + rng.normal(0.0, 0.02, h * w)  # points ~1 % off the surface
     out = rng.random(z.shape) < 0.15
     z[out] += rng.uniform(0.3, 1.0, out.sum())  # 15 % of the visible points far behind the surface
@@ -188,10 +212,17 @@ def test_depth_loss_median_scale_has_no_drift_along_the_global_scale():
         loss.backward()
         ratio = z / (true_depth.reshape(-1) * 4.0)
         if mode == "median":
-            assert s_ == pytest.approx(float(np.sort(ratio)[(len(ratio) - 1) // 2]), rel=1e-12)  # lower median
+            assert s_ == pytest.approx(
+                float(np.sort(ratio)[(len(ratio) - 1) // 2]), rel=1e-12
+            )  # lower median
             assert s_ == pytest.approx(0.25, rel=5e-3)  # the inliers' scale
         else:
-            assert s_ == pytest.approx(float((z * true_depth.reshape(-1) * 4).sum() / ((true_depth.reshape(-1) * 4) ** 2).sum()))
+            assert s_ == pytest.approx(
+                float(
+                    (z * true_depth.reshape(-1) * 4).sum()
+                    / ((true_depth.reshape(-1) * 4) ** 2).sum()
+                )
+            )
             assert s_ > 0.25 * 1.01
         # d loss / d e of z -> (1 + e) z at e = 0, relative to the gradient's size
         proj[mode] = float((zt.grad * zt.detach()).sum() / (zt.grad.abs() * zt.detach()).sum())
@@ -210,13 +241,26 @@ def test_regularizers_against_brute_force():
     assert got == pytest.approx(want, rel=1e-12)
     ent = float(terms.weight_entropy(torch.as_tensor(w)))
     assert ent == pytest.approx(np.mean(-(w * np.log(w)).sum(1)), rel=1e-12)
-    assert float(terms.weight_entropy(torch.eye(4, dtype=torch.float64))) == pytest.approx(0.0, abs=1e-9)
-    r1 = torch.as_tensor(np.stack([[_rodrigues(rng.normal(size=3)) for _ in range(3)] for _ in range(2)]))
-    rc = torch.as_tensor(np.stack([[_rodrigues(0.1 * rng.normal(size=3)) for _ in range(3)] for _ in range(2)]))
+    assert float(terms.weight_entropy(torch.eye(4, dtype=torch.float64))) == pytest.approx(
+        0.0, abs=1e-9
+    )
+    r1 = torch.as_tensor(
+        np.stack([[_rodrigues(rng.normal(size=3)) for _ in range(3)] for _ in range(2)])
+    )
+    rc = torch.as_tensor(
+        np.stack([[_rodrigues(0.1 * rng.normal(size=3)) for _ in range(3)] for _ in range(2)])
+    )
     al = torch.tensor([1.5, 1.0, 0.5], dtype=torch.float64)
     got = float(terms.composed_rotation_penalty(r1, rc, al))
-    want = np.mean([[al[b].item() * np.sum((r1[t, b].numpy() @ rc[t, b].numpy() - np.eye(3)) ** 2) for b in range(3)]
-                    for t in range(2)])
+    want = np.mean(
+        [
+            [
+                al[b].item() * np.sum((r1[t, b].numpy() @ rc[t, b].numpy() - np.eye(3)) ** 2)
+                for b in range(3)
+            ]
+            for t in range(2)
+        ]
+    )
     assert got == pytest.approx(want, rel=1e-12)
     # ARAP: zero for a rigid motion, positive for a stretch
     p0 = torch.as_tensor(rng.normal(size=(30, 3)))
@@ -224,9 +268,13 @@ def test_regularizers_against_brute_force():
     rot = torch.as_tensor(_rodrigues(np.array([0.3, -0.2, 0.5])))
     p = p0 @ rot.T + torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64)
     assert float(terms.arap_loss(p, p[nbr], p0, p0[nbr])) < 1e-20
-    assert float(terms.arap_loss(1.1 * p0, 1.1 * p0[nbr], p0, p0[nbr])) == pytest.approx(0.01, rel=1e-9)
+    assert float(terms.arap_loss(1.1 * p0, 1.1 * p0[nbr], p0, p0[nbr])) == pytest.approx(
+        0.01, rel=1e-9
+    )
     uv = torch.tensor([[0.0, 0.0], [3.0, 4.0]])
-    assert float(terms.track_loss(uv, torch.zeros(2, 2), torch.tensor([0.0, 1.0]), 10.0)) == pytest.approx(0.5)
+    assert float(
+        terms.track_loss(uv, torch.zeros(2, 2), torch.tensor([0.0, 1.0]), 10.0)
+    ) == pytest.approx(0.5)
 
 
 def test_cosine_lr():
@@ -269,24 +317,32 @@ def test_settings_round_trip_presets_and_errors():
     with pytest.warns(UserWarning) as rec:
         old = FitSettings.from_dict(d)
     said = sorted(str(r.message) for r in rec)
-    assert said == ["fit settings.phase2: missing setting w_arap; using this version's default: "
-                    f"w_arap={Phase2Settings().w_arap!r}",
-                    "fit settings: missing setting track_depth_truncation; using this version's default: "
-                    "track_depth_truncation=0.0"], said
+    assert said == [
+        "fit settings.phase2: missing setting w_arap; using this version's default: "
+        f"w_arap={Phase2Settings().w_arap!r}",
+        "fit settings: missing setting track_depth_truncation; using this version's default: "
+        "track_depth_truncation=0.0",
+    ], said
     assert old.phase2.w_arap == Phase2Settings().w_arap and old.track_depth_truncation == 0.0
     assert old.phase1 == q.phase1 and old.phase2.iterations == q.phase2.iterations
     d = json.loads(q.to_json())
     del d["phase1"]
-    with pytest.warns(UserWarning, match=r"missing setting phase1; using this version's default: phase1 \(all"):
+    with pytest.warns(
+        UserWarning, match=r"missing setting phase1; using this version's default: phase1 \(all"
+    ):
         assert FitSettings.from_dict(d).phase1 == Phase1Settings()
     d = json.loads(q.to_json())
     d["phase1"]["lr_start"] = -1
     with pytest.raises(InputError, match=r"phase1\.lr_start"):
         FitSettings.from_dict(d)
     for bad in ("always", 1):
-        with pytest.raises(InputError, match=r"phase1\.track_boost_depth: expected true, false or \"given\""):
+        with pytest.raises(
+            InputError, match=r"phase1\.track_boost_depth: expected true, false or \"given\""
+        ):
             q.with_overrides([f"phase1.track_boost_depth={json.dumps(bad)}"])
-    assert q.with_overrides(['phase1.track_boost_depth="given"']).phase1.track_boost_depth == "given"
+    assert (
+        q.with_overrides(['phase1.track_boost_depth="given"']).phase1.track_boost_depth == "given"
+    )
     for bad, said in ((1.0, r"must lie in \[0, 1\), got 1.0"), (-0.1, r"must be >= 0.0, got -0.1")):
         with pytest.raises(InputError, match=r"phase2\.support_from: " + said):
             q.with_overrides([f"phase2.support_from={bad}"])
@@ -308,10 +364,21 @@ def test_settings_round_trip_presets_and_errors():
     assert ablation(q, "no_depth").use_depth is False
     assert ablation(q, "no_tracks").use_tracks is False
     paper = FitSettings.preset_named("paper")
-    assert paper.phase2.correction_mlp and ablation(paper, "no_correction_mlp").phase2.correction_mlp is False
+    assert (
+        paper.phase2.correction_mlp
+        and ablation(paper, "no_correction_mlp").phase2.correction_mlp is False
+    )
     assert ablation(q, "no_weight_refinement").phase2.refine_weights is False
-    assert set(ABLATIONS) >= {"phase1_only", "no_depth", "no_tracks", "no_correction_mlp", "no_weight_refinement"}
-    assert q.phase1.iterations == FitSettings.preset_named("quick").phase1.iterations  # ablation copies
+    assert set(ABLATIONS) >= {
+        "phase1_only",
+        "no_depth",
+        "no_tracks",
+        "no_correction_mlp",
+        "no_weight_refinement",
+    }
+    assert (
+        q.phase1.iterations == FitSettings.preset_named("quick").phase1.iterations
+    )  # ablation copies
 
 
 def test_silhouette_chamfer_zero_inside_and_pulls_outliers_in():
@@ -335,7 +402,9 @@ def test_silhouette_chamfer_zero_inside_and_pulls_outliers_in():
 def test_translation_lr_scale_default_is_stable():
     # 1.0 x the bbox diagonal per unit lr diverged on the Fox (see settings); the default must stay below it
     assert FitSettings.preset_named("quick").phase1.translation_lr_scale <= 0.1
-    assert FitSettings.preset_named("quick").phase1.w_track > 0 and FitSettings().phase1.w_track == 0.0
+    assert (
+        FitSettings.preset_named("quick").phase1.w_track > 0 and FitSettings().phase1.w_track == 0.0
+    )
 
 
 def test_track_balance_by_joint_equalises_joints_against_a_count():
@@ -360,7 +429,9 @@ def test_track_balance_by_joint_equalises_joints_against_a_count():
         assert np.allclose(p[members].numpy(), 1.0 / len(joints) / len(members))
     tb = TrackBinding(pid, torch.zeros(1, len(pid), 2), torch.ones(1, len(pid)), p)
     gen = torch.Generator().manual_seed(0)
-    sel = torch.cat([tb.sample(gen, 1000) for _ in range(300)]).numpy()  # each draw is min(n, M) = M tracks
+    sel = torch.cat(
+        [tb.sample(gen, 1000) for _ in range(300)]
+    ).numpy()  # each draw is min(n, M) = M tracks
     assert len(sel) == 300 * len(pid)
     share = np.bincount(dom[sel], minlength=n_joints)[joints] / len(sel)
     assert np.abs(share - 1.0 / len(joints)).max() < 0.02
@@ -388,7 +459,9 @@ def test_depth_loss_balanced_by_joint_against_float64_twin():
     mask = torch.as_tensor(rng.uniform(size=(h, w)) > 0.2)
     groups = torch.as_tensor(np.r_[np.zeros(280), np.ones(15), np.full(5, 3)].astype(np.int64))
     front = torch.as_tensor(rng.uniform(size=m) > 0.3)
-    loss, s, n = terms.depth_loss(uv, uv, z, depth, mask, w, h, 2, scale=0.9, front=front, groups=groups)
+    loss, s, n = terms.depth_loss(
+        uv, uv, z, depth, mask, w, h, 2, scale=0.9, front=front, groups=groups
+    )
     # twin: the points the term keeps, the mean residual of each group, the mean over groups / mean z
     u, v = np.floor(uv.numpy()).astype(int).T
     keep = front.numpy() & mask.numpy()[v, u] & (z.numpy() > 1e-3)
@@ -407,10 +480,17 @@ def test_settings_overrides_apply_and_name_bad_keys():
     base = FitSettings.preset_named("quick")
     s = base.with_overrides(["phase1.w_depth=2.5", 'track_balance="none"', "phase2.enabled=false"])
     assert (s.phase1.w_depth, s.track_balance, s.phase2.enabled) == (2.5, "none", False)
-    assert base.phase1.w_depth != 2.5 and base.track_balance == "joint"  # a copy, the preset is untouched
+    assert (
+        base.phase1.w_depth != 2.5 and base.track_balance == "joint"
+    )  # a copy, the preset is untouched
     assert FitSettings.preset_named("paper").track_balance == "none"  # the paper's plain means
-    for bad, what in (("phase1.nope=1", "phase1.nope"), ("track_balance=joint", "not JSON"), ("phase1=3", "phase1"),
-                      ("novalue", "KEY=JSON"), ('track_balance="limb"', "track_balance")):
+    for bad, what in (
+        ("phase1.nope=1", "phase1.nope"),
+        ("track_balance=joint", "not JSON"),
+        ("phase1=3", "phase1"),
+        ("novalue", "KEY=JSON"),
+        ('track_balance="limb"', "track_balance"),
+    ):
         with pytest.raises(InputError, match=what):
             base.with_overrides([bad])
 
@@ -418,22 +498,30 @@ def test_settings_overrides_apply_and_name_bad_keys():
 def test_depth_loss_truncation_drops_points_over_another_surface():
     # 40 points on the prior's surface (residual 0.1) and 10 drawn over a surface 3 units behind them
     m, w, h = 50, 10, 5
-    uv = torch.as_tensor(np.c_[np.arange(m) % w + 0.5, np.arange(m) // w + 0.5], dtype=torch.float64)
+    uv = torch.as_tensor(
+        np.c_[np.arange(m) % w + 0.5, np.arange(m) // w + 0.5], dtype=torch.float64
+    )
     z = torch.full((m,), 10.0, dtype=torch.float64, requires_grad=True)
     d = torch.full((h, w), 10.1, dtype=torch.float64)
     d[4] = 13.0  # the last row of pixels: the other surface
     mask = torch.ones(h, w, dtype=torch.bool)
     front = torch.ones(m, dtype=torch.bool)
     full, _, n_full = terms.depth_loss(uv, uv, z, d, mask, w, h, 1, scale=1.0, front=front)
-    cut, _, n_cut = terms.depth_loss(uv, uv, z, d, mask, w, h, 1, scale=1.0, front=front, truncate=0.05)
+    cut, _, n_cut = terms.depth_loss(
+        uv, uv, z, d, mask, w, h, 1, scale=1.0, front=front, truncate=0.05
+    )
     assert n_full == 50 and n_cut == 40
     np.testing.assert_allclose(float(full), (40 * 0.1 + 10 * 3.0) / 50 / 10.0, rtol=1e-12)
     np.testing.assert_allclose(float(cut), 0.1 / 10.0, rtol=1e-12)
     cut.backward()
-    assert torch.all(z.grad[40:] == 0) and torch.all(z.grad[:40] < 0)  # only the near-surface points are pulled
+    assert torch.all(z.grad[40:] == 0) and torch.all(
+        z.grad[:40] < 0
+    )  # only the near-surface points are pulled
     # nothing near the surface: no term, no gradient
     z2 = torch.full((m,), 20.0, dtype=torch.float64, requires_grad=True)
-    none, _, n0 = terms.depth_loss(uv, uv, z2, d, mask, w, h, 1, scale=1.0, front=front, truncate=0.05)
+    none, _, n0 = terms.depth_loss(
+        uv, uv, z2, d, mask, w, h, 1, scale=1.0, front=front, truncate=0.05
+    )
     assert n0 == 0 and float(none) == 0.0
 
 
@@ -444,20 +532,30 @@ def test_track_depth_reads_the_prior_at_the_tracks_pixels():
     mask = torch.ones(h, w, dtype=torch.bool)
     mask[0] = False
     z = torch.tensor([10.0, 10.0, 10.0, 10.0], dtype=torch.float64, requires_grad=True)
-    tracks = torch.tensor([[1.5, 2.5], [6.5, 3.5], [6.5, 0.5], [9.5, 2.5]], dtype=torch.float64)  # far, near, off-mask, outside
+    tracks = torch.tensor(
+        [[1.5, 2.5], [6.5, 3.5], [6.5, 0.5], [9.5, 2.5]], dtype=torch.float64
+    )  # far, near, off-mask, outside
     vis = torch.tensor([1.0, 0.5, 1.0, 1.0], dtype=torch.float64)
     loss = terms.track_depth_loss(z, tracks, vis, depth, mask, 0.5)
     # twin: only the first two count, weighted by visibility: |10 - 0.5*20| = 0, |10 - 0.5*12| = 4
-    np.testing.assert_allclose(float(loss), (1.0 * 0.0 + 0.5 * 4.0) / (1.0 * 10 + 0.5 * 10), rtol=1e-12)
+    np.testing.assert_allclose(
+        float(loss), (1.0 * 0.0 + 0.5 * 4.0) / (1.0 * 10 + 0.5 * 10), rtol=1e-12
+    )
     loss.backward()
     assert z.grad[1] > 0 and z.grad[0] == 0 and z.grad[2] == 0 and z.grad[3] == 0
-    assert float(terms.track_depth_loss(z, tracks, torch.zeros(4, dtype=torch.float64), depth, mask, 0.5)) == 0.0
+    assert (
+        float(
+            terms.track_depth_loss(z, tracks, torch.zeros(4, dtype=torch.float64), depth, mask, 0.5)
+        )
+        == 0.0
+    )
     # the median scale: two tracks, ratios 10/20 and 10/12 -> the median of two is their mean's lower
     # neighbour in torch (the smaller one), 0.5, and the residuals follow from it
     zz = torch.tensor([10.0, 10.0], dtype=torch.float64)
-    med = terms.track_depth_loss(zz, tracks[:2], torch.ones(2, dtype=torch.float64), depth, mask, "median")
+    med = terms.track_depth_loss(
+        zz, tracks[:2], torch.ones(2, dtype=torch.float64), depth, mask, "median"
+    )
     np.testing.assert_allclose(float(med), (0.0 + 4.0) / 20.0, rtol=1e-12)
-
 
 
 def test_track_depth_truncation_drops_tracks_over_another_surface():
@@ -467,7 +565,9 @@ def test_track_depth_truncation_drops_tracks_over_another_surface():
     depth = torch.full((h, w), 10.0, dtype=torch.float64)
     depth[:, 6:] = 30.0  # a far surface at the right
     mask = torch.ones(h, w, dtype=torch.bool)
-    tracks = torch.tensor([[0.5, 1.5], [2.5, 1.5], [4.5, 1.5], [6.5, 1.5]], dtype=torch.float64)  # last: slipped
+    tracks = torch.tensor(
+        [[0.5, 1.5], [2.5, 1.5], [4.5, 1.5], [6.5, 1.5]], dtype=torch.float64
+    )  # last: slipped
     vis = torch.ones(4, dtype=torch.float64)
     z = torch.tensor([10.2, 9.9, 10.1, 10.0], dtype=torch.float64, requires_grad=True)
     cut = terms.track_depth_loss(z, tracks, vis, depth, mask, 1.0, truncate=0.05)
@@ -477,10 +577,13 @@ def test_track_depth_truncation_drops_tracks_over_another_surface():
     assert z.grad[3] == 0 and z.grad[0] > 0 and z.grad[1] < 0 and z.grad[2] > 0
     # off (the default): the slipped track counts and dominates
     full = terms.track_depth_loss(z.detach(), tracks, vis, depth, mask, 1.0)
-    np.testing.assert_allclose(float(full), (0.2 + 0.1 + 0.1 + 20.0) / (10.2 + 9.9 + 10.1 + 10.0), rtol=1e-12)
+    np.testing.assert_allclose(
+        float(full), (0.2 + 0.1 + 0.1 + 20.0) / (10.2 + 9.9 + 10.1 + 10.0), rtol=1e-12
+    )
     # every residual over the threshold: no term
     far = torch.full((4,), 50.0, dtype=torch.float64, requires_grad=True)
     assert float(terms.track_depth_loss(far, tracks, vis, depth, mask, 1.0, truncate=0.05)) == 0.0
+
 
 def test_balanced_depth_scale_has_no_drift_along_the_global_scale():
     """With depth_balance the median scale is weighted like the loss, so scaling every z by (1 + e) changes the
@@ -492,11 +595,15 @@ def test_balanced_depth_scale_has_no_drift_along_the_global_scale():
     u, v = np.floor(uv.numpy()).astype(int).T
     z0 = torch.as_tensor(d.numpy()[v, u] * 0.5 * (1 + rng.normal(0, 0.05, m)), dtype=torch.float64)
     groups = torch.as_tensor(np.r_[np.zeros(340), np.ones(50), np.full(10, 2)].astype(np.int64))
-    z0[340:] *= 1.08  # the thin groups sit systematically behind: a balanced mean with the plain median drifts
+    z0[340:] *= (
+        1.08  # the thin groups sit systematically behind: a balanced mean with the plain median drifts
+    )
     mask = torch.ones(h, w, dtype=torch.bool)
     front = torch.ones(m, dtype=torch.bool)
     e = torch.zeros((), dtype=torch.float64, requires_grad=True)
-    loss, s, _ = terms.depth_loss(uv, uv, z0 * (1 + e), d, mask, w, h, 1, scale="median", front=front, groups=groups)
+    loss, s, _ = terms.depth_loss(
+        uv, uv, z0 * (1 + e), d, mask, w, h, 1, scale="median", front=front, groups=groups
+    )
     loss.backward()
     # the scale is held fixed, so dL/de is the net pull along the global scale: ~0 for the weighted median
     ratios = (z0 / d[v, u]).numpy()
@@ -507,11 +614,25 @@ def test_balanced_depth_scale_has_no_drift_along_the_global_scale():
     assert abs(s - ratios[o][k]) < 1e-12  # brute-force weighted median
     # |dL/de| if every residual pulled the same way: sum_i p_i z_i / mean(z), p_i the balanced weights
     full_pull = float((z0 / torch.as_tensor(cnt * 3.0)).sum() / z0.mean())
-    assert abs(float(e.grad)) < 0.05 * full_pull, (float(e.grad), full_pull)  # one sample's weight (discrete median)
+    assert abs(float(e.grad)) < 0.05 * full_pull, (
+        float(e.grad),
+        full_pull,
+    )  # one sample's weight (discrete median)
     # and the plain median under the balanced loss does pull (what drifted the Fox)
     e2 = torch.zeros((), dtype=torch.float64, requires_grad=True)
-    loss2, _, _ = terms.depth_loss(uv, uv, z0 * (1 + e2), d, mask, w, h, 1, scale=float(np.median(ratios)), front=front,
-                                   groups=groups)
+    loss2, _, _ = terms.depth_loss(
+        uv,
+        uv,
+        z0 * (1 + e2),
+        d,
+        mask,
+        w,
+        h,
+        1,
+        scale=float(np.median(ratios)),
+        front=front,
+        groups=groups,
+    )
     loss2.backward()
     assert abs(float(e2.grad)) > 0.3 * full_pull
 
@@ -522,7 +643,9 @@ def test_warm_start_velocity_extrapolates_the_neighbours_step():
     t_len, b = 6, 3
     om = torch.zeros(t_len, b, 3, dtype=torch.float64)
     rt = torch.zeros(t_len, 3, dtype=torch.float64)
-    for f in range(t_len):  # joint 1 turns 0.1 rad per frame about z, the root moves 0.5 per frame along x
+    for f in range(
+        t_len
+    ):  # joint 1 turns 0.1 rad per frame about z, the root moves 0.5 per frame along x
         om[f, 1, 2], rt[f, 0] = 0.1 * (f - 2), 0.5 * (f - 2)
     bind, done = 2, [2, 3, 4]
     # forward: frame 5 from 4, whose step from 3 is +0.1 rad / +0.5
@@ -555,7 +678,10 @@ def test_track_boost_schedule():
     assert track_boost(0, 400, 0.0, 0.5) == 1.0 and track_boost(399, 400, 0.0, 0.5) == 1.0  # off
     assert track_boost(0, 400, 9.0, 0.5) == pytest.approx(10.0)
     assert track_boost(100, 400, 9.0, 0.5) == pytest.approx(5.5)  # half way to the end of the boost
-    assert track_boost(200, 400, 9.0, 0.5) == pytest.approx(1.0) and track_boost(399, 400, 9.0, 0.5) == 1.0
+    assert (
+        track_boost(200, 400, 9.0, 0.5) == pytest.approx(1.0)
+        and track_boost(399, 400, 9.0, 0.5) == 1.0
+    )
     d = FitSettings().to_dict()
     d["phase1"]["track_boost_end"] = 0.0
     with pytest.raises(InputError, match=r"phase1\.track_boost_end"):

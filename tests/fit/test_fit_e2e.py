@@ -1,5 +1,6 @@
 """Acceptance tests of the fit on a tiny subject: a 3-joint chain, a small real PAPR renderer and a target
 video rendered by that same renderer under a known motion."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -18,7 +19,11 @@ from rigpapr_fit.fit.model import TorchRig
 from rigpapr_fit.priors.tracking import Tracks
 
 from fitkit import render_video, tiny_assets, tiny_camera, tiny_settings
-from fitkit import small_settings as _small_settings, truth_points as _truth_points, video3 as _video3
+from fitkit import (
+    small_settings as _small_settings,
+    truth_points as _truth_points,
+    video3 as _video3,
+)
 
 
 @pytest.fixture(scope="module")
@@ -29,9 +34,11 @@ def subject():
 
 def _sigint_at(point):
     """A fit callback that sends this process SIGINT at (phase, frame, iteration) ``point``, as Ctrl-C would."""
+
     def callback(phase, frame, it):
         if (phase, frame, it) == point:
             os.kill(os.getpid(), signal.SIGINT)
+
     return callback
 
 
@@ -92,7 +99,16 @@ def test_resume_after_interruption_matches_uninterrupted(subject, tmp_path):
 
     out = tmp_path / "int"
     with pytest.raises(KeyboardInterrupt):
-        fit(cloud, rig, video, s, out, progress=False, write_assets=False, callback=_sigint_at((1, 2, 7)))
+        fit(
+            cloud,
+            rig,
+            video,
+            s,
+            out,
+            progress=False,
+            write_assets=False,
+            callback=_sigint_at((1, 2, 7)),
+        )
     assert (out / "checkpoint.pt").exists()
 
     class Killed(BaseException):
@@ -104,18 +120,38 @@ def test_resume_after_interruption_matches_uninterrupted(subject, tmp_path):
 
     calls = []
     with pytest.raises(Killed):
-        fit(cloud, rig, video, s, out, resume=True, progress=False, write_assets=False,
-            callback=lambda p, f, i: (calls.append((p, f, i)), kill(p, f, i)))
+        fit(
+            cloud,
+            rig,
+            video,
+            s,
+            out,
+            resume=True,
+            progress=False,
+            write_assets=False,
+            callback=lambda p, f, i: (calls.append((p, f, i)), kill(p, f, i)),
+        )
     assert calls[0] == (1, 2, 8), "resume must continue right after the interrupted iteration"
     calls.clear()
-    res = fit(cloud, rig, video, s, out, resume=True, progress=False, write_assets=False,
-              callback=lambda p, f, i: calls.append((p, f, i)))
+    res = fit(
+        cloud,
+        rig,
+        video,
+        s,
+        out,
+        resume=True,
+        progress=False,
+        write_assets=False,
+        callback=lambda p, f, i: calls.append((p, f, i)),
+    )
     assert calls[0] == (2, calls[0][1], 5), "a hard stop resumes from the last periodic checkpoint"
     np.testing.assert_allclose(res.omega, ref.omega, atol=1e-6)
     np.testing.assert_allclose(res.root_t, ref.root_t, atol=1e-6)
     np.testing.assert_allclose(res.delta, ref.delta, atol=1e-6)
     np.testing.assert_allclose(res.weights, ref.weights, atol=1e-6)
-    assert np.abs(ref.delta).max() > 0 and np.abs(ref.weights - rig.skin.dense(3)).max() > 1e-4  # Phase 2 moved
+    assert (
+        np.abs(ref.delta).max() > 0 and np.abs(ref.weights - rig.skin.dense(3)).max() > 1e-4
+    )  # Phase 2 moved
     assert "attached to points by attention" in res.priors["tracks"]
     # resuming with other settings is refused instead of mixing two fits
     s2 = _small_settings()
@@ -137,7 +173,14 @@ def test_full_fit_writes_asset_reports_and_preview(subject, tmp_path):
     s.write_preview = True
     out = tmp_path / "fit"
     res = fit(cloud, rig, video, s, out, progress=False)
-    for name in ("asset.usdc", "asset.glb", "fit_settings.json", "metrics.json", "preview.mp4", "preview.png"):
+    for name in (
+        "asset.usdc",
+        "asset.glb",
+        "fit_settings.json",
+        "metrics.json",
+        "preview.mp4",
+        "preview.png",
+    ):
         assert (out / name).exists(), name
     m = json.loads((out / "metrics.json").read_text())
     assert set(m) >= {"phase1", "phase2", "final", "priors"} and len(m["final"]["psnr"]) == 3
@@ -153,10 +196,13 @@ def test_full_fit_writes_asset_reports_and_preview(subject, tmp_path):
         assert a.clip(0).binding_frame == 0 and a.cameras and a.renderer is not None
         np.testing.assert_array_equal(a.pose(0), cloud.points.positions)
         for f in (1, 2):
-            want = tr.deform(torch.as_tensor(cloud.points.positions, dtype=torch.float64), w,
-                             torch.as_tensor(res.omega[f], dtype=torch.float64),
-                             torch.as_tensor(res.root_t[f], dtype=torch.float64),
-                             torch.as_tensor(res.delta[f], dtype=torch.float64)).numpy()
+            want = tr.deform(
+                torch.as_tensor(cloud.points.positions, dtype=torch.float64),
+                w,
+                torch.as_tensor(res.omega[f], dtype=torch.float64),
+                torch.as_tensor(res.root_t[f], dtype=torch.float64),
+                torch.as_tensor(res.delta[f], dtype=torch.float64),
+            ).numpy()
             assert np.abs(a.pose(f) - want).max() < 1e-4
         srcs = a.provenance.sources
         prov = a.provenance
@@ -172,17 +218,20 @@ def _no_call(*a):
     raise AssertionError("optimisation started before the inputs were validated")
 
 
-@pytest.mark.parametrize("case, match", [
-    ("camera_size", "camera is 40x40 but the video frames are 32x40"),
-    ("empty_mask", "foreground mask of frame 1 is empty"),
-    ("nan_depth", "frame 2 has non-finite depth inside the foreground mask"),
-    ("depth_shape", r"depth: expected \[T=3, H=40, W=40\]"),
-    ("looks_away", "the camera does not see the cloud"),
-    ("tracks_frames", "tracks: 2 frames of tracks for a video of 3 frames"),
-    ("binding", "binding_frame: 5 is outside"),
-    ("no_renderer", "the asset has no renderer"),
-    ("rig_points", "the rig asset has 600 points, the cloud 1200"),
-])
+@pytest.mark.parametrize(
+    "case, match",
+    [
+        ("camera_size", "camera is 40x40 but the video frames are 32x40"),
+        ("empty_mask", "foreground mask of frame 1 is empty"),
+        ("nan_depth", "frame 2 has non-finite depth inside the foreground mask"),
+        ("depth_shape", r"depth: expected \[T=3, H=40, W=40\]"),
+        ("looks_away", "the camera does not see the cloud"),
+        ("tracks_frames", "tracks: 2 frames of tracks for a video of 3 frames"),
+        ("binding", "binding_frame: 5 is outside"),
+        ("no_renderer", "the asset has no renderer"),
+        ("rig_points", "the rig asset has 600 points, the cloud 1200"),
+    ],
+)
 def test_bad_inputs_fail_before_optimisation(subject, case, match):
     from rigpapr_io.asset import RiggedPointAsset
     from rigpapr_io.camera import Camera
@@ -217,7 +266,9 @@ def test_bad_inputs_fail_before_optimisation(subject, case, match):
 
         p = rig.points
         small = PointCloud(p.positions[:600], p.features[:600], p.influence[:600])
-        rig = RiggedPointAsset(small, rig.skeleton, Skin(rig.skin.joint_indices[:600], rig.skin.joint_weights[:600]))
+        rig = RiggedPointAsset(
+            small, rig.skeleton, Skin(rig.skin.joint_indices[:600], rig.skin.joint_weights[:600])
+        )
     with pytest.raises(InputError, match=match):
         fit(cloud, rig, v, s, None, progress=False, callback=_no_call)
 
@@ -226,7 +277,9 @@ def _swing_video(subject, angles):
     cloud, rig, cam = subject
     om = np.zeros((len(angles), 3, 3), np.float32)
     om[:, 1, 2] = angles
-    return om, render_video(cloud, rig, cam, om, np.zeros((len(angles), 3), np.float32), depth_scale=2.5)
+    return om, render_video(
+        cloud, rig, cam, om, np.zeros((len(angles), 3), np.float32), depth_scale=2.5
+    )
 
 
 def _swing_error(subject, video, om, velocity, select):
@@ -249,7 +302,9 @@ def test_velocity_warm_start_follows_a_steady_swing_and_selection_stops_an_overs
     om, video = _swing_video(subject, [0.0, 0.15, 0.3, 0.45, 0.3])
     blind = _swing_error(subject, video, om, 1.0, False)
     chosen = _swing_error(subject, video, om, 1.0, True)
-    np.testing.assert_allclose(chosen[:4], blind[:4])  # the same up to the reversal (the extrapolation won)
+    np.testing.assert_allclose(
+        chosen[:4], blind[:4]
+    )  # the same up to the reversal (the extrapolation won)
     assert blind[4] > 0.1 and chosen[4] < 0.5 * blind[4], (blind, chosen)
 
 
@@ -352,7 +407,14 @@ def test_phase2_with_nothing_to_learn_is_skipped_and_equals_phase1_only(subject)
     np.testing.assert_array_equal(idle.asset.pose(2), only.asset.pose(2))
     assert idle.metrics["final"]["psnr_mean"] == only.metrics["final"]["psnr_mean"]
     # with the MLP on, the same ablation does train Phase 2 (the MLP alone)
-    mlp = fit(cloud, rig, video, ablation(tiny_settings(20, 20), "no_weight_refinement"), None, progress=False)
+    mlp = fit(
+        cloud,
+        rig,
+        video,
+        ablation(tiny_settings(20, 20), "no_weight_refinement"),
+        None,
+        progress=False,
+    )
     assert "seconds" in mlp.metrics["phase2"] and np.abs(mlp.delta).max() > 0
 
 
@@ -365,7 +427,10 @@ def test_phase1_sweep_back_hands_a_later_frames_pose_back(subject, tmp_path):
     from rigpapr_fit.fit.phase1 import frame_order, sweep_order
 
     assert sweep_order(frame_order(5, 0), 5) == [(3, 4), (2, 3), (1, 2)]
-    assert sweep_order(frame_order(5, 2), 5) == [(1, 0), (3, 4)]  # the two ends have no far neighbour
+    assert sweep_order(frame_order(5, 2), 5) == [
+        (1, 0),
+        (3, 4),
+    ]  # the two ends have no far neighbour
     cloud, rig, cam = subject
     om = np.zeros((4, 3, 3), np.float32)
     om[1:, 1] = [0.0, 0.0, 0.35]
@@ -383,17 +448,38 @@ def test_phase1_sweep_back_hands_a_later_frames_pose_back(subject, tmp_path):
     assert err2 < 0.5 * err1, (err1, err2)
     swept = two.metrics["phase1"]["swept"]
     assert sorted(swept) == [1, 2] and swept[2]["from"] == 3 and swept[1]["from"] == 2
-    for f, rec in swept.items():  # a re-fit replaces the first pass's pose only where it scored lower
+    for (
+        f,
+        rec,
+    ) in swept.items():  # a re-fit replaces the first pass's pose only where it scored lower
         same = np.array_equal(two.omega[f], one.omega[f])
         assert same != rec["kept"] and rec["kept"] == (rec["re_fit"] < rec["first_pass"])
     np.testing.assert_array_equal(two.omega[3], one.omega[3])  # the last frame is not swept
 
     out = tmp_path / "int"
     with pytest.raises(KeyboardInterrupt):
-        fit(cloud, rig, video, settings(8), out, progress=False, write_assets=False, callback=_sigint_at(("1b", 1, 3)))
+        fit(
+            cloud,
+            rig,
+            video,
+            settings(8),
+            out,
+            progress=False,
+            write_assets=False,
+            callback=_sigint_at(("1b", 1, 3)),
+        )
     calls = []
-    res = fit(cloud, rig, video, settings(8), out, resume=True, progress=False, write_assets=False,
-              callback=lambda p, f, i: calls.append((p, f, i)))
+    res = fit(
+        cloud,
+        rig,
+        video,
+        settings(8),
+        out,
+        resume=True,
+        progress=False,
+        write_assets=False,
+        callback=lambda p, f, i: calls.append((p, f, i)),
+    )
     assert calls[0] == ("1b", 1, 0), "an interrupted swept frame is redone from its start"
     np.testing.assert_array_equal(res.omega, two.omega)
     np.testing.assert_array_equal(res.root_t, two.root_t)
@@ -419,11 +505,22 @@ def test_fit_on_cuda_recovers_the_rotation_and_resumes(subject, tmp_path):
 
     out = tmp_path / "int"
     with pytest.raises(KeyboardInterrupt):
-        fit(cloud, rig, video, s, out, progress=False, write_assets=False, callback=_sigint_at((1, 1, 150)))
+        fit(
+            cloud,
+            rig,
+            video,
+            s,
+            out,
+            progress=False,
+            write_assets=False,
+            callback=_sigint_at((1, 1, 150)),
+        )
     shutil.copytree(out, tmp_path / "x")  # the same interrupted fit, to resume on the CPU below
     again = fit(cloud, rig, video, s, out, resume=True, progress=False, write_assets=False)
     np.testing.assert_allclose(again.omega, res.omega, atol=1e-5)
     np.testing.assert_allclose(again.weights, res.weights, atol=1e-5)
     cpu = dataclasses.replace(s, device="cpu")
-    on_cpu = fit(cloud, rig, video, cpu, tmp_path / "x", resume=True, progress=False, write_assets=False)
+    on_cpu = fit(
+        cloud, rig, video, cpu, tmp_path / "x", resume=True, progress=False, write_assets=False
+    )
     assert np.abs(on_cpu.omega[1] - om[1]).max() < 0.03, on_cpu.omega[1]

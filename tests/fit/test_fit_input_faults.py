@@ -1,10 +1,10 @@
 """Bad fit inputs are refused before any computation, as one line naming the file, the field and what
 was expected: singular or non-finite cameras, near/far out of order, garbage or pickled depth .npy,
 an image renamed .mp4, more --frames than the video has, a decompression-bomb frame."""
+
 from __future__ import annotations
 
 import json
-import pickle
 
 import numpy as np
 import pytest
@@ -28,8 +28,20 @@ def inputs(tmp_path_factory):
 
 def _fit(d, tmp_path, capsys, *extra, camera=None, depth=None, video=None):
     out = tmp_path / "out"
-    args = ["fit", "--cloud", str(d / "cloud.usdc"), "--video", str(video or d / "frames"),
-            "--camera", str(camera or d / "camera.json"), "--out", str(out), "--quiet", "--no-preview", *extra]
+    args = [
+        "fit",
+        "--cloud",
+        str(d / "cloud.usdc"),
+        "--video",
+        str(video or d / "frames"),
+        "--camera",
+        str(camera or d / "camera.json"),
+        "--out",
+        str(out),
+        "--quiet",
+        "--no-preview",
+        *extra,
+    ]
     if depth is not None:
         args += ["--depth", str(depth)]
     rc = main(args)
@@ -49,12 +61,19 @@ def _camera(d, tmp_path, **change):
     return p
 
 
-@pytest.mark.parametrize("change,field,expected", [
-    ({"cx": float("nan")}, "[cx]", "principal point must be finite"),
-    ({"near": float("inf")}, "[near]", "finite distance >= 0"),
-    ({"near": 5.0, "far": 2.0}, "[far]", "distance > near"),
-    ({"cam_to_world": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]]}, "[cam_to_world]", "singular"),
-])
+@pytest.mark.parametrize(
+    "change,field,expected",
+    [
+        ({"cx": float("nan")}, "[cx]", "principal point must be finite"),
+        ({"near": float("inf")}, "[near]", "finite distance >= 0"),
+        ({"near": 5.0, "far": 2.0}, "[far]", "distance > near"),
+        (
+            {"cam_to_world": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]]},
+            "[cam_to_world]",
+            "singular",
+        ),
+    ],
+)
 def test_bad_cameras(inputs, tmp_path, capsys, change, field, expected):
     cam = _camera(inputs, tmp_path, **change)
     line = _fit(inputs, tmp_path, capsys, camera=cam)
@@ -84,8 +103,9 @@ def test_depth_npy_garbage_and_pickles(inputs, tmp_path, capsys):
 
     lying = tmp_path / "lying.npy"  # a 400 GB array declared in a file of a few bytes
     with open(lying, "wb") as fh:
-        np.lib.format.write_array_header_1_0(fh, {"descr": "<f4", "fortran_order": False,
-                                                  "shape": (100000, 1000, 1000)})
+        np.lib.format.write_array_header_1_0(
+            fh, {"descr": "<f4", "fortran_order": False, "shape": (100000, 1000, 1000)}
+        )
         fh.write(b"\0" * 64)
     with pytest.raises(FormatError, match=r"declares a \[100000, 1000, 1000\] float32 array"):
         load_npy(lying, "depth")

@@ -1,5 +1,6 @@
 """rigpapr_fit.rig.gltf_skin (the scoring side's glTF reader): every JOINTS_n/WEIGHTS_n set and the full
 glTF samplers (CUBICSPLINE as a cubic Hermite spline, not as linear), against independent evaluations."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,23 +20,59 @@ def _two_set_file(path, interpolation):
     w0 = np.array([[0.5, 0.0, 0, 0], [0.3, 0.1, 0, 0], [0.2, 0, 0, 0]], np.float32)
     j1 = np.array([[1, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0]], np.uint16)
     w1 = np.array([[0.5, 0, 0, 0], [0.6, 0, 0, 0], [0.8, 0, 0, 0]], np.float32)
-    ibm = np.stack([np.eye(4), np.linalg.inv(np.array([[1, 0, 0, 1], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))])
+    ibm = np.stack(
+        [
+            np.eye(4),
+            np.linalg.inv(np.array([[1, 0, 0, 1], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])),
+        ]
+    )
     times = np.array([0.0, 0.4, 1.5], np.float32)
     ang = np.array([0.0, 0.7, 1.6])
     keys = np.stack([np.zeros(3), np.zeros(3), np.sin(ang / 2), np.cos(ang / 2)], 1)  # xyzw
     tang = np.array([[0, 0, 0.3, -0.1], [0, 0, 0.5, -0.2], [0, 0, -0.2, 0.1]])
     out = np.stack([tang, keys, tang], 1).reshape(-1, 4) if interpolation == "CUBICSPLINE" else keys
-    arrays = [(pos, 5126, "VEC3"), (j0, 5123, "VEC4"), (w0, 5126, "VEC4"), (j1, 5123, "VEC4"), (w1, 5126, "VEC4"),
-              (ibm.transpose(0, 2, 1).astype(np.float32).ravel(), 5126, "MAT4"), (times, 5126, "SCALAR"),
-              (out.astype(np.float32), 5126, "VEC4")]
-    doc = {"scene": 0, "scenes": [{"nodes": [0, 2]}],
-           "nodes": [{"name": "root", "children": [1]}, {"name": "tip", "translation": [1, 0, 0]},
-                     {"name": "mesh", "mesh": 0, "skin": 0}],
-           "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "JOINTS_0": 1, "WEIGHTS_0": 2, "JOINTS_1": 3,
-                                                      "WEIGHTS_1": 4}}]}],
-           "skins": [{"joints": [0, 1], "inverseBindMatrices": 5}],
-           "animations": [{"name": "bend", "samplers": [{"input": 6, "output": 7, "interpolation": interpolation}],
-                           "channels": [{"sampler": 0, "target": {"node": 1, "path": "rotation"}}]}]}
+    arrays = [
+        (pos, 5126, "VEC3"),
+        (j0, 5123, "VEC4"),
+        (w0, 5126, "VEC4"),
+        (j1, 5123, "VEC4"),
+        (w1, 5126, "VEC4"),
+        (ibm.transpose(0, 2, 1).astype(np.float32).ravel(), 5126, "MAT4"),
+        (times, 5126, "SCALAR"),
+        (out.astype(np.float32), 5126, "VEC4"),
+    ]
+    doc = {
+        "scene": 0,
+        "scenes": [{"nodes": [0, 2]}],
+        "nodes": [
+            {"name": "root", "children": [1]},
+            {"name": "tip", "translation": [1, 0, 0]},
+            {"name": "mesh", "mesh": 0, "skin": 0},
+        ],
+        "meshes": [
+            {
+                "primitives": [
+                    {
+                        "attributes": {
+                            "POSITION": 0,
+                            "JOINTS_0": 1,
+                            "WEIGHTS_0": 2,
+                            "JOINTS_1": 3,
+                            "WEIGHTS_1": 4,
+                        }
+                    }
+                ]
+            }
+        ],
+        "skins": [{"joints": [0, 1], "inverseBindMatrices": 5}],
+        "animations": [
+            {
+                "name": "bend",
+                "samplers": [{"input": 6, "output": 7, "interpolation": interpolation}],
+                "channels": [{"sampler": 0, "target": {"node": 1, "path": "rotation"}}],
+            }
+        ],
+    }
     return write_gltf(path, arrays, doc), times.astype(np.float64), keys, tang
 
 

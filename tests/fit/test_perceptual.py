@@ -1,5 +1,6 @@
 """The perceptual metric (rigpapr_fit.evaluate.perceptual): ST-LPIPS built here from the weights the
 stlpips-pytorch wheel ships, against the package's own implementation; LPIPS from a local folder."""
+
 from __future__ import annotations
 
 import sys
@@ -14,8 +15,10 @@ from rigpapr_fit.evaluate import perceptual as P
 
 from testkit import WALKER
 
-pytestmark = pytest.mark.skipif(P.stlpips_weights_path() is None,
-                                reason='ST-LPIPS weights not installed: pip install -e ".[metrics]"')
+pytestmark = pytest.mark.skipif(
+    P.stlpips_weights_path() is None,
+    reason='ST-LPIPS weights not installed: pip install -e ".[metrics]"',
+)
 
 
 def _image(size=64):
@@ -23,7 +26,10 @@ def _image(size=64):
     from rigpapr_fit.synth import pose_gltf
 
     tex = pose_gltf(WALKER).materials[0].texture[..., :3]
-    return np.asarray(Image.fromarray((tex * 255).astype(np.uint8)).resize((size, size)), np.float32) / 255
+    return (
+        np.asarray(Image.fromarray((tex * 255).astype(np.uint8)).resize((size, size)), np.float32)
+        / 255
+    )
 
 
 def test_identical_is_zero_and_perturbations_order():
@@ -66,9 +72,18 @@ def test_lpips_is_used_only_from_its_local_folder(tmp_path, monkeypatch):
     assert P.perceptual_metric().name.startswith("ST-LPIPS")  # folder empty: not LPIPS
     g = torch.Generator().manual_seed(0)
     net = P.PerceptualNet(shift_tolerant=False)
-    tv = {f"features.{i}.{w}": p for i, c in zip([0, 3, 6, 8, 10], net.features.conv)
-          for w, p in (("weight", torch.randn(c.weight.shape, generator=g) * 0.05), ("bias", torch.zeros(c.bias.shape)))}
-    lin = {f"lin{k}.model.1.weight": torch.rand(l.weight.shape, generator=g) for k, l in enumerate(net.lins)}
+    tv = {
+        f"features.{i}.{w}": p
+        for i, c in zip([0, 3, 6, 8, 10], net.features.conv)
+        for w, p in (
+            ("weight", torch.randn(c.weight.shape, generator=g) * 0.05),
+            ("bias", torch.zeros(c.bias.shape)),
+        )
+    }
+    lin = {
+        f"lin{k}.model.1.weight": torch.rand(l.weight.shape, generator=g)
+        for k, l in enumerate(net.lins)
+    }
     torch.save(tv, tmp_path / "alexnet-owt-7be5be79.pth")
     torch.save(lin, tmp_path / "alex.pth")
     m = P.perceptual_metric()

@@ -1,4 +1,5 @@
 """Static PAPR training: it learns, it resumes exactly, it saves what it trained, bad inputs fail early."""
+
 import json
 import shutil
 
@@ -38,7 +39,12 @@ def test_training_reduces_the_loss_and_improves_held_out_psnr(toy):
     assert after.psnr > before.psnr + 3.0, (before.psnr, after.psnr)
     # the full-image evaluation agrees with an independent PSNR of the returned renders
     gt = tr.test_data.images
-    mine = np.mean([-10 * np.log10(((r.astype(np.float64) - g) ** 2).mean()) for r, g in zip(after.renders, gt)])
+    mine = np.mean(
+        [
+            -10 * np.log10(((r.astype(np.float64) - g) ** 2).mean())
+            for r, g in zip(after.renders, gt)
+        ]
+    )
     assert mine == pytest.approx(after.psnr, abs=1e-3)
 
 
@@ -53,14 +59,18 @@ def test_initial_cloud_and_renderer_settings(toy):
     assert tr.features.shape == (s.num_points, 8)
     # the position learning rate is the network-unit rate divided by coord_scale
     g = {g["name"]: g for g in tr.optimizer.param_groups}
-    assert g["points"]["lr"] == pytest.approx(s.lr_points / rs.coord_scale * lr_factor(0, s.iters, s.lr_final_ratio))
+    assert g["points"]["lr"] == pytest.approx(
+        s.lr_points / rs.coord_scale * lr_factor(0, s.iters, s.lr_final_ratio)
+    )
 
 
 def test_lr_schedule():
     assert lr_factor(0, 100, 0.1) == pytest.approx(1.0)
     assert lr_factor(100, 100, 0.1) == pytest.approx(0.1)
     assert lr_factor(50, 100, 0.0) == pytest.approx(0.5)
-    assert lr_factor(4, 100, 0.0, warmup=10) == pytest.approx(0.5 * (0.5 + 0.5 * np.cos(np.pi * 0.04)))
+    assert lr_factor(4, 100, 0.0, warmup=10) == pytest.approx(
+        0.5 * (0.5 + 0.5 * np.cos(np.pi * 0.04))
+    )
 
 
 def test_prune_and_grow_keep_optimizer_rows_aligned(toy):
@@ -101,15 +111,37 @@ def test_prune_and_grow_keep_optimizer_rows_aligned(toy):
 
 
 def test_resume_continues_exactly(toy, tmp_path):
-    s = tiny(iters=40, prune_every=10, prune_start=10, grow_every=10, grow_start=10, grow_end=30,
-             checkpoint_every=0)
-    a = pretrain(toy, tmp_path / "a" / "cloud.npz", s, progress=False, log=quiet, write_previews=False)
-    assert pretrain(toy, tmp_path / "b" / "cloud.npz", s, progress=False, log=quiet, stop_after=17) is None
+    s = tiny(
+        iters=40,
+        prune_every=10,
+        prune_start=10,
+        grow_every=10,
+        grow_start=10,
+        grow_end=30,
+        checkpoint_every=0,
+    )
+    a = pretrain(
+        toy, tmp_path / "a" / "cloud.npz", s, progress=False, log=quiet, write_previews=False
+    )
+    assert (
+        pretrain(toy, tmp_path / "b" / "cloud.npz", s, progress=False, log=quiet, stop_after=17)
+        is None
+    )
     assert checkpoint_path(tmp_path / "b" / "cloud.npz").is_file()
-    b = pretrain(toy, tmp_path / "b" / "cloud.npz", s, resume=True, progress=False, log=quiet, write_previews=False)
+    b = pretrain(
+        toy,
+        tmp_path / "b" / "cloud.npz",
+        s,
+        resume=True,
+        progress=False,
+        log=quiet,
+        write_previews=False,
+    )
     pa, pb = a.asset.points, b.asset.points
     assert pa.num_points == pb.num_points
-    assert pa.num_points != s.num_points  # pruning/growing happened on both sides of the interruption
+    assert (
+        pa.num_points != s.num_points
+    )  # pruning/growing happened on both sides of the interruption
     assert np.array_equal(pa.positions, pb.positions)
     assert np.array_equal(pa.features, pb.features)
     assert np.array_equal(pa.influence, pb.influence)
@@ -130,28 +162,45 @@ def test_saved_cloud_renders_like_the_trainer(toy, tmp_path):
 
     out = tmp_path / "cloud.npz"
     res = pretrain(toy, out, tiny(iters=30), progress=False, log=quiet)
-    for f in (out, out.with_name("cloud_preview.png"), out.with_name("cloud_curve.png"),
-              out.with_name("cloud_metrics.json")):
+    for f in (
+        out,
+        out.with_name("cloud_preview.png"),
+        out.with_name("cloud_curve.png"),
+        out.with_name("cloud_metrics.json"),
+    ):
         assert f.is_file(), f
     back = load_cloud_npz(out)
     assert back.differences(res.asset) == []
     m = back.provenance.metrics
     assert m["steps"] == 30 and "test_psnr" in m and "lpips" in m
-    assert json.loads(out.with_name("cloud_metrics.json").read_text())["test_psnr"] == m["test_psnr"]
+    assert (
+        json.loads(out.with_name("cloud_metrics.json").read_text())["test_psnr"] == m["test_psnr"]
+    )
     assert len(back.cameras) == 12
     # re-render a held-out view from the file alone and compare with the stored preview's middle panel
     r = PAPRRenderer.from_state(back.renderer.settings, back.renderer.weights)
     cam = load_views(toy, "test").cameras[0]
     p = back.points
-    img = r.render_image(torch.as_tensor(p.positions), torch.as_tensor(p.features), torch.as_tensor(p.influence),
-                         cam).rgb.detach().clamp(0, 1).numpy()
+    img = (
+        r.render_image(
+            torch.as_tensor(p.positions),
+            torch.as_tensor(p.features),
+            torch.as_tensor(p.influence),
+            cam,
+        )
+        .rgb.detach()
+        .clamp(0, 1)
+        .numpy()
+    )
     from PIL import Image
 
     prev = np.asarray(Image.open(out.with_name("cloud_preview.png")), np.float64) / 255.0
     scale = prev.shape[0] // (2 * 32)  # two test views, upscaled
-    mid = prev[: 32 * scale: scale, 32 * scale: 64 * scale: scale]
+    mid = prev[: 32 * scale : scale, 32 * scale : 64 * scale : scale]
     assert np.abs(mid - img).max() <= 1.0 / 255
-    psnr = -10 * np.log10(((img.astype(np.float64) - load_views(toy, "test").images[0]) ** 2).mean())
+    psnr = -10 * np.log10(
+        ((img.astype(np.float64) - load_views(toy, "test").images[0]) ** 2).mean()
+    )
     assert psnr == pytest.approx(m["test_psnr_per_view"][0], abs=1e-2)
 
 
@@ -196,7 +245,9 @@ def test_bad_inputs_fail_before_training(toy, tmp_path):
     with pytest.raises(InputError, match="patch_size"):
         pretrain(toy, tmp_path / "c.npz", tiny(patch_size=40), progress=False, log=quiet)
     with pytest.raises(InputError, match="renderer_overrides: unknown renderer setting 'KK'"):
-        pretrain(toy, tmp_path / "c.npz", tiny(renderer_overrides={"KK": 3}), progress=False, log=quiet)
+        pretrain(
+            toy, tmp_path / "c.npz", tiny(renderer_overrides={"KK": 3}), progress=False, log=quiet
+        )
     assert not checkpoint_path(tmp_path / "c.npz").exists()
     with pytest.raises(InputError, match="unknown 'fast'"):
         PretrainSettings.preset("fast")
@@ -208,7 +259,22 @@ def test_cli(toy, tmp_path, capsys):
     from rigpapr_fit.cli import main
 
     out = tmp_path / "cli" / "cloud.npz"
-    assert main(["pretrain", str(toy), "--out", str(out), "--preset", "tiny", "--iters", "5", "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "pretrain",
+                str(toy),
+                "--out",
+                str(out),
+                "--preset",
+                "tiny",
+                "--iters",
+                "5",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     assert out.is_file() and "held-out PSNR" in capsys.readouterr().out
     assert main(["pretrain", str(tmp_path / "none"), "--out", str(out), "--preset", "tiny"]) == 1
     assert "does not exist" in capsys.readouterr().err

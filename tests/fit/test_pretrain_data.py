@@ -1,4 +1,5 @@
 """NeRF-synthetic loading (compositing, masks, downscale, errors) and the visual-hull initialization."""
+
 import json
 import shutil
 
@@ -8,7 +9,13 @@ from PIL import Image
 
 from rigpapr_fit.data import load_views, read_rgba
 from rigpapr_fit.data.toy import TOY_SPHERES, write_toy_dataset
-from rigpapr_fit.pretrain.init import (VoxelHull, carve_visual_hull, initial_cloud, scene_box, surface_voxels)
+from rigpapr_fit.pretrain.init import (
+    VoxelHull,
+    carve_visual_hull,
+    initial_cloud,
+    scene_box,
+    surface_voxels,
+)
 from rigpapr_fit.pretrain.trainer import grow_candidates
 from rigpapr_io.errors import FormatError, InputError
 

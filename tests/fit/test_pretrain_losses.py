@@ -1,4 +1,5 @@
 """Losses and metrics against independent float64 numpy computations."""
+
 import math
 
 import numpy as np
@@ -13,7 +14,7 @@ def _ssim_numpy(x, y, win=11, sigma=1.5, L=1.0):
     x = np.asarray(x, np.float64)
     y = np.asarray(y, np.float64)
     r = np.arange(win) - (win - 1) / 2
-    g1 = np.exp(-r ** 2 / (2 * sigma ** 2))
+    g1 = np.exp(-(r**2) / (2 * sigma**2))
     w = np.outer(g1, g1)
     w /= w.sum()
     c1, c2 = (0.01 * L) ** 2, (0.03 * L) ** 2
@@ -22,13 +23,15 @@ def _ssim_numpy(x, y, win=11, sigma=1.5, L=1.0):
     for ch in range(c):
         for i in range(h - win + 1):
             for j in range(wd - win + 1):
-                a = x[i:i + win, j:j + win, ch]
-                b = y[i:i + win, j:j + win, ch]
+                a = x[i : i + win, j : j + win, ch]
+                b = y[i : i + win, j : j + win, ch]
                 ma, mb = (w * a).sum(), (w * b).sum()
                 va = (w * a * a).sum() - ma * ma
                 vb = (w * b * b).sum() - mb * mb
                 cov = (w * a * b).sum() - ma * mb
-                vals.append(((2 * ma * mb + c1) * (2 * cov + c2)) / ((ma ** 2 + mb ** 2 + c1) * (va + vb + c2)))
+                vals.append(
+                    ((2 * ma * mb + c1) * (2 * cov + c2)) / ((ma**2 + mb**2 + c1) * (va + vb + c2))
+                )
     return float(np.mean(vals))
 
 
@@ -40,8 +43,11 @@ def test_ssim_matches_bruteforce_twin():
     want = _ssim_numpy(x, y)
     assert abs(got - want) < 1e-10
     # float32 path agrees too, and batched reduction="none" gives per-image values
-    b = losses.ssim(torch.tensor(np.stack([x, x]), dtype=torch.float32),
-                    torch.tensor(np.stack([y, x]), dtype=torch.float32), reduction="none")
+    b = losses.ssim(
+        torch.tensor(np.stack([x, x]), dtype=torch.float32),
+        torch.tensor(np.stack([y, x]), dtype=torch.float32),
+        reduction="none",
+    )
     assert b.shape == (2,)
     assert abs(float(b[0]) - want) < 1e-5 and abs(float(b[1]) - 1.0) < 1e-6
 
@@ -59,7 +65,9 @@ def test_ssim_gradcheck():
     rng = np.random.default_rng(2)
     x = torch.tensor(rng.random((11, 11, 1)), requires_grad=True)
     y = torch.tensor(rng.random((11, 11, 1)))
-    assert torch.autograd.gradcheck(lambda a: losses.ssim(a, y), (x,), eps=1e-6, atol=1e-6, fast_mode=True)
+    assert torch.autograd.gradcheck(
+        lambda a: losses.ssim(a, y), (x,), eps=1e-6, atol=1e-6, fast_mode=True
+    )
 
 
 def test_psnr_mse_l1_values():
@@ -86,6 +94,7 @@ def test_loss_shape_errors():
 def test_lpips_is_optional_and_never_substituted():
     try:
         import lpips  # noqa: F401
+
         has = True
     except ImportError:
         has = False

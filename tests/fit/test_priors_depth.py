@@ -1,10 +1,19 @@
 """Depth I/O, validation, corruption, and the per-bone PnP substitute."""
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from rigpapr_fit.priors.depth import (DepthCorruption, PnPSettings, corrupt_depth, load_depth_sequence,
-                                      pnp_depth_prior, read_depth, splat_depth, validate_depth, write_depth)
+from rigpapr_fit.priors.depth import (
+    DepthCorruption,
+    corrupt_depth,
+    load_depth_sequence,
+    pnp_depth_prior,
+    read_depth,
+    splat_depth,
+    validate_depth,
+    write_depth,
+)
 from rigpapr_io.camera import Camera
 from rigpapr_io.errors import FormatError, InputError
 
@@ -23,11 +32,15 @@ def test_exr_inf_and_nan_are_no_surface(tmp_path):
     import OpenEXR
 
     d = np.array([[1.0, np.inf], [np.nan, -2.0]], np.float32)
-    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, {"depth": d}) as f:
+    with OpenEXR.File(
+        {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, {"depth": d}
+    ) as f:
         f.write(str(tmp_path / "x.exr"))
     np.testing.assert_array_equal(read_depth(tmp_path / "x.exr"), [[1.0, 0.0], [0.0, 0.0]])
-    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
-                      {"RGB": np.ones((2, 2, 3), np.float32)}) as f:
+    with OpenEXR.File(
+        {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+        {"RGB": np.ones((2, 2, 3), np.float32)},
+    ) as f:
         f.write(str(tmp_path / "rgb.exr"))
     with pytest.raises(FormatError, match="rgb.exr"):
         read_depth(tmp_path / "rgb.exr")
@@ -63,14 +76,18 @@ def test_corruption_properties():
     fg = d > 0
     drift = corrupt_depth(d, settings=DepthCorruption(scale_drift=0.1, seed=1))
     ratio = drift[fg].reshape(t, -1) / 4.0
-    assert np.allclose(ratio[0], 1.0) and np.allclose(ratio, ratio[:, :1], rtol=1e-6)  # one scale per frame
+    assert np.allclose(ratio[0], 1.0) and np.allclose(
+        ratio, ratio[:, :1], rtol=1e-6
+    )  # one scale per frame
     assert np.std(ratio[:, 0]) > 0.02
     assert np.all(drift[~fg] == 0)
     noisy = corrupt_depth(d, settings=DepthCorruption(noise=0.01, seed=2))
     rel = noisy[fg] / 4.0 - 1.0
     assert 0.007 < rel.std() < 0.013
     edges = corrupt_depth(d, settings=DepthCorruption(edge_sigma=2.0))
-    assert np.allclose(edges[:, 20, 20], 4.0, atol=1e-4)  # interior far from the silhouette unchanged
+    assert np.allclose(
+        edges[:, 20, 20], 4.0, atol=1e-4
+    )  # interior far from the silhouette unchanged
     assert np.all(edges[:, 10, 20] > 4.3)  # silhouette pixels pulled towards the background (6.0)
     assert np.all(edges[~fg] == 0)
     np.testing.assert_array_equal(corrupt_depth(d, settings=DepthCorruption.preset("exact")), d)
@@ -99,14 +116,23 @@ def _chain_case(t_len=5, seed=0):
         for b in range(3):
             m = np.eye(4)
             m[:3, :3] = Rotation.from_rotvec(rng.normal(size=3) * 0.08 * t).as_matrix()
-            m[:3, 3] = joints[b] - (joints[parents[b]] if b else 0) + (np.array([0.05 * t, 0.02 * t, 0.1 * t]) if b == 0 else 0)
+            m[:3, 3] = (
+                joints[b]
+                - (joints[parents[b]] if b else 0)
+                + (np.array([0.05 * t, 0.02 * t, 0.1 * t]) if b == 0 else 0)
+            )
             local.append(m)
         world = [local[0]]
         for b in (1, 2):
             world.append(world[parents[b]] @ local[b])
         A[t] = np.stack(world) @ np.linalg.inv(bind)
     cam = Camera.from_fov(Camera.look_at([1.2, 1.5, 6.0], [1.2, 0.0, 0.0]), 160, 120, 0.8)
-    x_t = np.stack([np.einsum("nij,nj->ni", A[t][owner][:, :3, :3], pts) + A[t][owner][:, :3, 3] for t in range(t_len)])
+    x_t = np.stack(
+        [
+            np.einsum("nij,nj->ni", A[t][owner][:, :3, :3], pts) + A[t][owner][:, :3, 3]
+            for t in range(t_len)
+        ]
+    )
     uv = np.stack([cam.project(x_t[t])[0] for t in range(t_len)])
     return pts, ji, jw, parents, bind, A, cam, uv, x_t
 
@@ -144,7 +170,9 @@ def test_pnp_unobserved_bone_follows_chain():
     # its joint stays attached to its parent's motion
     j2 = np.append(bind[2, :3, 3], 1.0)
     for t in range(1, 3):
-        np.testing.assert_allclose(prior.transforms[t, 2] @ j2, prior.transforms[t, 1] @ j2, atol=1e-3)
+        np.testing.assert_allclose(
+            prior.transforms[t, 2] @ j2, prior.transforms[t, 1] @ j2, atol=1e-3
+        )
 
 
 def test_pnp_bad_inputs():

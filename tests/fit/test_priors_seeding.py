@@ -1,4 +1,5 @@
 """Attention-guided track seeding."""
+
 from typing import NamedTuple
 
 import numpy as np
@@ -9,7 +10,9 @@ from rigpapr_fit.priors.seeding import seed_queries_from_attention
 from rigpapr_io.errors import InputError
 
 
-class FakeResult(NamedTuple):  # the RenderResult fields seeding reads (a plain container, not a mock of logic)
+class FakeResult(
+    NamedTuple
+):  # the RenderResult fields seeding reads (a plain container, not a mock of logic)
     indices: torch.Tensor
     weights: torch.Tensor
 
@@ -20,7 +23,9 @@ def brute_force_seed(indices, weights, mask, width, threshold):
     for r in range(indices.shape[0]):
         if not mask[r]:
             continue
-        cand = [(weights[r, k], indices[r, k]) for k in range(indices.shape[1]) if indices[r, k] >= 0]
+        cand = [
+            (weights[r, k], indices[r, k]) for k in range(indices.shape[1]) if indices[r, k] >= 0
+        ]
         if not cand:
             continue
         w = max(c[0] for c in cand)
@@ -54,7 +59,9 @@ def test_random_matches_brute_force_twin():
     idx = rng.integers(-1, 40, (w * h, k))
     wts = np.where(idx >= 0, rng.random((w * h, k)) * 0.3, 0.0).astype(np.float32)
     mask = rng.random(w * h) > 0.3
-    s = seed_queries_from_attention(FakeResult(torch.as_tensor(idx), torch.as_tensor(wts)), mask, w, h, 0.05)
+    s = seed_queries_from_attention(
+        FakeResult(torch.as_tensor(idx), torch.as_tensor(wts)), mask, w, h, 0.05
+    )
     ref = brute_force_seed(idx, wts, mask, w, 0.05)
     assert len(s) == len(ref) > 5
     for (u, v, i, wt), q, pid in zip(ref, s.queries, s.point_ids):
@@ -65,8 +72,9 @@ def test_random_matches_brute_force_twin():
 def test_partial_render_with_pixels():
     idx = torch.tensor([[5], [6]])
     wts = torch.tensor([[0.5], [0.7]])
-    s = seed_queries_from_attention(FakeResult(idx, wts), np.ones((4, 4), bool), 4, 4,
-                                    pixels=np.array([[2.5, 1.5], [0.5, 3.5]]))
+    s = seed_queries_from_attention(
+        FakeResult(idx, wts), np.ones((4, 4), bool), 4, 4, pixels=np.array([[2.5, 1.5], [0.5, 3.5]])
+    )
     np.testing.assert_allclose(s.queries[:, 1:], [[2.5, 1.5], [0.5, 3.5]])
     assert s.point_ids.tolist() == [5, 6]
 

@@ -1,10 +1,17 @@
 """The built-in OpenCV tracker on a known synthetic flow, and CoTracker-style .npz I/O."""
+
 import cv2
 import numpy as np
 import pytest
 
-from rigpapr_fit.priors.tracking import (TrackerSettings, Tracks, load_tracks, save_tracks, track_points,
-                                         validate_tracks)
+from rigpapr_fit.priors.tracking import (
+    TrackerSettings,
+    Tracks,
+    load_tracks,
+    save_tracks,
+    track_points,
+    validate_tracks,
+)
 from rigpapr_io.errors import FormatError, InputError
 
 W = 80
@@ -27,8 +34,17 @@ def _disp(y, t):
     a = 0.12 * t / T
     r = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
     rel = y - c
-    wav = 0.6 * np.stack([np.sin(2 * np.pi * y[..., 1] / 40 + 0.7 * t), np.cos(2 * np.pi * y[..., 0] / 50 + 0.5 * t)],
-                         -1) * (t / T)
+    wav = (
+        0.6
+        * np.stack(
+            [
+                np.sin(2 * np.pi * y[..., 1] / 40 + 0.7 * t),
+                np.cos(2 * np.pi * y[..., 0] / 50 + 0.5 * t),
+            ],
+            -1,
+        )
+        * (t / T)
+    )
     return np.array([2.2 * t, 1.1 * t]) + rel @ r.T - rel + wav
 
 
@@ -42,9 +58,11 @@ def _sequence():
     frames, occ = [], np.zeros((T, W, W), bool)
     for t in range(T):
         src = y - _disp(y, t) + pad - 0.5  # OpenCV sampling coordinates (pixel centres at integers)
-        f = cv2.remap(tex, src[..., 0].astype(np.float32), src[..., 1].astype(np.float32), cv2.INTER_CUBIC)
+        f = cv2.remap(
+            tex, src[..., 0].astype(np.float32), src[..., 1].astype(np.float32), cv2.INTER_CUBIC
+        )
         x0 = W - 8 * t
-        occ[t, 8:36, max(x0, 0):] = x0 < W
+        occ[t, 8:36, max(x0, 0) :] = x0 < W
         f[occ[t]] = occ_tex[occ[t]]
         frames.append(f)
     return np.clip(np.stack(frames), 0, 255).astype(np.uint8), occ
@@ -65,7 +83,9 @@ def seq():
     frames, occ = _sequence()
     rng = np.random.default_rng(3)
     xy = rng.uniform(10, 62, (250, 2))
-    xy = xy[~((xy[:, 1] > 4) & (xy[:, 1] < 40) & (xy[:, 0] > W - 14))]  # not under the occluder at frame 0
+    xy = xy[
+        ~((xy[:, 1] > 4) & (xy[:, 1] < 40) & (xy[:, 0] > W - 14))
+    ]  # not under the occluder at frame 0
     q = np.concatenate([np.zeros((len(xy), 1)), xy], 1)
     gt = _truth(xy)
     dist = np.stack([cv2.distanceTransform((~o).astype(np.uint8), cv2.DIST_L2, 5) for o in occ])
@@ -112,12 +132,14 @@ def test_occluded_and_out_of_frame_are_not_visible(seq):
 def test_backward_from_a_middle_query_frame(seq):
     frames, q, gt, d_occ, border = seq
     mid = 4
-    sel = np.flatnonzero((d_occ[mid] > 10) & (border[mid] > 10) & (d_occ.min(0) > 6) & (border.min(0) > 6))[:60]
+    sel = np.flatnonzero(
+        (d_occ[mid] > 10) & (border[mid] > 10) & (d_occ.min(0) > 6) & (border.min(0) > 6)
+    )[:60]
     qm = np.concatenate([np.full((len(sel), 1), mid), gt[mid, sel]], 1)
     tr, vis = track_points(frames, qm, TrackerSettings())
     err = np.linalg.norm(tr - gt[:, sel], axis=-1)
     np.testing.assert_allclose(tr[mid], gt[mid, sel], atol=1e-4)
-    assert np.median(err[:mid]) < 0.3 and np.median(err[mid + 1:]) < 0.3
+    assert np.median(err[:mid]) < 0.3 and np.median(err[mid + 1 :]) < 0.3
 
 
 def test_float_frames_and_masks(seq):
@@ -148,23 +170,33 @@ def test_bad_tracker_inputs(seq):
 
 def test_npz_round_trip_and_cotracker_batch_axis(tmp_path):
     rng = np.random.default_rng(0)
-    t = Tracks(rng.random((5, 7, 2)).astype(np.float32) * 30, rng.random((5, 7)).astype(np.float32),
-               np.concatenate([np.zeros((7, 1)), rng.random((7, 2)) * 30], 1).astype(np.float32),
-               np.arange(7) * 3)
+    t = Tracks(
+        rng.random((5, 7, 2)).astype(np.float32) * 30,
+        rng.random((5, 7)).astype(np.float32),
+        np.concatenate([np.zeros((7, 1)), rng.random((7, 2)) * 30], 1).astype(np.float32),
+        np.arange(7) * 3,
+    )
     p = tmp_path / "t.npz"
     save_tracks(p, t)
     u = load_tracks(p, num_frames=5, size=(32, 32))
     for k in ("tracks", "visibility", "queries", "point_ids"):
         np.testing.assert_array_equal(getattr(u, k), getattr(t, k))
     # CoTracker's own output: a leading batch axis, boolean visibility
-    np.savez(tmp_path / "c.npz", tracks=t.tracks[None], visibility=(t.visibility > 0.5)[None], queries=t.queries[None])
+    np.savez(
+        tmp_path / "c.npz",
+        tracks=t.tracks[None],
+        visibility=(t.visibility > 0.5)[None],
+        queries=t.queries[None],
+    )
     c = load_tracks(tmp_path / "c.npz")
     assert c.tracks.shape == (5, 7, 2) and c.visibility.dtype == np.float32
     np.testing.assert_array_equal(c.visibility, (t.visibility > 0.5).astype(np.float32))
 
 
 def test_npz_validation_names_file_and_field(tmp_path):
-    good = dict(tracks=np.zeros((4, 3, 2), np.float32), visibility=np.ones((4, 3)), queries=np.zeros((3, 3)))
+    good = dict(
+        tracks=np.zeros((4, 3, 2), np.float32), visibility=np.ones((4, 3)), queries=np.zeros((3, 3))
+    )
     cases = {
         "tracks": dict(good, tracks=np.zeros((4, 3, 3))),
         "visibility": dict(good, visibility=np.ones((4, 2))),

@@ -15,7 +15,9 @@ def test_figure_pastes_the_demo_preview_rows_and_the_novel_view_pair(tmp_path):
     mod = _module()
     rng = np.random.default_rng(0)
     (tmp_path / "fit").mkdir()
-    preview = rng.integers(0, 256, (4 * 256, 768, 3), dtype=np.uint8)  # 4 frames of reference | fit | diff
+    preview = rng.integers(
+        0, 256, (4 * 256, 768, 3), dtype=np.uint8
+    )  # 4 frames of reference | fit | diff
     Image.fromarray(preview).save(tmp_path / "fit" / "preview.png")
     cam = tmp_path / "eval" / "images" / "cam_02"
     cam.mkdir(parents=True)
@@ -28,10 +30,10 @@ def test_figure_pastes_the_demo_preview_rows_and_the_novel_view_pair(tmp_path):
     head, gap = 28, 6
     for r, f in enumerate([1, 3]):
         y = head + r * (256 + gap)
-        row = img[y:y + 256]
-        np.testing.assert_array_equal(row[:, :768], preview[f * 256:(f + 1) * 256])
-        gt = row[:, 768 + gap:768 + gap + 256]
-        fit = row[:, 768 + gap + 256:768 + gap + 512]
+        row = img[y : y + 256]
+        np.testing.assert_array_equal(row[:, :768], preview[f * 256 : (f + 1) * 256])
+        gt = row[:, 768 + gap : 768 + gap + 256]
+        fit = row[:, 768 + gap + 256 : 768 + gap + 512]
         np.testing.assert_array_equal(gt[::2, ::2], pairs[f][:, :128])  # nearest-neighbour 2x
         np.testing.assert_array_equal(fit[1::2, 1::2], pairs[f][:, 130:])
     with pytest.raises(SystemExit, match="has 4 frames, asked for frame 9"):

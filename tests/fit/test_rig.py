@@ -1,4 +1,5 @@
 """Auto-rig (rigpapr_fit.rig): proxy, skeleton, weights, file rigs, CLI."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,13 +9,25 @@ import pytest
 import scipy.sparse as sp
 
 from rigpapr_io.errors import FormatError, InputError
-from rigpapr_fit.rig import (RigSettings, autorig, build_proxy, check_points, extract_skeleton, idw_transfer, preset,
-                             read_rignet, rig_asset, transfer_rig, write_rignet)
+from rigpapr_fit.rig import (
+    RigSettings,
+    autorig,
+    build_proxy,
+    check_points,
+    extract_skeleton,
+    idw_transfer,
+    preset,
+    read_rignet,
+    rig_asset,
+    transfer_rig,
+    write_rignet,
+)
 from rigpapr_fit.rig.creatures import CREATURES, biped, quadruped, segment_distance
 from rigpapr_fit.rig.metrics import chamfer, sample_bones, score_skeleton, score_skinning
 from rigpapr_fit.rig.weights import bone_hops, bone_segments, heat_solve
 
 from testkit import FOX
+
 SAMPLE_CLOUD = Path(__file__).resolve().parents[2] / "samples" / "fox" / "cloud.usdc"
 
 
@@ -27,8 +40,10 @@ def close_legs():
 
 
 # ----------------------------------------------------------------------------- proxy
-@pytest.mark.parametrize("name,noise,outliers,gradient", [("quadruped", 0.005, 0.01, 0.0), ("biped", 0.003, 0.0, 3.0),
-                                                          ("spider", 0.01, 0.02, 0.0)])
+@pytest.mark.parametrize(
+    "name,noise,outliers,gradient",
+    [("quadruped", 0.005, 0.01, 0.0), ("biped", 0.003, 0.0, 3.0), ("spider", 0.01, 0.02, 0.0)],
+)
 def test_proxy_is_watertight_one_component_and_close(name, noise, outliers, gradient):
     c = CREATURES[name]()
     pts = c.sample(15000, noise, outliers, seed=2, density_gradient=gradient)
@@ -67,7 +82,9 @@ def test_limb_counts_of_procedural_creatures(name):
         d = np.linalg.norm(tree.positions[leaves] - tip, axis=1)
         assert d.min() < 0.12 * c.diagonal, (limb, d.min())
     # a tree, parents first, unique names, root at a junction (the tree's centre)
-    assert tree.parents[0] == -1 and all(0 <= tree.parents[j] < j for j in range(1, tree.num_joints))
+    assert tree.parents[0] == -1 and all(
+        0 <= tree.parents[j] < j for j in range(1, tree.num_joints)
+    )
     assert len(set(tree.names)) == tree.num_joints
     assert np.sum(tree.parents == 0) >= 3
 
@@ -119,14 +136,19 @@ def test_split_leaves_no_joint_beside_a_chains_base(name):
     for path in chains(tree):
         b = bones(tree, path)
         r = px.medial_radius(tree.positions[path[1:]])
-        assert b.max() <= max_len * 1.01, b  # the split's limit still holds (chords of arcs <= max_len)
+        assert b.max() <= max_len * 1.01, (
+            b
+        )  # the split's limit still holds (chords of arcs <= max_len)
         assert np.all(b >= r), (b, r)  # no joint within a medial radius of the one before it
         # as few joints as the limit needs: merging two neighbouring bones would exceed it (the
         # creatures' torsos are straight: no bend joints)
         assert np.all(b[:-1] + b[1:] > max_len), b
     # the old order left the near-duplicate: one fewer joint now, and that one beside the base
     assert tree.num_joints == old.num_joints - 1
-    assert any(bones(old, path)[0] < px.medial_radius(old.positions[path[1]][None])[0] for path in chains(old))
+    assert any(
+        bones(old, path)[0] < px.medial_radius(old.positions[path[1]][None])[0]
+        for path in chains(old)
+    )
 
 
 def test_ray_hits_match_brute_force():
@@ -146,7 +168,9 @@ def test_ray_hits_match_brute_force():
 
 
 # ----------------------------------------------------------------------------- sparse, leaky clouds
-def _leaky_quadruped(seed: int, n: int = 3000, holes: int = 10, hole_r: float = 0.08, inside: float = 0.15):
+def _leaky_quadruped(
+    seed: int, n: int = 3000, holes: int = 10, hole_r: float = 0.08, inside: float = 0.15
+):
     """A trained-cloud-like sample of the quadruped: a sparse, noisy surface sample with unseen
     patches (holes through which its hollow inside opens) and some points under the surface."""
     c = quadruped()
@@ -157,7 +181,11 @@ def _leaky_quadruped(seed: int, n: int = 3000, holes: int = 10, hole_r: float = 
     p = p[rng.choice(len(p), min(n, len(p)), replace=False)]
     body = c.capsules[0]
     t = rng.uniform(0, 1, int(inside * n))[:, None]
-    q = body.a + t * (body.b - body.a) + rng.normal(scale=0.5 * body.radius, size=(len(t), 3)) * [1, 1, 0]
+    q = (
+        body.a
+        + t * (body.b - body.a)
+        + rng.normal(scale=0.5 * body.radius, size=(len(t), 3)) * [1, 1, 0]
+    )
     return c, np.concatenate([p, q[c.signed_distance(q) < -0.02]])
 
 
@@ -184,7 +212,10 @@ def _assert_whole_fox(joints: np.ndarray, leaves: np.ndarray, pts: np.ndarray):
     assert len(leaves) == 6, leaves
     feet = leaves[leaves[:, 1] < lo[1] + 0.2 * size[1]]
     assert len(feet) == 4, leaves
-    assert np.linalg.norm(feet[:, None] - feet[None], axis=2)[np.triu_indices(4, 1)].min() > 0.05 * size[2]
+    assert (
+        np.linalg.norm(feet[:, None] - feet[None], axis=2)[np.triu_indices(4, 1)].min()
+        > 0.05 * size[2]
+    )
     high = leaves[leaves[:, 1] > lo[1] + 0.4 * size[1]]
     assert len(high) == 2, leaves
     assert high[:, 2].min() < lo[2] + 0.3 * size[2]  # the tail
@@ -246,12 +277,18 @@ def test_weights_normalized_no_leakage_between_close_legs(close_legs):
     legs = {cap.limb: cap for cap in c.capsules if cap.limb.startswith("leg")}
     right, left = legs["leg_r"], legs["leg_l"]
     # joints inside the right leg (below the crotch) and points of the left leg below it
-    jr = np.flatnonzero((segment_distance(r.joint_positions, right.a, right.b) < right.radius) & (r.joint_positions[:, 1] < 0.8))
+    jr = np.flatnonzero(
+        (segment_distance(r.joint_positions, right.a, right.b) < right.radius)
+        & (r.joint_positions[:, 1] < 0.8)
+    )
     pl = (segment_distance(pts, left.a, left.b) < left.radius * 1.3) & (pts[:, 1] < 0.75)
     assert len(jr) >= 2 and pl.sum() > 500
     assert np.all(w[np.ix_(pl, jr)] == 0.0)
     # and the left leg's points do move with left-leg joints
-    jl = np.flatnonzero((segment_distance(r.joint_positions, left.a, left.b) < left.radius) & (r.joint_positions[:, 1] < 0.8))
+    jl = np.flatnonzero(
+        (segment_distance(r.joint_positions, left.a, left.b) < left.radius)
+        & (r.joint_positions[:, 1] < 0.8)
+    )
     assert w[np.ix_(pl, jl)].sum(1).mean() > 0.8
     # logits
     assert np.allclose(r.logits, np.log(w.astype(np.float64) + r.settings.logit_eps), atol=1e-6)
@@ -275,15 +312,19 @@ def test_posing_one_leg_leaves_the_other_in_place(close_legs):
     asset = rig_asset(pts, r.settings, result=r)
     assert np.array_equal(asset.pose(0), asset.points.positions)  # the bind pose is the cloud
     legs = {cap.limb: cap for cap in c.capsules if cap.limb.startswith("leg")}
-    jr = np.flatnonzero((segment_distance(r.joint_positions, legs["leg_r"].a, legs["leg_r"].b) < 0.07)
-                        & (r.joint_positions[:, 1] < 0.8))
+    jr = np.flatnonzero(
+        (segment_distance(r.joint_positions, legs["leg_r"].a, legs["leg_r"].b) < 0.07)
+        & (r.joint_positions[:, 1] < 0.8)
+    )
     top = jr[np.argmax(r.joint_positions[jr, 1])]
     rot = np.tile([1.0, 0, 0, 0], (r.num_joints, 1))
     rot[top] = axis_angle_to_quat(torch.tensor([0.0, 0.0, 0.6], dtype=torch.float64)).numpy()
     posed = asset.pose_with(rot)
     moved = np.linalg.norm(posed - asset.points.positions, axis=1)
     left = (segment_distance(pts, legs["leg_l"].a, legs["leg_l"].b) < 0.09) & (pts[:, 1] < 0.75)
-    right_foot = (segment_distance(pts, legs["leg_r"].a, legs["leg_r"].b) < 0.09) & (pts[:, 1] < 0.3)
+    right_foot = (segment_distance(pts, legs["leg_r"].a, legs["leg_r"].b) < 0.09) & (
+        pts[:, 1] < 0.3
+    )
     assert moved[left].max() < 1e-5
     assert moved[right_foot].min() > 0.05
 
@@ -298,7 +339,7 @@ def test_heat_solve_matches_dense_twin():
     bone = rng.integers(0, nb, n)
     dist = rng.uniform(0.1, 1.0, n)
     w = heat_solve(lap, mass, bone, dist, nb, c=1.0)
-    h = 1.0 / dist ** 2
+    h = 1.0 / dist**2
     dense = lap.toarray() + np.diag(mass * h)
     rhs = np.zeros((n, nb))
     rhs[np.arange(n), bone] = mass * h
@@ -309,7 +350,9 @@ def test_heat_solve_matches_dense_twin():
 
 def test_bone_hops():
     parents = np.array([-1, 0, 1, 0, 3])
-    _, _, owner, ends = bone_segments(np.zeros((5, 3)) + np.arange(5)[:, None], parents, leaf_tips=False)
+    _, _, owner, ends = bone_segments(
+        np.zeros((5, 3)) + np.arange(5)[:, None], parents, leaf_tips=False
+    )
     h = bone_hops(ends)
     # bones: 0:(0-1) 1:(1-2) 2:(0-3) 3:(3-4)
     assert h[0, 1] == 1 and h[0, 2] == 1 and h[1, 3] == 3 and h[1, 2] == 2
@@ -348,14 +391,17 @@ def test_proxy_transfer_reproduces_weights_at_proxy_vertices():
 
 
 # ----------------------------------------------------------------------------- bad input
-@pytest.mark.parametrize("points,needle", [
-    (np.zeros((0, 3)), "empty"),
-    (np.random.default_rng(0).normal(size=(50, 3)), "too few"),
-    (np.r_[np.random.default_rng(0).normal(size=(999, 3)), [[np.nan, 0, 0]]], "NaN"),
-    (np.c_[np.random.default_rng(0).normal(size=(1000, 2)), np.zeros(1000)], "flat"),
-    (np.zeros((1000, 2)), "[N, 3]"),
-    (np.ones((1000, 3)), "coincide"),
-])
+@pytest.mark.parametrize(
+    "points,needle",
+    [
+        (np.zeros((0, 3)), "empty"),
+        (np.random.default_rng(0).normal(size=(50, 3)), "too few"),
+        (np.r_[np.random.default_rng(0).normal(size=(999, 3)), [[np.nan, 0, 0]]], "NaN"),
+        (np.c_[np.random.default_rng(0).normal(size=(1000, 2)), np.zeros(1000)], "flat"),
+        (np.zeros((1000, 2)), "[N, 3]"),
+        (np.ones((1000, 3)), "coincide"),
+    ],
+)
 def test_bad_input_is_refused_clearly(points, needle):
     with pytest.raises(InputError) as e:
         autorig(points)
@@ -378,11 +424,15 @@ def test_metrics_against_brute_force():
     joints = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0.0]])
     par = np.array([-1, 0, 1])
     samp = sample_bones(joints, par, 0.1)
-    assert len(samp) == 1 + 11 + 11 and np.allclose(np.linalg.norm(np.diff(samp[1:12], axis=0), axis=1), 0.1)
+    assert len(samp) == 1 + 11 + 11 and np.allclose(
+        np.linalg.norm(np.diff(samp[1:12], axis=0), axis=1), 0.1
+    )
     verts = np.array([[0, 0, 0], [2, 2, 2.0]])
     s = score_skeleton(joints, par, joints, par, verts)
     assert s.cd_j2j == 0 and s.cd_j2b == 0 and s.cd_b2b == 0 and s.leaves_matched == 1
-    s2 = score_skeleton(joints + [0.2, 0, 0], par, joints, par, verts)  # shift 0.2 = 0.1 of the unit cube
+    s2 = score_skeleton(
+        joints + [0.2, 0, 0], par, joints, par, verts
+    )  # shift 0.2 = 0.1 of the unit cube
     assert np.isclose(s2.cd_j2j, 0.1)
     w = rng.random((30, 4))
     w /= w.sum(1, keepdims=True)
@@ -406,7 +456,9 @@ def test_rignet_roundtrip_and_errors(tmp_path):
     assert rig.names == names and np.array_equal(rig.parents, parents)
     assert np.allclose(rig.positions, pos) and np.allclose(rig.weights, w, atol=1e-8)
     # order in the file does not matter: children before parents are reordered parents-first
-    (tmp_path / "b.txt").write_text("joints c 0 2 0\njoints a 0 0 0\njoints b 0 1 0\nroot a\nhier b c\nhier a b\n")
+    (tmp_path / "b.txt").write_text(
+        "joints c 0 2 0\njoints a 0 0 0\njoints b 0 1 0\nroot a\nhier b c\nhier a b\n"
+    )
     r2 = read_rignet(tmp_path / "b.txt")
     assert r2.names == ["a", "b", "c"] and list(r2.parents) == [-1, 0, 1] and r2.weights is None
     (tmp_path / "bad.txt").write_text("joints a 0 0 0\nroot a\nskin 0 zz 1.0\n")
@@ -418,7 +470,6 @@ def test_rignet_roundtrip_and_errors(tmp_path):
 
 
 def test_bring_your_own_rig_from_gltf_transfers_artist_weights():
-    import rigpapr_io
     from rigpapr_fit.rig.gltf_skin import read_gltf_skin
     from rigpapr_fit.rig.metrics import reference_from_gltf
     from rigpapr_fit.rig.rigfile import read_rig_file
@@ -453,15 +504,34 @@ def test_cli_rigs_an_asset_and_carries_its_data(tmp_path):
     c = quadruped()
     pts = c.sample(6000, noise=0.002, seed=9).astype(np.float32)
     rng = np.random.default_rng(0)
-    cloud = PointCloud(pts, rng.normal(size=(len(pts), 5)).astype(np.float32), rng.random(len(pts)).astype(np.float32))
+    cloud = PointCloud(
+        pts,
+        rng.normal(size=(len(pts), 5)).astype(np.float32),
+        rng.random(len(pts)).astype(np.float32),
+    )
     rigpapr_io.save(static_asset(cloud, name="quad"), tmp_path / "cloud.usdc")
     out = tmp_path / "rigged.glb"
-    rc = main(["rig", str(tmp_path / "cloud.usdc"), "--out", str(out), "--preset", "quick", "--bones", "25",
-               "--rignet", str(tmp_path / "rig.txt"), "--quiet"])
+    rc = main(
+        [
+            "rig",
+            str(tmp_path / "cloud.usdc"),
+            "--out",
+            str(out),
+            "--preset",
+            "quick",
+            "--bones",
+            "25",
+            "--rignet",
+            str(tmp_path / "rig.txt"),
+            "--quiet",
+        ]
+    )
     assert rc == 0
     a = rigpapr_io.load(out)
     assert a.num_joints == 26 and a.num_points == len(pts)
-    assert np.array_equal(a.points.features, cloud.features) and np.array_equal(a.points.influence, cloud.influence)
+    assert np.array_equal(a.points.features, cloud.features) and np.array_equal(
+        a.points.influence, cloud.influence
+    )
     assert a.name == "quad"
     img = np.asarray(Image.open(tmp_path / "rigged_rig.png"))
     assert img.shape[1] == 3 * img.shape[0] and (img < 100).any()
@@ -469,8 +539,24 @@ def test_cli_rigs_an_asset_and_carries_its_data(tmp_path):
     assert rig.names == a.skeleton.names
     # a plain .npy cloud and a bad one
     np.save(tmp_path / "p.npy", pts)
-    assert main(["rig", str(tmp_path / "p.npy"), "--out", str(tmp_path / "p.usdc"), "--preset", "quick",
-                 "--rig", str(tmp_path / "rig.txt"), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "rig",
+                str(tmp_path / "p.npy"),
+                "--out",
+                str(tmp_path / "p.usdc"),
+                "--preset",
+                "quick",
+                "--rig",
+                str(tmp_path / "rig.txt"),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert rigpapr_io.load(tmp_path / "p.usdc").num_joints == 26
     np.save(tmp_path / "flat.npy", np.c_[pts[:, :2], np.zeros(len(pts))])
-    assert main(["rig", str(tmp_path / "flat.npy"), "--out", str(tmp_path / "f.glb"), "--quiet"]) == 1
+    assert (
+        main(["rig", str(tmp_path / "flat.npy"), "--out", str(tmp_path / "f.glb"), "--quiet"]) == 1
+    )

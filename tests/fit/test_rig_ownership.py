@@ -1,6 +1,7 @@
 """Auto-rig weights follow the LBS convention: the points along a bone (parent joint p -> child
 joint c) move with p's transform, so they are weighted to p (the bone's head), as in glTF /
 Blender skins; the region beyond a leaf joint goes to the leaf (settings.leaf_tips)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,8 +20,10 @@ def _arm():
 def test_bring_your_own_chain_weights_each_bone_to_its_head_joint(tmp_path):
     _, pts = _arm()
     # a RigNet text rig with joints/root/hier only (no skin lines): skinned by bone heat
-    (tmp_path / "arm.txt").write_text("joints shoulder 0 0 0\njoints elbow 1 0 0\njoints hand 2 0 0\n"
-                                      "root shoulder\nhier shoulder elbow\nhier elbow hand\n")
+    (tmp_path / "arm.txt").write_text(
+        "joints shoulder 0 0 0\njoints elbow 1 0 0\njoints hand 2 0 0\n"
+        "root shoulder\nhier shoulder elbow\nhier elbow hand\n"
+    )
     rig = read_rignet(tmp_path / "arm.txt")
     assert rig.weights is None and rig.names == ["shoulder", "elbow", "hand"]
     w = transfer_rig(rig, pts, RigSettings()).weights_dense

@@ -2,6 +2,7 @@
 auto-rig on every body plan (Fox, Sam, Walker, Hexapod, Serpent), checked against independent
 computations (a brute-force ray caster on an independently skinned mesh, analytic winding
 numbers, the artist's own weights)."""
+
 from __future__ import annotations
 
 import json
@@ -16,9 +17,23 @@ from rigpapr_io.camera import load_camera
 from rigpapr_io.errors import FormatError
 from rigpapr_fit.rig import autorig
 from rigpapr_fit.rig.creatures import Creature, _cap
-from rigpapr_fit.rig.metrics import (bone_outside, limb_chains, match_limbs, ray_winding_number, reference_at_time,
-                                     score_skeleton, winding_number)
-from rigpapr_fit.synth import SynthSettings, cast_rays_reference, load_depth_exr, pose_gltf, read_manifest, synthesize
+from rigpapr_fit.rig.metrics import (
+    bone_outside,
+    limb_chains,
+    match_limbs,
+    ray_winding_number,
+    reference_at_time,
+    score_skeleton,
+    winding_number,
+)
+from rigpapr_fit.synth import (
+    SynthSettings,
+    cast_rays_reference,
+    load_depth_exr,
+    pose_gltf,
+    read_manifest,
+    synthesize,
+)
 from rigpapr_fit.synth import make_subject as ms
 
 from testkit import FOX, HEXAPOD, SAM, SERPENT, WALKER
@@ -43,15 +58,27 @@ def three_meshes(tmp_path_factory):
     caps = {"torso": [], "head": [], "legs": []}
     for k, (ja, jb, _, _) in enumerate(spec.capsules):
         nm = spec.joints[ja]
-        part = "head" if nm in ("neck", "head") else "legs" if nm.split("_")[0] in ("hip", "knee", "ankle") else "torso"
+        part = (
+            "head"
+            if nm in ("neck", "head")
+            else "legs"
+            if nm.split("_")[0] in ("hip", "knee", "ankle")
+            else "torso"
+        )
         caps[part].append(k)
     tex = ms.make_texture(spec.palette, 5, size=64)
     parts = []
-    for name, color in (("torso", None), ("head", (0.9, 0.2, 0.2, 1.0)), ("legs", (0.2, 0.3, 0.9, 1.0))):
+    for name, color in (
+        ("torso", None),
+        ("head", (0.9, 0.2, 0.2, 1.0)),
+        ("legs", (0.2, 0.3, 0.9, 1.0)),
+    ):
         m = ms.mesh_subject(spec, caps[name], texture=tex if color is None else None)
         m.name, m.base_color = name, color or (1.0, 1.0, 1.0, 1.0)
         parts.append(m)
-    path = ms.write_glb(tmp_path_factory.mktemp("multi") / "three.glb", spec, parts, separate_skins=True)
+    path = ms.write_glb(
+        tmp_path_factory.mktemp("multi") / "three.glb", spec, parts, separate_skins=True
+    )
     assert j["pelvis"] == 0
     return spec, parts, path
 
@@ -60,7 +87,9 @@ def _posed_parts(spec, parts, t):
     """Each part's vertices skinned at clip time t, from the spec (not from the file)."""
     tr, q = ms.local_pose(spec, t)
     world = ms.pose_world(spec, tr, q)
-    a = np.stack([world[k] @ np.linalg.inv(ms._translation(spec.rest[k])) for k in range(len(spec.joints))])
+    a = np.stack(
+        [world[k] @ np.linalg.inv(ms._translation(spec.rest[k])) for k in range(len(spec.joints))]
+    )
     out = []
     for m in parts:
         mats = np.einsum("vk,vkij->vij", m.weights, a[m.joints])
@@ -75,7 +104,11 @@ def test_multi_mesh_file_is_valid_and_posed_whole(three_meshes):
     p = pose_gltf(path)
     assert p.mesh_node_names == ["torso", "head", "legs"]
     assert len(p.bind_vertices) == sum(len(m.vertices) for m in parts)
-    assert len(p.materials) == 3 and p.materials[0].texture is not None and p.materials[1].texture is None
+    assert (
+        len(p.materials) == 3
+        and p.materials[0].texture is not None
+        and p.materials[1].texture is None
+    )
     t = 0.25
     ref = np.concatenate(_posed_parts(spec, parts, t))
     np.testing.assert_allclose(p.skinned_vertices("Walk", t), ref, atol=1e-5)
@@ -94,9 +127,34 @@ def test_synth_renders_every_mesh(three_meshes, tmp_path, capsys):
 
     spec, parts, path = three_meshes
     out = tmp_path / "all"
-    assert main(["synth", str(path), "--frames", "2", "--size", "32", "--ring", "2", "--ring-test", "1",
-                 "--novel", "1", "--tracks", "32", "--surface-samples", "200", "--no-mp4", "--no-preview",
-                 "--quiet", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "synth",
+                str(path),
+                "--frames",
+                "2",
+                "--size",
+                "32",
+                "--ring",
+                "2",
+                "--ring-test",
+                "1",
+                "--novel",
+                "1",
+                "--tracks",
+                "32",
+                "--surface-samples",
+                "200",
+                "--no-mp4",
+                "--no-preview",
+                "--quiet",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert "meshes: torso, head, legs" in capsys.readouterr().out
     m = read_manifest(out)
     assert m["subject"]["mesh_nodes"] == ["torso", "head", "legs"]
@@ -104,7 +162,9 @@ def test_synth_renders_every_mesh(three_meshes, tmp_path, capsys):
     for f, t in enumerate(m["frames"]["times"]):
         posed = _posed_parts(spec, parts, t)
         v = np.concatenate(posed)
-        faces = np.concatenate([pm.faces + sum(len(q.vertices) for q in parts[:k]) for k, pm in enumerate(parts)])
+        faces = np.concatenate(
+            [pm.faces + sum(len(q.vertices) for q in parts[:k]) for k, pm in enumerate(parts)]
+        )
         depth = load_depth_exr(out / "video" / "depth" / f"{f:04d}.exr")
         vv, uu = np.mgrid[0:32, 0:32]
         o, d = cam.rays(np.stack([uu.ravel() + 0.5, vv.ravel() + 0.5], 1), dtype=torch.float64)
@@ -113,16 +173,50 @@ def test_synth_renders_every_mesh(three_meshes, tmp_path, capsys):
         z = hit.t * (d.numpy() @ -cam.cam_to_world[:3, 2])
         np.testing.assert_allclose(depth.ravel()[hit.hit], z[hit.hit], rtol=1e-5)
         # every part shows: some pixels' nearest surface is that part's
-        owner = np.searchsorted(np.cumsum([len(pm.faces) for pm in parts]), hit.face_index[hit.hit], side="right")
+        owner = np.searchsorted(
+            np.cumsum([len(pm.faces) for pm in parts]), hit.face_index[hit.hit], side="right"
+        )
         assert set(np.unique(owner)) == {0, 1, 2}
     # only the head
     out2 = tmp_path / "head"
-    assert main(["synth", str(path), "--mesh-node", "head", "--frames", "2", "--size", "32", "--ring", "2",
-                 "--ring-test", "1", "--novel", "1", "--tracks", "32", "--surface-samples", "200", "--no-mp4",
-                 "--no-preview", "--quiet", "--out", str(out2)]) == 0
+    assert (
+        main(
+            [
+                "synth",
+                str(path),
+                "--mesh-node",
+                "head",
+                "--frames",
+                "2",
+                "--size",
+                "32",
+                "--ring",
+                "2",
+                "--ring-test",
+                "1",
+                "--novel",
+                "1",
+                "--tracks",
+                "32",
+                "--surface-samples",
+                "200",
+                "--no-mp4",
+                "--no-preview",
+                "--quiet",
+                "--out",
+                str(out2),
+            ]
+        )
+        == 0
+    )
     m2 = read_manifest(out2)
-    assert m2["subject"]["mesh_nodes"] == ["head"] and m2["subject"]["vertices"] == len(parts[1].vertices)
-    hb, ab = np.asarray(m2["subject"]["bbox_frame0"]["min"]), np.asarray(m["subject"]["bbox_frame0"]["min"])
+    assert m2["subject"]["mesh_nodes"] == ["head"] and m2["subject"]["vertices"] == len(
+        parts[1].vertices
+    )
+    hb, ab = (
+        np.asarray(m2["subject"]["bbox_frame0"]["min"]),
+        np.asarray(m["subject"]["bbox_frame0"]["min"]),
+    )
     assert hb[1] > ab[1] + 1.2  # the head alone starts 1.2 m above the feet
 
 
@@ -132,10 +226,14 @@ def test_subject_file_regenerates_and_validates(name, tmp_path):
     path = SUBJECT_FILES[name]
     assert path.stat().st_size < 1024 * 1024
     out = ms.make_subject(name, tmp_path / f"{name}.glb")
-    assert out.read_bytes() == path.read_bytes(), "assets/ is not what make_subject writes: regenerate it"
+    assert out.read_bytes() == path.read_bytes(), (
+        "assets/ is not what make_subject writes: regenerate it"
+    )
     issues = _khronos(path)
     assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"][:5]
-    doc = json.loads(path.read_bytes()[20:20 + int.from_bytes(path.read_bytes()[12:16], "little")])
+    doc = json.loads(
+        path.read_bytes()[20 : 20 + int.from_bytes(path.read_bytes()[12:16], "little")]
+    )
     assert "CC0" in doc["asset"]["copyright"]
     p = pose_gltf(path)
     tex = p.materials[0].texture[..., :3]
@@ -147,15 +245,34 @@ def test_subject_file_regenerates_and_validates(name, tmp_path):
     spec = ms.build_subject(name)
     mesh = ms.mesh_subject(spec)
     t = 0.375
-    np.testing.assert_allclose(p.skinned_vertices(spec.clip_name, t), _posed_parts(spec, [mesh], t)[0], atol=1e-5)
-    np.testing.assert_allclose(np.abs(winding_number(p.joint_world(spec.clip_name, 0.0)[:1], p.bind_vertices,
-                                                     p.faces)), 1.0, atol=1e-6)
+    np.testing.assert_allclose(
+        p.skinned_vertices(spec.clip_name, t), _posed_parts(spec, [mesh], t)[0], atol=1e-5
+    )
+    np.testing.assert_allclose(
+        np.abs(winding_number(p.joint_world(spec.clip_name, 0.0)[:1], p.bind_vertices, p.faces)),
+        1.0,
+        atol=1e-6,
+    )
 
 
 def test_synth_works_on_a_subject(tmp_path):
-    res = synthesize(SynthSettings.from_preset("quick", source=SERPENT, progress=False, frames=3, size=32, ring=3,
-                                               ring_test=1, novel=1, num_tracks=32, num_surface_samples=200,
-                                               write_mp4=False, write_preview=False), tmp_path / "s")
+    res = synthesize(
+        SynthSettings.from_preset(
+            "quick",
+            source=SERPENT,
+            progress=False,
+            frames=3,
+            size=32,
+            ring=3,
+            ring_test=1,
+            novel=1,
+            num_tracks=32,
+            num_surface_samples=200,
+            write_mp4=False,
+            write_preview=False,
+        ),
+        tmp_path / "s",
+    )
     m = read_manifest(res.out_dir)
     assert m["clip"]["name"] == "Walk" and m["subject"]["joints"] == 14
     assert (np.asarray(Image.open(res.out_dir / "video" / "masks" / "0000.png")) > 0).sum() > 20
@@ -178,13 +295,18 @@ def test_winding_number_and_bone_outside_on_a_box():
     v2, f2 = _box([0.5, 0.5, 0.5], [2, 1.5, 1.3])
     vv, ff = np.concatenate([v, v2]), np.concatenate([f, f2 + len(v)])
     q2 = np.random.default_rng(1).uniform(-0.2, 2.2, (400, 3))
-    np.testing.assert_allclose(ray_winding_number(q2, vv, ff), winding_number(q2, vv, ff), atol=1e-6)
+    np.testing.assert_allclose(
+        ray_winding_number(q2, vv, ff), winding_number(q2, vv, ff), atol=1e-6
+    )
     surf = np.random.default_rng(0).random((20000, 3)) * [1, 2, 1]
     surf[:, 0] = np.where(surf[:, 0] < 0.5, 0.0, 1.0)  # points on the two x faces
     # a bone from the centre to 0.3 beyond the +x face: its outside part reaches 0.3 / 2 of the unit cube
     d = bone_outside(np.array([[0.5, 1, 0.5], [1.3, 1, 0.5]]), np.array([-1, 0]), v, f, surf)
     assert abs(d - 0.3 / 2.0) < 0.01
-    assert bone_outside(np.array([[0.5, 0.5, 0.5], [0.5, 1.5, 0.5]]), np.array([-1, 0]), v, f, surf) == 0.0
+    assert (
+        bone_outside(np.array([[0.5, 0.5, 0.5], [0.5, 1.5, 0.5]]), np.array([-1, 0]), v, f, surf)
+        == 0.0
+    )
 
 
 def test_limb_matching_by_region():
@@ -209,7 +331,11 @@ def test_single_chain_subject_is_rooted_in_its_middle():
     both ends are limbs (this used to raise KeyError on the new root's degree)."""
     c = Creature("rod", [_cap([0, 0, -1], [0, 0, 1], 0.12)], 2)
     r = autorig(c.sample(8000, seed=1))
-    assert r.num_limbs == 2 and r.parents[0] == -1 and np.all(r.parents[1:] < np.arange(1, r.num_joints))
+    assert (
+        r.num_limbs == 2
+        and r.parents[0] == -1
+        and np.all(r.parents[1:] < np.arange(1, r.num_joints))
+    )
     assert abs(r.joint_positions[0, 2]) < 0.3
     tips = np.sort(r.joint_positions[r.leaves, 2])
     assert tips[0] < -0.8 and tips[1] > 0.8
@@ -251,6 +377,8 @@ def test_limb_count_per_body_plan(plan):
     assert m.num_reference == n_limbs
     assert m.num_matched == n_limbs, (m.unmatched_reference, m.iou.max(1))
     assert n_limbs <= r.num_limbs <= n_limbs + extra
-    assert bone_outside(r.joint_positions, r.parents, ref.vertices, ref.skin.faces, ref.points) < 0.01
+    assert (
+        bone_outside(r.joint_positions, r.parents, ref.vertices, ref.skin.faces, ref.points) < 0.01
+    )
     sk = score_skeleton(r.joint_positions, r.parents, ref.joints, ref.parents, ref.vertices)
     assert sk.num_leaves == r.num_limbs

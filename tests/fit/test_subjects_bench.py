@@ -1,10 +1,10 @@
 """benchmarks/subjects_bench.py on one subject with the tiny preset: the table's numbers are the ones
 the stages wrote (the evaluation's metrics.json, the cloud's provenance), and a rerun is resumed."""
+
 from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 
 import rigpapr_io
@@ -16,19 +16,36 @@ from testkit import ROOT, SERPENT, load_file_module
 def test_subjects_bench_tiny(tmp_path, capsys):
     bench = load_file_module(ROOT / "benchmarks" / "subjects_bench.py", "subjects_bench")
     out, md = tmp_path / "runs", tmp_path / "table.md"
-    argv = [str(SERPENT), "--preset", "tiny", "--out", str(out), "--threads", "1", "--in-process",
-            "--write-md", str(md)]
+    argv = [
+        str(SERPENT),
+        "--preset",
+        "tiny",
+        "--out",
+        str(out),
+        "--threads",
+        "1",
+        "--in-process",
+        "--write-md",
+        str(md),
+    ]
     assert bench.main(argv) == 0
     d = out / "Serpent"
     lines = md.read_text().splitlines()
-    header = [c.strip() for c in next(x for x in lines if x.startswith("| subject")).strip("|").split("|")]
-    row = [c.strip() for c in next(x for x in lines if x.startswith("| Serpent")).strip("|").split("|")]
-    mean = [c.strip() for c in next(x for x in lines if x.startswith("| **mean**")).strip("|").split("|")]
+    header = [
+        c.strip() for c in next(x for x in lines if x.startswith("| subject")).strip("|").split("|")
+    ]
+    row = [
+        c.strip() for c in next(x for x in lines if x.startswith("| Serpent")).strip("|").split("|")
+    ]
+    mean = [
+        c.strip()
+        for c in next(x for x in lines if x.startswith("| **mean**")).strip("|").split("|")
+    ]
     cell = dict(zip(header, row))
     assert "Command: `python benchmarks/subjects_bench.py" in md.read_text()
 
     def close(text, value, digits):
-        assert float(text) == pytest.approx(value, abs=0.51 * 10 ** -digits), (text, value)
+        assert float(text) == pytest.approx(value, abs=0.51 * 10**-digits), (text, value)
 
     # static held-out PSNR: the cloud's own provenance
     prov = rigpapr_io.load(d / "cloud.usdc").provenance.metrics
@@ -45,13 +62,20 @@ def test_subjects_bench_tiny(tmp_path, capsys):
             close(cell[f"{key}: novel perceptual"], rows["novel views"]["perceptual"], 4)
             assert "ST-LPIPS" in md.read_text() or "LPIPS" in md.read_text()
     base = json.loads((d / "eval_baseline" / "metrics.json").read_text())
-    close(cell["no motion: novel PSNR"], {r["set"]: r for r in base["summary"]}["novel views"]["psnr"], 2)
+    close(
+        cell["no motion: novel PSNR"],
+        {r["set"]: r for r in base["summary"]}["novel views"]["psnr"],
+        2,
+    )
     # the no-motion baseline really holds one pose: every frame's points are the same
     a = rigpapr_io.load(d / "fit_gt" / "asset.usdc")
     assert a.animations[0].rotations.shape[0] == 2
     rig = json.loads((d / "rig.done.json").read_text())
     close(cell["CD-J2J"], rig["j2j"], 2)
-    assert cell["limbs matched / artist's (found)"] == f"{rig['limbs_matched']}/{rig['artist_limbs']} ({rig['limbs_found']} found)"
+    assert (
+        cell["limbs matched / artist's (found)"]
+        == f"{rig['limbs_matched']}/{rig['artist_limbs']} ({rig['limbs_found']} found)"
+    )
     # one subject: the mean row is the row
     assert mean[1:5] == row[1:5]
     # resumed: a rerun does no stage again and prints the same table

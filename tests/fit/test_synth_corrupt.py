@@ -1,4 +1,5 @@
 """Corrupted depth (rigpapr_fit.synth.corrupt): each corruption does what it says, and nothing else."""
+
 from __future__ import annotations
 
 import numpy as np

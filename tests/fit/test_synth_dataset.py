@@ -1,24 +1,41 @@
 """End to end: ``synthesize`` / ``rigpapr synth`` on the Fox at 32x32, checked against independent
 evaluations (the poser, the project's Camera.project, the brute-force ray caster, the readers)."""
+
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
 from rigpapr_io.camera import load_camera, load_nerf_transforms, validate_json
-from rigpapr_fit.synth import SynthSettings, cast_rays_reference, load_depth_exr, pose_gltf, read_manifest, synthesize
+from rigpapr_fit.synth import (
+    SynthSettings,
+    cast_rays_reference,
+    load_depth_exr,
+    pose_gltf,
+    read_manifest,
+    synthesize,
+)
 
 from testkit import FOX
+
 SIZE, T = 32, 4
 
 
 def _settings(**kw):
-    base = dict(source=FOX, clip="Walk", progress=False, novel=2, ring=6, ring_test=2, num_tracks=96,
-                num_surface_samples=500, seed=7)
+    base = dict(
+        source=FOX,
+        clip="Walk",
+        progress=False,
+        novel=2,
+        ring=6,
+        ring_test=2,
+        num_tracks=96,
+        num_surface_samples=500,
+        seed=7,
+    )
     base.update(kw)
     return SynthSettings.from_preset("quick", **base)
 
@@ -39,19 +56,31 @@ def test_layout_and_manifest(data):
     res, out = data
     m = read_manifest(out)  # validates against schemas/synth_manifest.schema.json
     assert m == json.loads((out / "manifest.json").read_text()) and m["seed"] == 7
-    assert m["subject"]["source_sha256"] == __import__("hashlib").sha256(FOX.read_bytes()).hexdigest()
+    assert (
+        m["subject"]["source_sha256"] == __import__("hashlib").sha256(FOX.read_bytes()).hexdigest()
+    )
     assert m["subject"]["joints"] == 24 and m["subject"]["vertices"] == 1728
     # every listed file exists with the listed size and hash; every file written is listed
     listed = {f["path"]: f for f in m["files"]}
-    on_disk = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()} - {"manifest.json"}
+    on_disk = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()} - {
+        "manifest.json"
+    }
     assert set(listed) == on_disk
     from rigpapr_fit.synth.files import sha256_file
 
     for rel in ("gt/tracks.npz", "video/depth/0002.exr", "static/transforms_train.json"):
-        assert listed[rel]["sha256"] == sha256_file(out / rel) and listed[rel]["bytes"] == (out / rel).stat().st_size
+        assert (
+            listed[rel]["sha256"] == sha256_file(out / rel)
+            and listed[rel]["bytes"] == (out / rel).stat().st_size
+        )
     for f in range(T):
-        for rel in (f"video/frames/{f:04d}.png", f"video/masks/{f:04d}.png", f"video/depth/{f:04d}.exr",
-                    f"gt/novel/cam_00/{f:04d}.png", f"gt/novel/cam_01/{f:04d}.png"):
+        for rel in (
+            f"video/frames/{f:04d}.png",
+            f"video/masks/{f:04d}.png",
+            f"video/depth/{f:04d}.exr",
+            f"gt/novel/cam_00/{f:04d}.png",
+            f"gt/novel/cam_01/{f:04d}.png",
+        ):
             assert rel in listed
     # frame times: loop spacing f * duration / T, fps = T / duration
     dur = 0.7083333134651184
@@ -69,7 +98,9 @@ def test_static_ring_nerf_synthetic(data):
     test = load_nerf_transforms(out / "static" / "transforms_test.json")
     assert len(cams) == 6 and len(test) == 2
     m = read_manifest(out)
-    c0 = 0.5 * (np.array(m["subject"]["bbox_frame0"]["min"]) + np.array(m["subject"]["bbox_frame0"]["max"]))
+    c0 = 0.5 * (
+        np.array(m["subject"]["bbox_frame0"]["min"]) + np.array(m["subject"]["bbox_frame0"]["max"])
+    )
     for cam, img in cams + test:
         assert img.exists() and cam.width == SIZE and cam.height == SIZE
         with Image.open(img) as im:
@@ -119,9 +150,17 @@ def test_video_depth_is_exact(data, fox):
         # the PNG is the render, 8-bit rounded
         from rigpapr_fit.synth import RenderSettings, face_lod, render_mesh
 
-        r = render_mesh(v, fox.faces, cam, fox.albedo, RenderSettings(supersample=2),
-                        face_lod(v, fox.faces, cam, fox.face_texel_area(), 2))
-        np.testing.assert_array_equal(rgb, np.clip(np.round(r.rgb.astype(np.float64) * 255), 0, 255).astype(np.uint8))
+        r = render_mesh(
+            v,
+            fox.faces,
+            cam,
+            fox.albedo,
+            RenderSettings(supersample=2),
+            face_lod(v, fox.faces, cam, fox.face_texel_area(), 2),
+        )
+        np.testing.assert_array_equal(
+            rgb, np.clip(np.round(r.rgb.astype(np.float64) * 255), 0, 255).astype(np.uint8)
+        )
 
 
 def test_tracks_follow_the_surface(data, fox):
@@ -130,7 +169,9 @@ def test_tracks_follow_the_surface(data, fox):
     tr = np.load(out / "gt" / "tracks.npz")
     tracks, vis, q = tr["tracks"], tr["visibility"], tr["queries"]
     n_m = tracks.shape[1]
-    assert tracks.shape == (T, n_m, 2) and vis.shape == (T, n_m) and q.shape == (n_m, 3) and n_m == 96
+    assert (
+        tracks.shape == (T, n_m, 2) and vis.shape == (T, n_m) and q.shape == (n_m, 3) and n_m == 96
+    )
     assert tracks.dtype == np.float32 and vis.dtype == bool
     np.testing.assert_array_equal(q[:, 0], 0)
     np.testing.assert_array_equal(q[:, 1:], tracks[0])
@@ -170,8 +211,11 @@ def test_joints_and_surface(data, fox):
         np.testing.assert_allclose(s["vertices"][f], fox.skinned_vertices("Walk", t), atol=1e-4)
     assert s["samples"].shape == (T, 500, 3)
     np.testing.assert_array_equal(s["faces"], fox.faces)
-    pts = np.einsum("sk,tskc->tsc", s["sample_barycentric"].astype(np.float64),
-                    s["vertices"].astype(np.float64)[:, fox.faces[s["sample_face"]]])
+    pts = np.einsum(
+        "sk,tskc->tsc",
+        s["sample_barycentric"].astype(np.float64),
+        s["vertices"].astype(np.float64)[:, fox.faces[s["sample_face"]]],
+    )
     np.testing.assert_allclose(s["samples"], pts, atol=1e-4)
     # frame 0 is the binding frame of the clip: the joints move afterwards
     assert np.abs(j["positions"][1] - j["positions"][0]).max() > 0.1
@@ -195,7 +239,10 @@ def test_deterministic_for_a_seed(data, tmp_path):
     b = {f["path"]: f["sha256"] for f in again.manifest["files"]}
     assert a == b
     other = synthesize(_settings(seed=8, novel=0, ring=2, ring_test=0), tmp_path / "other")
-    t7, t8 = np.load(out / "gt" / "tracks.npz")["tracks"], np.load(other.out_dir / "gt" / "tracks.npz")["tracks"]
+    t7, t8 = (
+        np.load(out / "gt" / "tracks.npz")["tracks"],
+        np.load(other.out_dir / "gt" / "tracks.npz")["tracks"],
+    )
     assert not np.array_equal(t7, t8)
 
 
@@ -221,9 +268,34 @@ def _cli(argv):
 
 def test_cli_quick(tmp_path, capsys):
     out = tmp_path / "cli"
-    rc = _cli([str(FOX), "--preset", "quick", "--clip", "Run", "--frames", "3", "--size", "24", "--ring", "2",
-               "--ring-test", "0", "--novel", "0", "--tracks", "16", "--out", str(out), "--quiet", "--seed", "3",
-               "--corrupt-depth", "mild"])
+    rc = _cli(
+        [
+            str(FOX),
+            "--preset",
+            "quick",
+            "--clip",
+            "Run",
+            "--frames",
+            "3",
+            "--size",
+            "24",
+            "--ring",
+            "2",
+            "--ring-test",
+            "0",
+            "--novel",
+            "0",
+            "--tracks",
+            "16",
+            "--out",
+            str(out),
+            "--quiet",
+            "--seed",
+            "3",
+            "--corrupt-depth",
+            "mild",
+        ]
+    )
     assert rc == 0, capsys.readouterr().err
     m = read_manifest(out)
     # corrupted depth: same support as the exact depth, off by the recorded per-frame scale (+ noise, edges)
@@ -242,14 +314,17 @@ def test_cli_quick(tmp_path, capsys):
     assert rc == 1 and "not empty" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--clip", "Gallop"], "available: Survey, Walk, Run"),
-    (["--size", "4"], "SynthSettings.size"),
-    (["--frames", "0"], "SynthSettings.frames"),
-    (["--fov", "0"], "SynthSettings.fov_deg"),
-    (["--camera-distance", "-3"], "SynthSettings.camera_distance"),
-    (["--preset", "huge"], "unknown synth preset 'huge'"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--clip", "Gallop"], "available: Survey, Walk, Run"),
+        (["--size", "4"], "SynthSettings.size"),
+        (["--frames", "0"], "SynthSettings.frames"),
+        (["--fov", "0"], "SynthSettings.fov_deg"),
+        (["--camera-distance", "-3"], "SynthSettings.camera_distance"),
+        (["--preset", "huge"], "unknown synth preset 'huge'"),
+    ],
+)
 def test_cli_bad_settings(tmp_path, capsys, argv, message):
     rc = _cli([str(FOX), "--out", str(tmp_path / "o"), "--quiet", *argv])
     assert rc == 1
@@ -259,7 +334,11 @@ def test_cli_bad_settings(tmp_path, capsys, argv, message):
 
 def test_cli_bad_files(tmp_path, capsys):
     static = tmp_path / "static.gltf"
-    static.write_text(json.dumps({"asset": {"version": "2.0"}, "nodes": [{"name": "n"}], "scenes": [{"nodes": [0]}]}))
+    static.write_text(
+        json.dumps(
+            {"asset": {"version": "2.0"}, "nodes": [{"name": "n"}], "scenes": [{"nodes": [0]}]}
+        )
+    )
     assert _cli([str(static), "--out", str(tmp_path / "o"), "--quiet"]) == 1
     assert "not a skinned glTF" in capsys.readouterr().err
     assert _cli([str(tmp_path / "missing.glb"), "--out", str(tmp_path / "o"), "--quiet"]) == 1

@@ -1,4 +1,5 @@
 """The glTF poser (rigpapr_fit.synth.gltf_pose) against independent evaluations."""
+
 from __future__ import annotations
 
 import json
@@ -24,20 +25,36 @@ def fox():
 
 
 # ----------------------------------------------------------------------------- a tiny glTF builder
-def _one_joint_file(path: Path, samplers: list[dict], channels: list[dict], extra_arrays=(), joint_node=None):
+def _one_joint_file(
+    path: Path, samplers: list[dict], channels: list[dict], extra_arrays=(), joint_node=None
+):
     """A skinned triangle bound fully to one joint (node 1, child of node 0) plus given animation."""
     pos = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
     joints = np.zeros((3, 4), np.uint16)
     weights = np.tile(np.array([1, 0, 0, 0], np.float32), (3, 1))
     ibm = np.eye(4, dtype=np.float32).T.ravel()
-    arrays = [(pos, 5126, "VEC3"), (joints, 5123, "VEC4"), (weights, 5126, "VEC4"), (ibm, 5126, "MAT4")]
+    arrays = [
+        (pos, 5126, "VEC3"),
+        (joints, 5123, "VEC4"),
+        (weights, 5126, "VEC4"),
+        (ibm, 5126, "MAT4"),
+    ]
     arrays += list(extra_arrays)
-    nodes = [{"children": [1]}, joint_node or {"name": "j"}, {"name": "skinned", "mesh": 0, "skin": 0,
-                                                             "translation": [100, 0, 0]}]
-    doc = {"scene": 0, "scenes": [{"nodes": [0, 2]}], "nodes": nodes,
-           "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "JOINTS_0": 1, "WEIGHTS_0": 2}}]}],
-           "skins": [{"joints": [1], "inverseBindMatrices": 3}],
-           "animations": [{"name": "clip", "samplers": samplers, "channels": channels}]}
+    nodes = [
+        {"children": [1]},
+        joint_node or {"name": "j"},
+        {"name": "skinned", "mesh": 0, "skin": 0, "translation": [100, 0, 0]},
+    ]
+    doc = {
+        "scene": 0,
+        "scenes": [{"nodes": [0, 2]}],
+        "nodes": nodes,
+        "meshes": [
+            {"primitives": [{"attributes": {"POSITION": 0, "JOINTS_0": 1, "WEIGHTS_0": 2}}]}
+        ],
+        "skins": [{"joints": [1], "inverseBindMatrices": 3}],
+        "animations": [{"name": "clip", "samplers": samplers, "channels": channels}],
+    }
     return _gltf(path, arrays, doc)
 
 
@@ -75,11 +92,18 @@ def test_fox_matches_project_kinematics(fox):
     local[0] = torch.tensor(anc) @ local[0]
     world = forward_kinematics(fox.parents, local)
     a = skinning_matrices(world, torch.tensor(fox.inverse_bind_matrices))
-    ref = lbs(torch.tensor(fox.bind_vertices), torch.tensor(fox.skin_joints), torch.tensor(fox.skin_weights), a).numpy()
+    ref = lbs(
+        torch.tensor(fox.bind_vertices),
+        torch.tensor(fox.skin_joints),
+        torch.tensor(fox.skin_weights),
+        a,
+    ).numpy()
     got = fox.skinned_vertices("Walk", t)
     size = np.ptp(got, axis=0).max()
     assert np.abs(got - ref).max() <= 1e-10 * size
-    np.testing.assert_allclose(fox.joint_world("Walk", t), world[:, :3, 3].numpy(), atol=1e-10 * size)
+    np.testing.assert_allclose(
+        fox.joint_world("Walk", t), world[:, :3, 3].numpy(), atol=1e-10 * size
+    )
     # and the pose actually moved (the test would pass vacuously on a frozen pose)
     assert np.abs(got - fox.skinned_vertices("Walk", 0.0)).max() > 0.01 * size
 
@@ -95,8 +119,12 @@ def test_fox_linear_sampling_between_keys(fox):
 
     np.testing.assert_allclose(quat_to_matrix(ch.sample(t)), ref, atol=1e-12)
     # clamped at both ends
-    np.testing.assert_allclose(ch.sample(-5.0), ch.values[0] / np.linalg.norm(ch.values[0]), atol=1e-15)
-    np.testing.assert_allclose(ch.sample(99.0), ch.values[-1] / np.linalg.norm(ch.values[-1]), atol=1e-15)
+    np.testing.assert_allclose(
+        ch.sample(-5.0), ch.values[0] / np.linalg.norm(ch.values[0]), atol=1e-15
+    )
+    np.testing.assert_allclose(
+        ch.sample(99.0), ch.values[-1] / np.linalg.norm(ch.values[-1]), atol=1e-15
+    )
 
 
 def test_quat_slerp_against_scipy():
@@ -131,15 +159,21 @@ def test_simple_skin_poses_as_expected():
     v, w = p.bind_vertices, p.skin_weights
     np.testing.assert_allclose(p.skinned_vertices(None), _simple_expected(v, w, 0.0), atol=1e-12)
     # at a key (t = 1.0: quaternion (0, 0, 0.707, 0.707) xyzw, i.e. 90 degrees about +z)
-    np.testing.assert_allclose(p.skinned_vertices("animation_0", 1.0), _simple_expected(v, w, math.pi / 2), atol=1e-6)
+    np.testing.assert_allclose(
+        p.skinned_vertices("animation_0", 1.0), _simple_expected(v, w, math.pi / 2), atol=1e-6
+    )
     # tip vertex (0, 2, 0) fully on joint 1 goes to (-1, 0.5, 0)
-    np.testing.assert_allclose(p.skinned_vertices("animation_0", 1.0)[8], [-1.0, 0.5, 0.0], atol=1e-6)
+    np.testing.assert_allclose(
+        p.skinned_vertices("animation_0", 1.0)[8], [-1.0, 0.5, 0.0], atol=1e-6
+    )
     # between keys 0 (identity) and 0.5 s (stored as (0, 0, 0.383, 0.924) xyzw): slerp halfway by hand
     theta1 = 2.0 * math.atan2(np.float32(0.383), np.float32(0.924))
     got = p.skinned_vertices("animation_0", 0.25)
     np.testing.assert_allclose(got, _simple_expected(v, w, theta1 / 2), atol=1e-6)
     # joint world positions: both at (0, 1, 0) whatever the rotation
-    np.testing.assert_allclose(p.joint_world("animation_0", 0.25), [[0, 1, 0], [0, 1, 0]], atol=1e-12)
+    np.testing.assert_allclose(
+        p.joint_world("animation_0", 0.25), [[0, 1, 0], [0, 1, 0]], atol=1e-12
+    )
 
 
 # ----------------------------------------------------------------------------- interpolation modes
@@ -150,24 +184,41 @@ def test_step_cubicspline_linear_channels(tmp_path):
     tang = np.array([[1, 0, -1], [0.5, 2, 0], [-3, 1, 1]], np.float32)
     cubic = np.stack([tang, vals, tang], axis=1).reshape(-1, 3)
     # STEP rotation, LINEAR scale
-    rots = Rotation.from_rotvec([[0, 0, 0], [0, 1.0, 0], [0.5, 0, 0]]).as_quat().astype(np.float32)  # xyzw
+    rots = (
+        Rotation.from_rotvec([[0, 0, 0], [0, 1.0, 0], [0.5, 0, 0]]).as_quat().astype(np.float32)
+    )  # xyzw
     scales = np.array([[1, 1, 1], [2, 1, 1], [1, 3, 1]], np.float32)
-    extra = [(times, 5126, "SCALAR"), (cubic, 5126, "VEC3"), (rots, 5126, "VEC4"), (scales, 5126, "VEC3")]
-    path = _one_joint_file(tmp_path / "modes.gltf",
-                           samplers=[{"input": 4, "output": 5, "interpolation": "CUBICSPLINE"},
-                                     {"input": 4, "output": 6, "interpolation": "STEP"},
-                                     {"input": 4, "output": 7, "interpolation": "LINEAR"}],
-                           channels=[{"sampler": 0, "target": {"node": 1, "path": "translation"}},
-                                     {"sampler": 1, "target": {"node": 1, "path": "rotation"}},
-                                     {"sampler": 2, "target": {"node": 1, "path": "scale"}}],
-                           extra_arrays=extra)
+    extra = [
+        (times, 5126, "SCALAR"),
+        (cubic, 5126, "VEC3"),
+        (rots, 5126, "VEC4"),
+        (scales, 5126, "VEC3"),
+    ]
+    path = _one_joint_file(
+        tmp_path / "modes.gltf",
+        samplers=[
+            {"input": 4, "output": 5, "interpolation": "CUBICSPLINE"},
+            {"input": 4, "output": 6, "interpolation": "STEP"},
+            {"input": 4, "output": 7, "interpolation": "LINEAR"},
+        ],
+        channels=[
+            {"sampler": 0, "target": {"node": 1, "path": "translation"}},
+            {"sampler": 1, "target": {"node": 1, "path": "rotation"}},
+            {"sampler": 2, "target": {"node": 1, "path": "scale"}},
+        ],
+        extra_arrays=extra,
+    )
     p = pose_gltf(path)
-    herm = CubicHermiteSpline(times.astype(np.float64), vals.astype(np.float64), tang.astype(np.float64))
+    herm = CubicHermiteSpline(
+        times.astype(np.float64), vals.astype(np.float64), tang.astype(np.float64)
+    )
     for t in (0.0, 0.3, 1.0, 1.7, 2.9, 3.0):
         tr, q, s = p.joint_local_trs("clip", t)
         np.testing.assert_allclose(tr[0], herm(t), atol=1e-6)
         k = min(int(np.searchsorted(times, t, side="right") - 1), 2)
-        np.testing.assert_allclose(np.abs(q[0] @ rots[k][[3, 0, 1, 2]]), 1.0, atol=1e-6)  # STEP: key k
+        np.testing.assert_allclose(
+            np.abs(q[0] @ rots[k][[3, 0, 1, 2]]), 1.0, atol=1e-6
+        )  # STEP: key k
         j = min(k, 1)
         a = (t - times[j]) / (times[j + 1] - times[j])
         np.testing.assert_allclose(s[0], (1 - a) * scales[j] + a * scales[j + 1], atol=1e-6)
@@ -185,9 +236,12 @@ def test_node_matrix_and_non_joint_ancestor(tmp_path):
     """A joint under a non-joint node with a 'matrix': the joint's world includes the ancestor's matrix."""
     times = np.array([0.0, 1.0], np.float32)
     tr = np.array([[0, 0, 0], [0, 2, 0]], np.float32)
-    path = _one_joint_file(tmp_path / "m.gltf", samplers=[{"input": 4, "output": 5}],
-                           channels=[{"sampler": 0, "target": {"node": 1, "path": "translation"}}],
-                           extra_arrays=[(times, 5126, "SCALAR"), (tr, 5126, "VEC3")])
+    path = _one_joint_file(
+        tmp_path / "m.gltf",
+        samplers=[{"input": 4, "output": 5}],
+        channels=[{"sampler": 0, "target": {"node": 1, "path": "translation"}}],
+        extra_arrays=[(times, 5126, "SCALAR"), (tr, 5126, "VEC3")],
+    )
     doc = json.loads(path.read_text())
     m = np.eye(4)
     m[:3, :3] = Rotation.from_rotvec([0, 0, math.pi / 2]).as_matrix()
@@ -197,8 +251,11 @@ def test_node_matrix_and_non_joint_ancestor(tmp_path):
     p = pose_gltf(path)
     # at t = 0.5 the joint's local translation is (0, 1, 0); world = M @ T(0, 1, 0) -> (5 - 1, 0, 0)
     np.testing.assert_allclose(p.joint_world("clip", 0.5)[0], [4.0, 0.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(p.skinned_vertices("clip", 0.5), (p.bind_vertices + [0, 1, 0]) @ m[:3, :3].T + m[:3, 3],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        p.skinned_vertices("clip", 0.5),
+        (p.bind_vertices + [0, 1, 0]) @ m[:3, :3].T + m[:3, 3],
+        atol=1e-12,
+    )
 
 
 # ----------------------------------------------------------------------------- texture lookup
@@ -209,7 +266,9 @@ def test_texture_bilinear_and_wrap():
     tex[1, :, 0] = 1.0
     mat = Material(texture=tex)
     # texel centres: u = (i + 0.5) / W, v = (j + 0.5) / H, v down (row 0 at v < 0.5)
-    got = sample_texture(mat, np.array([[0.125, 0.25], [0.375, 0.25], [0.25, 0.25], [0.125, 0.75], [0.125, 0.5]]))
+    got = sample_texture(
+        mat, np.array([[0.125, 0.25], [0.375, 0.25], [0.25, 0.25], [0.125, 0.75], [0.125, 0.5]])
+    )
     np.testing.assert_allclose(got[:, 0], [0.0, 0.25, 0.125, 1.0, 0.5], atol=1e-7)
     # REPEAT wraps u across the edge: u = 0 is halfway between texel 3 (0.75) and texel 0 (0.0)
     np.testing.assert_allclose(sample_texture(mat, np.array([[0.0, 0.25]]))[0, 0], 0.375, atol=1e-7)
@@ -218,7 +277,9 @@ def test_texture_bilinear_and_wrap():
     # mip level 1 is the 2x2 box average
     lv = mat.mip_levels()
     assert [x.shape[:2] for x in lv] == [(2, 4), (1, 2), (1, 1)]
-    np.testing.assert_allclose(lv[1][0, :, 0], [(0 + 0.25 + 1 + 1) / 4, (0.5 + 0.75 + 1 + 1) / 4], atol=1e-7)
+    np.testing.assert_allclose(
+        lv[1][0, :, 0], [(0 + 0.25 + 1 + 1) / 4, (0.5 + 0.75 + 1 + 1) / 4], atol=1e-7
+    )
 
 
 def test_fox_albedo_at_vertex_is_texel(fox):
@@ -233,8 +294,10 @@ def test_fox_albedo_at_vertex_is_texel(fox):
         x, y = u * tex.shape[1] - 0.5, v * tex.shape[0] - 0.5
         x0, y0 = int(np.floor(x)), int(np.floor(y))
         fx, fy = x - x0, y - y0
-        ref = ((1 - fy) * ((1 - fx) * tex[y0, x0] + fx * tex[y0, x0 + 1])
-               + fy * ((1 - fx) * tex[y0 + 1, x0] + fx * tex[y0 + 1, x0 + 1]))[:3]
+        ref = (
+            (1 - fy) * ((1 - fx) * tex[y0, x0] + fx * tex[y0, x0 + 1])
+            + fy * ((1 - fx) * tex[y0 + 1, x0] + fx * tex[y0 + 1, x0 + 1])
+        )[:3]
         np.testing.assert_allclose(got, ref, atol=1e-6)
 
 
@@ -250,9 +313,15 @@ def test_bad_files(tmp_path):
         pose_gltf(tmp_path / "garbage.glb")
     # a mesh without a skin
     pos = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
-    unskinned = _gltf(tmp_path / "static.gltf", [(pos, 5126, "VEC3")],
-                      {"scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
-                       "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}]})
+    unskinned = _gltf(
+        tmp_path / "static.gltf",
+        [(pos, 5126, "VEC3")],
+        {
+            "scenes": [{"nodes": [0]}],
+            "nodes": [{"mesh": 0}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+        },
+    )
     with pytest.raises(FormatError, match="not a skinned glTF"):
         pose_gltf(unskinned)
 
@@ -269,20 +338,33 @@ def test_normalized_weights_sparse_positions_and_required_extensions(tmp_path):
     w8 = np.tile(np.array([255, 0, 0, 0], np.uint8), (3, 1))
     sp_idx = np.array([2], np.uint16)
     sp_val = np.array([[0, 5, 0]], np.float32)
-    path = _one_joint_file(tmp_path / "q.gltf", samplers=[{"input": 4, "output": 5}],
-                           channels=[{"sampler": 0, "target": {"node": 1, "path": "translation"}}],
-                           extra_arrays=[(times, 5126, "SCALAR"), (tr, 5126, "VEC3"), (w8, 5121, "VEC4"),
-                                         (sp_idx, 5123, "SCALAR"), (sp_val, 5126, "VEC3")])
+    path = _one_joint_file(
+        tmp_path / "q.gltf",
+        samplers=[{"input": 4, "output": 5}],
+        channels=[{"sampler": 0, "target": {"node": 1, "path": "translation"}}],
+        extra_arrays=[
+            (times, 5126, "SCALAR"),
+            (tr, 5126, "VEC3"),
+            (w8, 5121, "VEC4"),
+            (sp_idx, 5123, "SCALAR"),
+            (sp_val, 5126, "VEC3"),
+        ],
+    )
     doc = json.loads(path.read_text())
     doc["accessors"][6]["normalized"] = True
     doc["meshes"][0]["primitives"][0]["attributes"]["WEIGHTS_0"] = 6
-    doc["accessors"][0]["sparse"] = {"count": 1, "indices": {"bufferView": 7, "componentType": 5123},
-                                     "values": {"bufferView": 8}}
+    doc["accessors"][0]["sparse"] = {
+        "count": 1,
+        "indices": {"bufferView": 7, "componentType": 5123},
+        "values": {"bufferView": 8},
+    }
     path.write_text(json.dumps(doc))
     p = pose_gltf(path)
     np.testing.assert_allclose(p.skin_weights[:, 0], 1.0)
     np.testing.assert_allclose(p.bind_vertices, [[0, 0, 0], [1, 0, 0], [0, 5, 0]])
-    np.testing.assert_allclose(p.skinned_vertices("clip", 0.25), p.bind_vertices + [0, 0.5, 0], atol=1e-12)
+    np.testing.assert_allclose(
+        p.skinned_vertices("clip", 0.25), p.bind_vertices + [0, 0.5, 0], atol=1e-12
+    )
     doc["extensionsUsed"] = doc["extensionsRequired"] = ["KHR_draco_mesh_compression"]
     path.write_text(json.dumps(doc))
     with pytest.raises(FormatError, match="KHR_draco_mesh_compression"):

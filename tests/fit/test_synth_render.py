@@ -1,15 +1,22 @@
 """The ray caster (rigpapr_fit.synth.raycast): Embree vs the brute-force twin, depth vs geometry."""
+
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
 from rigpapr_io.camera import Camera
-from rigpapr_fit.synth import RenderSettings, cast_rays, cast_rays_reference, face_lod, pose_gltf, render_mesh
+from rigpapr_fit.synth import (
+    RenderSettings,
+    cast_rays,
+    cast_rays_reference,
+    face_lod,
+    pose_gltf,
+    render_mesh,
+)
 from rigpapr_fit.synth.pipeline import frame_subject, orbit_camera
 
 from testkit import FOX
@@ -40,7 +47,9 @@ def _dist_to_mesh(points, v, faces):
     with np.errstate(divide="ignore", invalid="ignore"):
         cand = [q]
         for s, e in ((a, b), (a, c), (b, c)):  # clamp onto each edge
-            t = np.clip(np.sum((p - s) * (e - s), -1) / np.maximum(np.sum((e - s) ** 2, -1), 1e-300), 0, 1)
+            t = np.clip(
+                np.sum((p - s) * (e - s), -1) / np.maximum(np.sum((e - s) ** 2, -1), 1e-300), 0, 1
+            )
             cand.append(s + (e - s) * t[..., None])
     inside = (va >= 0) & (vb >= 0) & (vc >= 0)
     dists = [np.where(inside, np.linalg.norm(p - cand[0], axis=-1), np.inf)]
@@ -85,7 +94,9 @@ def test_depth_lies_on_the_skinned_surface(scene):
     size = np.ptp(v, axis=0).max()
     assert dist.max() < 2e-6 * size  # float32 depth storage is the only error
     # the distance oracle is not vacuous: points pushed off the surface along the rays are found off it
-    off = pw + 1e-3 * size * (pw - cam.position) / np.linalg.norm(pw - cam.position, axis=1, keepdims=True)
+    off = pw + 1e-3 * size * (pw - cam.position) / np.linalg.norm(
+        pw - cam.position, axis=1, keepdims=True
+    )
     assert np.median(_dist_to_mesh(off, v, p.faces)) > 1e-4 * size
     # nothing else is nearer along the pixel rays: depth equals the brute-force first hit
     o, d = cam.rays(np.stack([uu + 0.5, vv + 0.5], 1), dtype=torch.float64)
@@ -114,7 +125,9 @@ def test_supersampling_alpha_and_compositing(scene):
     np.testing.assert_allclose(r.rgb, comp, atol=1e-6)
     assert np.all(r.rgba[..., :3][a == 0] == 0)
     # supersample 1: colour of every hit pixel is the albedo at its centre hit
-    r1 = render_mesh(v, p.faces, cam, p.albedo, RenderSettings(supersample=1, texture_filter="bilinear"))
+    r1 = render_mesh(
+        v, p.faces, cam, p.albedo, RenderSettings(supersample=1, texture_filter="bilinear")
+    )
     hm = r1.mask
     ref = p.albedo(r1.face_index[hm].astype(np.int64), r1.barycentric[hm].astype(np.float64))
     np.testing.assert_allclose(r1.rgb[hm], ref, atol=2e-6)
@@ -140,7 +153,9 @@ def test_face_lod_by_hand():
     texels = 64.0 * area_px
     lod = face_lod(v, np.array([[0, 1, 2]]), cam, np.array([texels]), supersample=2)
     np.testing.assert_allclose(lod, [0.5 * math.log2(64.0 / 4.0)], atol=1e-12)
-    assert face_lod(v, np.array([[0, 1, 2]]), cam, np.array([0.1 * area_px]), 1)[0] == 0.0  # magnified: level 0
+    assert (
+        face_lod(v, np.array([[0, 1, 2]]), cam, np.array([0.1 * area_px]), 1)[0] == 0.0
+    )  # magnified: level 0
 
 
 def test_ray_input_checks():

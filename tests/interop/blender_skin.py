@@ -17,6 +17,7 @@ Output OUT.npz: ``names`` [M] object names, ``armature`` [M] bool, ``vertices_<i
 float64, ``frames`` [T] the asset frames, ``blender_frames`` [T], ``version`` Blender's version,
 ``meta`` a JSON string with details (scene fps, actions).
 """
+
 from __future__ import annotations
 
 import json
@@ -38,11 +39,9 @@ def main(argv: list[str]) -> int:
     suffix = src.suffix.lower()
     if suffix in (".glb", ".gltf"):
         res = bpy.ops.import_scene.gltf(filepath=str(src))
-        fps_override = None
     elif suffix.startswith(".usd"):
         # the mesh proxy is written with purpose proxy; Blender's importer takes render purpose only by default
         res = bpy.ops.wm.usd_import(filepath=str(src), import_proxy=True)
-        fps_override = None
     else:
         print(f"unsupported file {src}", file=sys.stderr)
         return 2
@@ -50,8 +49,13 @@ def main(argv: list[str]) -> int:
         print(f"import of {src} returned {res}", file=sys.stderr)
         return 3
     fps = scene.render.fps / scene.render.fps_base
-    meta = {"scene_fps": fps, "frame_start": scene.frame_start, "frame_end": scene.frame_end,
-            "actions": [a.name for a in bpy.data.actions], "objects": {}}
+    meta = {
+        "scene_fps": fps,
+        "frame_start": scene.frame_start,
+        "frame_end": scene.frame_end,
+        "actions": [a.name for a in bpy.data.actions],
+        "objects": {},
+    }
     ext_fps = None
     if suffix in (".glb", ".gltf"):
         ext_fps = _gltf_clip_fps(src)
@@ -63,9 +67,16 @@ def main(argv: list[str]) -> int:
 
     meshes = [o for o in scene.objects if o.type == "MESH"]
     for o in scene.objects:
-        meta["objects"][o.name] = {"type": o.type, "modifiers": [m.type for m in getattr(o, "modifiers", [])],
-                                   "parent": o.parent.name if o.parent else None,
-                                   "action": (o.animation_data.action.name if o.animation_data and o.animation_data.action else None)}
+        meta["objects"][o.name] = {
+            "type": o.type,
+            "modifiers": [m.type for m in getattr(o, "modifiers", [])],
+            "parent": o.parent.name if o.parent else None,
+            "action": (
+                o.animation_data.action.name
+                if o.animation_data and o.animation_data.action
+                else None
+            ),
+        }
     verts = {i: [] for i in range(len(meshes))}
     bframes = []
     for f in frames:
@@ -85,10 +96,16 @@ def main(argv: list[str]) -> int:
             w = co @ mw[:3, :3].T + mw[:3, 3]
             verts[i].append(np.stack([w[:, 0], w[:, 2], -w[:, 1]], axis=1))
     arrays = {f"vertices_{i}": np.asarray(v) for i, v in verts.items()}
-    np.savez(out, names=np.array([o.name for o in meshes]),
-             armature=np.array([any(m.type == "ARMATURE" for m in o.modifiers) for o in meshes]),
-             frames=np.array(frames), blender_frames=np.array(bframes), version=bpy.app.version_string,
-             meta=json.dumps(meta), **arrays)
+    np.savez(
+        out,
+        names=np.array([o.name for o in meshes]),
+        armature=np.array([any(m.type == "ARMATURE" for m in o.modifiers) for o in meshes]),
+        frames=np.array(frames),
+        blender_frames=np.array(bframes),
+        version=bpy.app.version_string,
+        meta=json.dumps(meta),
+        **arrays,
+    )
     return 0
 
 
@@ -99,7 +116,7 @@ def _gltf_clip_fps(path: Path) -> float:
     raw = path.read_bytes()
     if raw[:4] == b"glTF":
         n = struct.unpack_from("<I", raw, 12)[0]
-        doc = json.loads(raw[20:20 + n])
+        doc = json.loads(raw[20 : 20 + n])
     else:
         doc = json.loads(raw)
     return float(doc["extras"]["RIGPAPR_point_cloud"]["animations"][0]["fps"])

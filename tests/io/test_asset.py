@@ -1,11 +1,11 @@
 """The asset model: invariants checked on construction, posing through FK + LBS."""
+
 import numpy as np
 import pytest
 import torch
 
 from rigpapr_io.asset import Animation, PointCloud, RiggedPointAsset, Skeleton, Skin, static_asset
 from rigpapr_io.errors import AssetError, RigPaprError
-from rigpapr_io.kinematics import axis_angle_to_quat
 from rigpapr_io.synthetic import random_asset
 
 
@@ -22,9 +22,14 @@ def _numpy_pose(asset, frame, clip=0):
 
     def qm(q):
         w, x, y, z = q / np.linalg.norm(q)
-        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        return np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+
     world = []
     for j in range(sk.num_joints):
         m = np.eye(4)
@@ -54,9 +59,14 @@ def test_binding_frame_returns_canonical_exactly_and_fk_agrees():
     sk = a.skeleton
     # a clip whose frame 2 is the bind pose: recover local rotations from the bind matrices
     bind = sk.bind_matrices
-    local = np.stack([bind[j] if sk.parents[j] < 0 else np.linalg.inv(bind[sk.parents[j]]) @ bind[j]
-                      for j in range(sk.num_joints)])
+    local = np.stack(
+        [
+            bind[j] if sk.parents[j] < 0 else np.linalg.inv(bind[sk.parents[j]]) @ bind[j]
+            for j in range(sk.num_joints)
+        ]
+    )
     from rigpapr_io.kinematics import matrix_to_quat
+
     q = matrix_to_quat(torch.tensor(local[:, :3, :3])).numpy().astype(np.float32)
     rot = np.repeat(a.animations[0].rotations[:1], 4, 0)
     rot[2] = q
@@ -66,7 +76,9 @@ def test_binding_frame_returns_canonical_exactly_and_fk_agrees():
     assert np.array_equal(b.pose(2), a.points.positions)
     # the same frame through the full FK + LBS path is the canonical cloud to float32 noise
     full = b._skin(b.skinning_matrices(2))
-    assert np.abs(full - a.points.positions).max() < 1e-5 * np.linalg.norm(np.ptp(a.points.positions, 0))
+    assert np.abs(full - a.points.positions).max() < 1e-5 * np.linalg.norm(
+        np.ptp(a.points.positions, 0)
+    )
 
 
 def test_pose_with_axis_angle_equals_clip_frame():
@@ -75,18 +87,31 @@ def test_pose_with_axis_angle_equals_clip_frame():
     got = a.pose_with(an.rotations[1], an.translations[1, 0])
     assert np.abs(got - a.pose(1)).max() < 1e-5
     from rigpapr_io.kinematics import quat_to_axis_angle
+
     aa = quat_to_axis_angle(torch.tensor(an.rotations[1], dtype=torch.float64)).numpy()
     assert np.abs(a.pose_with(aa, an.translations[1, 0]) - a.pose(1)).max() < 1e-5
 
 
 def _skel(parents, b=None):
     b = len(parents)
-    return dict(names=[f"j{i}" for i in range(b)], parents=parents, rest_translations=np.zeros((b, 3)),
-                rest_rotations=[[1, 0, 0, 0]] * b, rest_scales=np.ones((b, 3)), bind_matrices=np.tile(np.eye(4), (b, 1, 1)))
+    return dict(
+        names=[f"j{i}" for i in range(b)],
+        parents=parents,
+        rest_translations=np.zeros((b, 3)),
+        rest_rotations=[[1, 0, 0, 0]] * b,
+        rest_scales=np.ones((b, 3)),
+        bind_matrices=np.tile(np.eye(4), (b, 1, 1)),
+    )
 
 
-@pytest.mark.parametrize("parents,msg", [([-1, 0, -1], "exactly one root"), ([0, -1], "joint 0 must be the root"),
-                                          ([-1, 2, 1], "parents must come before")])
+@pytest.mark.parametrize(
+    "parents,msg",
+    [
+        ([-1, 0, -1], "exactly one root"),
+        ([0, -1], "joint 0 must be the root"),
+        ([-1, 2, 1], "parents must come before"),
+    ],
+)
 def test_skeleton_invariants(parents, msg):
     with pytest.raises(AssetError, match=msg) as e:
         Skeleton(**_skel(parents))
@@ -130,7 +155,9 @@ def test_asset_cross_checks():
     a = random_asset(n=20, b=4)
     with pytest.raises(AssetError, match="out of range"):
         RiggedPointAsset(a.points, Skeleton(**_skel([-1, 0])), a.skin)
-    short = Animation("short", 30, np.tile([1, 0, 0, 0], (2, 3, 1)), np.zeros((2, 3, 3)), np.ones((2, 3, 3)))
+    short = Animation(
+        "short", 30, np.tile([1, 0, 0, 0], (2, 3, 1)), np.zeros((2, 3, 3)), np.ones((2, 3, 3))
+    )
     with pytest.raises(AssetError, match="animates 3 joints; the skeleton has 4"):
         RiggedPointAsset(a.points, a.skeleton, a.skin, [short])
     with pytest.raises(AssetError, match="frame 9 outside"):
@@ -146,6 +173,7 @@ def test_static_asset_poses_to_itself():
 
 def test_normalize_float32_keeps_ties_sorted_and_sums_to_one():
     from rigpapr_io.asset import normalize_float32
+
     rng = np.random.default_rng(3)
     w = -np.sort(-rng.random((200000, 8)), axis=1)
     w[:, 1] = w[:, 0]  # ties between the two largest weights everywhere

@@ -1,18 +1,24 @@
 """Per-point colours baked from the renderer (rigpapr_io.render.bake), checked against colours known
 in closed form: a renderer whose value network ignores the ray and maps each feature vector to a
 fixed colour."""
+
 import numpy as np
 import pytest
-import torch
 
 import rigpapr_io
 from rigpapr_io.asset import PointCloud, RendererState, static_asset
 from rigpapr_io.colorspace import linear_to_srgb, srgb_to_linear
 from rigpapr_io.errors import InputError
-from rigpapr_io.render.bake import BakeSettings, bake_colors, fibonacci_directions, with_baked_colors
+from rigpapr_io.render.bake import (
+    BakeSettings,
+    bake_colors,
+    fibonacci_directions,
+    with_baked_colors,
+)
 
 
 from fitkit import chain_points, tiny_renderer
+
 SMALL = BakeSettings(views=8, size=32)
 
 
@@ -20,8 +26,11 @@ def _value_colour(r, f: np.ndarray) -> np.ndarray:
     """The renderer's colour for feature vector f, from its weights: the value net's only non-zero
     input weights are those of the feature (tiny_renderer), one linear layer."""
     layer = r.nets.value.layers[0]
-    w, b = layer.weight.detach().numpy().astype(np.float64), layer.bias.detach().numpy().astype(np.float64)
-    return w[:, -len(f):] @ f + b
+    w, b = (
+        layer.weight.detach().numpy().astype(np.float64),
+        layer.bias.detach().numpy().astype(np.float64),
+    )
+    return w[:, -len(f) :] @ f + b
 
 
 def test_srgb_round_trip_and_known_values():
@@ -55,10 +64,14 @@ def test_two_parts_keep_their_own_colours():
     fa, fb = np.full(8, 0.6), np.full(8, -0.6)
     feats = np.where(left[:, None], fa, fb)
     b = bake_colors(r, pts, feats, np.ones(800), SMALL)
-    np.testing.assert_allclose(b.colors[left], np.tile(srgb_to_linear(_value_colour(r, fa)), (left.sum(), 1)),
-                               atol=2e-3)
-    np.testing.assert_allclose(b.colors[~left], np.tile(srgb_to_linear(_value_colour(r, fb)), ((~left).sum(), 1)),
-                               atol=2e-3)
+    np.testing.assert_allclose(
+        b.colors[left], np.tile(srgb_to_linear(_value_colour(r, fa)), (left.sum(), 1)), atol=2e-3
+    )
+    np.testing.assert_allclose(
+        b.colors[~left],
+        np.tile(srgb_to_linear(_value_colour(r, fb)), ((~left).sum(), 1)),
+        atol=2e-3,
+    )
     # points no ray attended took their nearest attended neighbour's colour
     assert (b.weight == 0).sum() == b.filled
 
@@ -70,7 +83,11 @@ def test_with_baked_colors_only_when_needed(tmp_path, capsys):
     pc = PointCloud(pts, np.full((300, 8), 0.2, np.float32), np.ones(300, np.float32))
     a = static_asset(pc, RendererState(st, wts))
     b = with_baked_colors(a, SMALL)
-    assert a.points.colors is None and b.points.colors is not None and b.points.positions is a.points.positions
+    assert (
+        a.points.colors is None
+        and b.points.colors is not None
+        and b.points.positions is a.points.positions
+    )
     assert with_baked_colors(b, SMALL) is b  # already coloured
     bare = static_asset(PointCloud(pts, np.zeros((300, 0)), np.ones(300)))
     assert with_baked_colors(bare) is bare  # no renderer: nothing to bake from

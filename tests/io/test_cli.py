@@ -1,4 +1,5 @@
 """The reading verbs through the real console entry point: info, convert, validate, --roundtrip."""
+
 import json
 import shutil
 import subprocess
@@ -18,7 +19,19 @@ from testkit import FOX
 def test_help_lists_every_verb(capsys):
     assert main(["--help"]) == 0
     out = capsys.readouterr().out
-    for verb in ("synth", "pretrain", "rig", "fit", "eval", "demo", "info", "validate", "convert", "render", "view"):
+    for verb in (
+        "synth",
+        "pretrain",
+        "rig",
+        "fit",
+        "eval",
+        "demo",
+        "info",
+        "validate",
+        "convert",
+        "render",
+        "view",
+    ):
         assert f"  {verb}" in out
 
 
@@ -77,7 +90,16 @@ def test_validate_roundtrip_folder_report_and_status(tmp_path):
     rigpapr_io.save(random_asset(n=30, seed=2, k=8), folder / "b.usdc")
     shutil.copy(FOX, folder / "fox.glb")
     report = tmp_path / "report.json"
-    cmd = [sys.executable, "-m", "rigpapr_fit.cli", "validate", "--roundtrip", str(folder), "--json", str(report)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "rigpapr_fit.cli",
+        "validate",
+        "--roundtrip",
+        str(folder),
+        "--json",
+        str(report),
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
     d = json.loads(report.read_text())
@@ -87,7 +109,9 @@ def test_validate_roundtrip_folder_report_and_status(tmp_path):
     assert r.returncode == 1
     d = json.loads(report.read_text())
     failed = [i for i in d["assets"] if not i["ok"]]
-    assert [Path(i["path"]).name for i in failed] == ["broken.glb"] and "broken.glb" in failed[0]["error"]
+    assert [Path(i["path"]).name for i in failed] == ["broken.glb"] and "broken.glb" in failed[0][
+        "error"
+    ]
 
 
 def test_a_foreign_file_loads_with_the_same_provenance_every_time():
@@ -108,21 +132,30 @@ def test_the_command_line_applies_the_process_tuning(tmp_path):
     import os
     import platform
 
-    code = ("import os, sys\n"
-            "from rigpapr_fit.cli import main\n"
-            "from rigpapr_io import malloc_tuning\n"
-            "assert main(['info', sys.argv[1]]) == 0\n"
-            "print(malloc_tuning._state.get('applied'), os.environ.get('NUMBA_THREADING_LAYER'))\n")
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("MALLOC_", "NUMBA_THREADING", "RIGPAPR_MALLOC"))}
-    r = subprocess.run([sys.executable, "-c", code, str(FOX)], capture_output=True, text=True, env=env)
+    code = (
+        "import os, sys\n"
+        "from rigpapr_fit.cli import main\n"
+        "from rigpapr_io import malloc_tuning\n"
+        "assert main(['info', sys.argv[1]]) == 0\n"
+        "print(malloc_tuning._state.get('applied'), os.environ.get('NUMBA_THREADING_LAYER'))\n"
+    )
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if not k.startswith(("MALLOC_", "NUMBA_THREADING", "RIGPAPR_MALLOC"))
+    }
+    r = subprocess.run(
+        [sys.executable, "-c", code, str(FOX)], capture_output=True, text=True, env=env
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     applied, layer = r.stdout.split()[-2:]
     glibc = platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
     assert applied == ("True" if glibc else "False") and layer == "workqueue", r.stdout
 
 
-def test_validate_says_when_the_official_validator_did_not_run_and_require_official_fails(tmp_path, capsys,
-                                                                                            monkeypatch):
+def test_validate_says_when_the_official_validator_did_not_run_and_require_official_fails(
+    tmp_path, capsys, monkeypatch
+):
     glb = rigpapr_io.save(random_asset(n=40), tmp_path / "a.glb")
     # found in this source checkout's tools/node: it runs
     assert main(["validate", "--require-official", str(glb)]) == 0
@@ -134,7 +167,9 @@ def test_validate_says_when_the_official_validator_did_not_run_and_require_offic
     out = capsys.readouterr().out
     assert "WARNING [gltf-validator]" in out and "did not run" in out and "no-node-here" in out
     assert "official gltf-validator: NOT RUN" in out and "VALID" in out
-    assert main(["validate", "--require-official", "--json", str(tmp_path / "r.json"), str(glb)]) == 1
+    assert (
+        main(["validate", "--require-official", "--json", str(tmp_path / "r.json"), str(glb)]) == 1
+    )
     out = capsys.readouterr().out
     assert "ERROR   [gltf-validator]" in out and "INVALID" in out
     report = json.loads((tmp_path / "r.json").read_text())
@@ -163,7 +198,10 @@ def test_the_khronos_validator_is_found_in_rigpapr_node_dir_and_in_the_cache(tmp
     monkeypatch.delenv("RIGPAPR_NODE_DIR")
     monkeypatch.setattr(node_tools, "SOURCE_NODE_DIR", tmp_path / "not-a-checkout")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    assert "npm install --prefix" in khronos_available() and str(tmp_path / "cache") in khronos_available()
+    assert (
+        "npm install --prefix" in khronos_available()
+        and str(tmp_path / "cache") in khronos_available()
+    )
     cache = tmp_path / "cache" / "rigpapr" / "node"
     cache.mkdir(parents=True)
     (cache / "node_modules").symlink_to(NODE_DIR / "node_modules")

@@ -1,9 +1,9 @@
 """``rigpapr info`` on assets the project writes: a pretrained cloud, a rigged cloud, a fitted asset."""
+
 import json
 import re
 
 import numpy as np
-import pytest
 
 import rigpapr_io
 from rigpapr_fit.cli import main
@@ -40,7 +40,10 @@ def test_pretrained_cloud_header_cameras_summarized_and_no_proxy(capsys):
     pos = asset.points.positions.astype(np.float64)
     centre = 0.5 * (pos.min(0) + pos.max(0))
     dist = [np.linalg.norm(c.cam_to_world[:3, 3] - centre) for c in asset.cameras]
-    assert f"({len(asset.cameras)}): 128x128, fov_x 40.0 deg, {min(dist):.4g}-{max(dist):.4g} units" in out
+    assert (
+        f"({len(asset.cameras)}): 128x128, fov_x 40.0 deg, {min(dist):.4g}-{max(dist):.4g} units"
+        in out
+    )
     assert "cameras: 64 (perspective)" in out
     assert "proxy: none; only the skinned Points prim" in out
     _check_layout(out, asset)
@@ -54,7 +57,9 @@ def test_rigged_cloud_header_and_glb_proxy_described(tmp_path, capsys):
     out = _info(capsys, full)
     assert "a rigged cloud" in out.splitlines()[0] and "history: pretrained -> rigged" in out
     n, k = rigged.num_points, rigged.skin.k
-    assert f"covers all {n:,} points; 6 vertices per point; 4 influences per vertex" in " ".join(out.split())
+    assert f"covers all {n:,} points; 6 vertices per point; 4 influences per vertex" in " ".join(
+        out.split()
+    )
     _check_layout(out, rigged)
     sub = rigpapr_io.save(rigged, tmp_path / "subset.glb", proxy_max_points=1000)
     out = " ".join(_info(capsys, sub).split())
@@ -77,7 +82,9 @@ def test_fitted_asset_header(tmp_path, capsys):
     cloud, rig = tiny_assets(n=400)
     om = np.zeros((2, 3, 3), np.float32)
     om[1, 1] = [0, 0, 0.1]
-    video = render_video(cloud, rig, tiny_camera(24), om, np.zeros((2, 3), np.float32), depth_scale=0.5)
+    video = render_video(
+        cloud, rig, tiny_camera(24), om, np.zeros((2, 3), np.float32), depth_scale=0.5
+    )
     fit(cloud, rig, video, tiny_settings(3, 0), tmp_path / "fit", progress=False)
     for name in ("asset.usdc", "asset.glb"):
         asset = rigpapr_io.load(tmp_path / "fit" / name)

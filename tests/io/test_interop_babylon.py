@@ -7,6 +7,7 @@ the bone matrices and influences the shader uses) in glTF coordinates. Compared 
 ``asset.pose`` (frames) / ``pose_at_time`` (between keys), with the bones' world matrices against
 ``asset.joint_world``, and with a broken export that must fail.
 """
+
 from __future__ import annotations
 
 
@@ -51,7 +52,15 @@ def case(request, tmp_path_factory):
     fps = asset.clip(0).fps
     times = [1 / fps, 3 / fps, 2.5 / fps]  # two key frames and a time between keys
     out, meshes = _babylon(glb, 0, times)
-    return {"asset": asset, "glb": glb, "dir": d, "times": times, "out": out, "meshes": meshes, "k": k}
+    return {
+        "asset": asset,
+        "glb": glb,
+        "dir": d,
+        "times": times,
+        "out": out,
+        "meshes": meshes,
+        "k": k,
+    }
 
 
 def test_babylon_loads_skinned_meshes(case):
@@ -62,9 +71,15 @@ def test_babylon_loads_skinned_meshes(case):
     assert pts["bones"] == prx["bones"] == a.num_joints
     assert pts["vertices"] == a.num_points and prx["vertices"] == 6 * a.num_points
     assert pts["fillMode"] == POINT_LIST_DRAW_MODE  # the POINTS primitive stays points...
-    assert pts["numBoneInfluencers"] == a.skin.k  # ...and keeps all K influences (JOINTS_1/WEIGHTS_1)
+    assert (
+        pts["numBoneInfluencers"] == a.skin.k
+    )  # ...and keeps all K influences (JOINTS_1/WEIGHTS_1)
     assert prx["numBoneInfluencers"] == 4
-    assert "matricesIndicesExtra" in pts["attributes"] if a.skin.k > 4 else "matricesIndicesExtra" not in pts["attributes"]
+    assert (
+        "matricesIndicesExtra" in pts["attributes"]
+        if a.skin.k > 4
+        else "matricesIndicesExtra" not in pts["attributes"]
+    )
 
 
 def test_babylon_points_match_asset_pose(case):
@@ -95,7 +110,9 @@ def test_babylon_bone_world_matches_joint_world(case):
     bw = case["out"]["boneWorld"]
     assert bw["names"] == a.skeleton.names
     for t, f in enumerate((1, 3)):
-        got = np.asarray(bw["matrices"][t], np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major
+        got = (
+            np.asarray(bw["matrices"][t], np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
+        )  # column-major
         want = a.joint_world(f)
         err = np.abs(got - want).max()
         assert err <= REL_TOL * max(1.0, np.abs(want).max()), err
@@ -119,5 +136,7 @@ def test_babylon_catches_a_broken_export(case):
     R.corrupt_point_joints(bad, bad)
     _, meshes = _babylon(bad, 0, case["times"][:1])
     err_pts = np.abs(_positions(meshes[f"{a.name}_points"], 0) - a.pose(1)).max()
-    err_prx = np.abs(_positions(meshes[f"{a.name}_proxy"], 0) - R.proxy_at(a, R.read_proxy(case["glb"]), 1)).max()
+    err_prx = np.abs(
+        _positions(meshes[f"{a.name}_proxy"], 0) - R.proxy_at(a, R.read_proxy(case["glb"]), 1)
+    ).max()
     assert err_pts > 1000 * tol and err_prx > 1000 * tol, (err_pts, err_prx)

@@ -7,6 +7,7 @@ this interpreter, ``$RIGPAPR_BPY_PYTHON``, or ``~/.cache/rigpapr/blender-venv/bi
 (made by ``python -m venv ~/.cache/rigpapr/blender-venv && ~/.cache/rigpapr/blender-venv/bin/pip install bpy``).
 Skipped, with that reason, when none has it.
 """
+
 from __future__ import annotations
 
 import functools
@@ -42,14 +43,20 @@ def bpy_python() -> tuple[str | None, str]:
         cands.append(str(VENV_PYTHON))
     for py in cands:
         try:
-            r = subprocess.run([py, "-c", "import bpy; print(bpy.app.version_string)"], capture_output=True,
-                               text=True, timeout=120)
+            r = subprocess.run(
+                [py, "-c", "import bpy; print(bpy.app.version_string)"],
+                capture_output=True,
+                text=True,
+                timeout=120,
+            )
         except (OSError, subprocess.TimeoutExpired):
             continue
         if r.returncode == 0:
             return py, r.stdout.strip().splitlines()[-1]
-    return None, ("no Python with bpy (Blender as a module): not importable here, $RIGPAPR_BPY_PYTHON unset, "
-                  f"{VENV_PYTHON} missing; see this module's docstring")
+    return None, (
+        "no Python with bpy (Blender as a module): not importable here, $RIGPAPR_BPY_PYTHON unset, "
+        f"{VENV_PYTHON} missing; see this module's docstring"
+    )
 
 
 _PY, _WHY = bpy_python()
@@ -57,13 +64,19 @@ pytestmark = pytest.mark.skipif(_PY is None, reason=_WHY)
 
 
 def _blender(path, out, frames):
-    r = subprocess.run([_PY, str(SCRIPT), str(path), str(out), *map(str, frames)], capture_output=True, text=True,
-                       timeout=600)
+    r = subprocess.run(
+        [_PY, str(SCRIPT), str(path), str(out), *map(str, frames)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     if r.returncode != 0:
         raise RuntimeError(f"blender_skin.py failed (exit {r.returncode}): {r.stderr[-2000:]}")
     d = np.load(out)
-    objs = {str(n): {"armature": bool(d["armature"][i]), "vertices": d[f"vertices_{i}"]}
-            for i, n in enumerate(d["names"])}
+    objs = {
+        str(n): {"armature": bool(d["armature"][i]), "vertices": d[f"vertices_{i}"]}
+        for i, n in enumerate(d["names"])
+    }
     return objs, json.loads(str(d["meta"]))
 
 
@@ -91,7 +104,11 @@ def test_blender_gltf_imports_skinned(case):
     objs, meta = _blender(case["glb"], case["dir"] / "g.npz", FRAMES)
     pts, prx = objs[f"{a.name}_points"], objs[f"{a.name}_proxy"]
     assert pts["armature"] and prx["armature"]
-    assert pts["vertices"].shape == (len(FRAMES), a.num_points, 3)  # POINTS -> loose vertices, all kept
+    assert pts["vertices"].shape == (
+        len(FRAMES),
+        a.num_points,
+        3,
+    )  # POINTS -> loose vertices, all kept
     proxy = R.read_proxy(case["glb"])
     for t, f in enumerate(FRAMES):
         ref = a.pose(f)

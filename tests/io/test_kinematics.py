@@ -1,4 +1,5 @@
 """Rotations, FK and LBS: gradcheck in float64 and checks against independent numpy/scipy math."""
+
 import numpy as np
 import pytest
 import torch
@@ -8,7 +9,9 @@ from rigpapr_io import kinematics as K
 
 
 def rand_aa(n, seed=0, scale=1.0):
-    return torch.tensor(np.random.default_rng(seed).normal(size=(n, 3)) * scale, dtype=torch.float64)
+    return torch.tensor(
+        np.random.default_rng(seed).normal(size=(n, 3)) * scale, dtype=torch.float64
+    )
 
 
 def test_axis_angle_matrix_matches_scipy():
@@ -22,12 +25,22 @@ def test_quaternion_order_is_wxyz_and_matches_scipy():
     q = K.axis_angle_to_quat(w).numpy()
     ref = Rotation.from_rotvec(w.numpy()).as_quat()  # xyzw
     assert np.abs(q - ref[:, [3, 0, 1, 2]]).max() < 1e-12
-    assert np.abs(K.quat_to_matrix(torch.tensor(q)).numpy() - Rotation.from_rotvec(w.numpy()).as_matrix()).max() < 1e-12
+    assert (
+        np.abs(
+            K.quat_to_matrix(torch.tensor(q)).numpy() - Rotation.from_rotvec(w.numpy()).as_matrix()
+        ).max()
+        < 1e-12
+    )
 
 
 def test_round_trips_including_near_pi_and_zero():
-    w = torch.cat([rand_aa(32, seed=2), torch.zeros(1, 3, dtype=torch.float64),
-                   torch.tensor([[np.pi - 1e-4, 0, 0], [0, 1e-9, 0]], dtype=torch.float64)])
+    w = torch.cat(
+        [
+            rand_aa(32, seed=2),
+            torch.zeros(1, 3, dtype=torch.float64),
+            torch.tensor([[np.pi - 1e-4, 0, 0], [0, 1e-9, 0]], dtype=torch.float64),
+        ]
+    )
     m = K.axis_angle_to_matrix(w)
     q = K.matrix_to_quat(m)
     assert torch.allclose(K.quat_to_matrix(q), m, atol=1e-10)
@@ -44,7 +57,9 @@ def test_slerp_midpoint_is_half_angle():
     a = K.axis_angle_to_quat(torch.zeros(1, 3, dtype=torch.float64))
     b = K.axis_angle_to_quat(torch.tensor([[0, 1.2, 0]], dtype=torch.float64))
     mid = K.quat_slerp(a, b, 0.5)
-    assert torch.allclose(K.quat_to_axis_angle(mid), torch.tensor([[0, 0.6, 0]], dtype=torch.float64), atol=1e-12)
+    assert torch.allclose(
+        K.quat_to_axis_angle(mid), torch.tensor([[0, 0.6, 0]], dtype=torch.float64), atol=1e-12
+    )
 
 
 @pytest.mark.parametrize("fn", [K.axis_angle_to_matrix, K.axis_angle_to_quat])
@@ -90,6 +105,7 @@ def test_fk_matches_numpy_and_gradcheck():
 
     def f(tt, qq):
         return K.forward_kinematics(parents, K.compose_trs(tt, qq, s))
+
     assert torch.autograd.gradcheck(f, (t.clone().requires_grad_(), q.clone().requires_grad_()))
 
 
@@ -126,21 +142,36 @@ def test_lbs_matches_bruteforce_and_dense():
 
 def test_lbs_gradcheck():
     pts, idx, w, mats = _lbs_setup(n=6, b=3, k=2)
-    assert torch.autograd.gradcheck(lambda p, ww, m: K.lbs(p, idx, ww, m),
-                                    (pts.requires_grad_(), w.requires_grad_(), mats.requires_grad_()))
+    assert torch.autograd.gradcheck(
+        lambda p, ww, m: K.lbs(p, idx, ww, m),
+        (pts.requires_grad_(), w.requires_grad_(), mats.requires_grad_()),
+    )
     dense = torch.rand(6, 3, dtype=torch.float64, requires_grad=True)
-    assert torch.autograd.gradcheck(lambda d, m: K.lbs_dense(pts.detach(), d, m), (dense, mats.detach().requires_grad_()))
+    assert torch.autograd.gradcheck(
+        lambda d, m: K.lbs_dense(pts.detach(), d, m), (dense, mats.detach().requires_grad_())
+    )
 
 
 def test_shape_errors_are_clear():
     with pytest.raises(ValueError, match=r"points: expected shape \[..., 3\]"):
-        K.lbs(torch.zeros(4, 2), torch.zeros(4, 1, dtype=torch.long), torch.ones(4, 1), torch.eye(4)[None])
+        K.lbs(
+            torch.zeros(4, 2),
+            torch.zeros(4, 1, dtype=torch.long),
+            torch.ones(4, 1),
+            torch.eye(4)[None],
+        )
     with pytest.raises(ValueError, match="joint_indices"):
-        K.lbs(torch.zeros(4, 3), torch.zeros(3, 1, dtype=torch.long), torch.ones(4, 1), torch.eye(4)[None])
+        K.lbs(
+            torch.zeros(4, 3),
+            torch.zeros(3, 1, dtype=torch.long),
+            torch.ones(4, 1),
+            torch.eye(4)[None],
+        )
 
 
 def test_compiled_lbs_matches_torch_twin():
     from rigpapr_io.lbs_numba import lbs_numpy
+
     pts, idx, w, mats = _lbs_setup(n=500, b=6, k=4, seed=3)
     w[:, -1] = 0  # an empty slot
     w = w / w.sum(1, keepdim=True)
@@ -178,17 +209,25 @@ def test_slerp_of_equal_quaternions_has_finite_exact_gradients():
         for t in (0.0, 0.3, 1.0):
             ga = _finite_grad(lambda a: K.quat_slerp(a, b, t), q)
             gb = _finite_grad(lambda x: K.quat_slerp(q, x, t), b)
-            assert torch.allclose(ga, _one_sided_difference(lambda a: K.quat_slerp(a, b, t), q), atol=1e-5)
-            assert torch.allclose(gb, _one_sided_difference(lambda x: K.quat_slerp(q, x, t), b), atol=1e-5)
-        assert torch.autograd.gradcheck(lambda a, x: K.quat_slerp(a, x, 0.3),
-                                        (q.clone().requires_grad_(), b.clone().requires_grad_()))
+            assert torch.allclose(
+                ga, _one_sided_difference(lambda a: K.quat_slerp(a, b, t), q), atol=1e-5
+            )
+            assert torch.allclose(
+                gb, _one_sided_difference(lambda x: K.quat_slerp(q, x, t), b), atol=1e-5
+            )
+        assert torch.autograd.gradcheck(
+            lambda a, x: K.quat_slerp(a, x, 0.3),
+            (q.clone().requires_grad_(), b.clone().requires_grad_()),
+        )
     # the value there is the key itself, as scipy's Slerp gives
     assert torch.allclose(K.quat_slerp(q, q, 0.3), q, atol=1e-15)
 
 
 def test_axis_angle_at_pi_and_at_zero_has_finite_exact_gradients():
     # axis-angle -> matrix / quaternion at |w| = pi and at 0: gradcheck (central differences)
-    x = torch.tensor([[np.pi, 0, 0], [0, -np.pi, 0], [0.0, 0, 0], [np.pi / np.sqrt(3)] * 3], dtype=torch.float64)
+    x = torch.tensor(
+        [[np.pi, 0, 0], [0, -np.pi, 0], [0.0, 0, 0], [np.pi / np.sqrt(3)] * 3], dtype=torch.float64
+    )
     for fn in (K.axis_angle_to_matrix, K.axis_angle_to_quat):
         _finite_grad(fn, x)
         assert torch.autograd.gradcheck(fn, (x.clone().requires_grad_(),))

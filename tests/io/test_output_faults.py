@@ -1,5 +1,6 @@
 """Writes that fail cleanly: a target under a file or onto a folder, a full disk (a real tmpfs, and
 RLIMIT_FSIZE in a subprocess), a broken stdout pipe, and a writer killed with SIGKILL mid-write."""
+
 from __future__ import annotations
 
 import os
@@ -25,8 +26,15 @@ ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
 
 
 def _cli(*args, preexec_fn=None, timeout=300):
-    return subprocess.run([sys.executable, "-m", "rigpapr_fit.cli", *map(str, args)], capture_output=True,
-                          text=True, env=ENV, timeout=timeout, preexec_fn=preexec_fn, stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-m", "rigpapr_fit.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=timeout,
+        preexec_fn=preexec_fn,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 def _one_error_line(r, *needles):
@@ -44,7 +52,11 @@ def _leftovers(folder: Path) -> list[str]:
 
 def test_convert_to_a_path_under_a_file_or_onto_a_folder(tmp_path):
     (tmp_path / "file.txt").write_text("x")
-    _one_error_line(_cli("convert", FOX, tmp_path / "file.txt" / "out.usdc"), "file.txt/out.usdc", "is a file, not a folder")
+    _one_error_line(
+        _cli("convert", FOX, tmp_path / "file.txt" / "out.usdc"),
+        "file.txt/out.usdc",
+        "is a file, not a folder",
+    )
     (tmp_path / "dir.glb").mkdir()
     _one_error_line(_cli("convert", FOX, tmp_path / "dir.glb"), "dir.glb", "is a directory")
     assert _leftovers(tmp_path) == [] and (tmp_path / "dir.glb").is_dir()
@@ -60,8 +72,14 @@ def test_validate_json_into_a_missing_folder_is_written(tmp_path):
 
 
 def test_info_into_a_closed_pipe_is_quiet(tmp_path):
-    p = subprocess.run(f"{sys.executable} -m rigpapr_fit.cli info {FOX} | head -1", shell=True, capture_output=True,
-                       text=True, env=ENV, timeout=300)
+    p = subprocess.run(
+        f"{sys.executable} -m rigpapr_fit.cli info {FOX} | head -1",
+        shell=True,
+        capture_output=True,
+        text=True,
+        env=ENV,
+        timeout=300,
+    )
     assert p.stdout.count("\n") == 1 and "Fox" in p.stdout
     assert "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr, p.stderr
 
@@ -71,13 +89,17 @@ def full_disk(tmp_path):
     """A 4 MiB tmpfs (a real ENOSPC); skipped where this process may not mount."""
     mnt = tmp_path / "small"
     mnt.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mnt)], capture_output=True, text=True)
+    r = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mnt)], capture_output=True, text=True
+    )
     if r.returncode != 0:
         pytest.skip(f"cannot mount a small tmpfs here: {r.stderr.strip()}")
     try:
         yield mnt
     finally:
-        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)  # lazy: USD may still map a file
+        subprocess.run(
+            ["umount", "-l", str(mnt)], capture_output=True
+        )  # lazy: USD may still map a file
 
 
 def _fill(mnt: Path, leave: int) -> None:
@@ -89,13 +111,18 @@ def _fill(mnt: Path, leave: int) -> None:
 
 @pytest.mark.parametrize("suffix", [".glb", ".gltf", ".usdc"])
 def test_a_full_disk_is_a_project_error_and_the_old_file_survives(full_disk, suffix):
-    small, big = random_asset(n=50, k=2, b=4, frames=2, seed=1), random_asset(n=60000, k=4, b=8, frames=4, seed=2)
+    small, big = (
+        random_asset(n=50, k=2, b=4, frames=2, seed=1),
+        random_asset(n=60000, k=4, b=8, frames=4, seed=2),
+    )
     target = full_disk / f"asset{suffix}"
     rigpapr_io.save(small, target)
     before = sorted(p.name for p in full_disk.iterdir())
     old_bytes = {p.name: p.read_bytes() for p in full_disk.iterdir()}
     _fill(full_disk, 64 << 10)
-    with pytest.raises(FormatError, match=r"small/asset\.[^:]*: .*write the file: .*No space left on device"):
+    with pytest.raises(
+        FormatError, match=r"small/asset\.[^:]*: .*write the file: .*No space left on device"
+    ):
         rigpapr_io.save(big, target)
     (full_disk / "filler").unlink()
     assert sorted(p.name for p in full_disk.iterdir()) == before  # no temp file, no new sidecar
@@ -146,8 +173,13 @@ def test_kill_9_mid_write_leaves_a_named_partial_that_the_next_write_removes(tmp
     rigpapr_io.save(random_asset(n=50, k=2, b=4, frames=2, seed=1), target)
     procs = []
     for _ in range(2):
-        p = subprocess.Popen([sys.executable, "-c", WRITER, str(target)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                             env=ENV, text=True)
+        p = subprocess.Popen(
+            [sys.executable, "-c", WRITER, str(target)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            env=ENV,
+            text=True,
+        )
         assert p.stdout.readline().strip() == "writing"
         procs.append(p)
     procs[0].kill()

@@ -1,4 +1,5 @@
 """rigpapr_io.proxy: one octahedron builder for both writers (outward winding, the same mesh in .glb and .usd)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -20,7 +21,9 @@ def test_octahedra_are_closed_and_wound_outward():
     a, b, c = (v[f[:, i]].astype(np.float64) for i in range(3))
     normal = np.cross(b - a, c - a)
     centre = p[np.arange(40) // 8]
-    assert np.all(np.einsum("ij,ij->i", normal, (a + b + c) / 3 - centre) > 0)  # outward, counter-clockwise
+    assert np.all(
+        np.einsum("ij,ij->i", normal, (a + b + c) / 3 - centre) > 0
+    )  # outward, counter-clockwise
     edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
     _, counts = np.unique(edges, axis=0, return_counts=True)
     assert np.all(counts == 2)  # closed: every edge shared by two triangles

@@ -1,6 +1,7 @@
 """Quaternions accepted slightly off unit length (up to 1e-3) are normalized by the asset model, so
 .usdc and .glb store the same unit rotations and pose identically (UsdSkel would otherwise apply a
 non-unit quaternion as a rotation times a scale)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -22,7 +23,9 @@ def _off_unit(q, rng, rel=8e-4):
 def assets():
     ref = random_asset(n=300, k=4, b=8, frames=5, seed=11)
     rng = np.random.default_rng(0)
-    sk = dataclasses.replace(ref.skeleton, rest_rotations=_off_unit(ref.skeleton.rest_rotations, rng))
+    sk = dataclasses.replace(
+        ref.skeleton, rest_rotations=_off_unit(ref.skeleton.rest_rotations, rng)
+    )
     clips = [dataclasses.replace(a, rotations=_off_unit(a.rotations, rng)) for a in ref.animations]
     off = dataclasses.replace(ref, skeleton=sk, animations=clips)
     return ref, off
@@ -30,8 +33,9 @@ def assets():
 
 def test_the_model_normalizes(assets):
     ref, off = assets
-    for q, q_ref in [(off.skeleton.rest_rotations, ref.skeleton.rest_rotations)] + \
-            [(a.rotations, b.rotations) for a, b in zip(off.animations, ref.animations)]:
+    for q, q_ref in [(off.skeleton.rest_rotations, ref.skeleton.rest_rotations)] + [
+        (a.rotations, b.rotations) for a, b in zip(off.animations, ref.animations)
+    ]:
         n = np.linalg.norm(q.astype(np.float64), axis=-1)
         assert np.abs(n - 1).max() < 1e-6
         np.testing.assert_allclose(q, q_ref, atol=2e-7)  # the same rotation
@@ -41,7 +45,10 @@ def test_the_model_normalizes(assets):
     with pytest.raises(AssetError, match="non-finite"):
         Animation(a.name, a.fps, np.full_like(a.rotations, np.nan), a.translations, a.scales)
     unit = a.rotations.copy()
-    assert Animation(a.name, a.fps, unit, a.translations, a.scales).rotations.tobytes() == unit.tobytes()
+    assert (
+        Animation(a.name, a.fps, unit, a.translations, a.scales).rotations.tobytes()
+        == unit.tobytes()
+    )
 
 
 def test_usd_and_gltf_pose_the_same(assets, tmp_path):

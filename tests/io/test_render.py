@@ -1,4 +1,5 @@
 """The PAPR renderer: math against an independent numpy twin, gradients, tiling, state."""
+
 import json
 import math
 from types import SimpleNamespace
@@ -9,13 +10,31 @@ import torch
 
 from rigpapr_io.camera import Camera
 from rigpapr_io.errors import AssetError, InputError
-from rigpapr_io.render import PAPRRenderer, RendererSettings, papr_attention, renderer_from_asset_state
+from rigpapr_io.render import (
+    PAPRRenderer,
+    RendererSettings,
+    papr_attention,
+    renderer_from_asset_state,
+)
 
 
 def tiny_settings(**kw):
-    base = dict(K=4, feature_dim=3, pe_key=(2, 1, 2), pe_query=2, pe_value=(1, 2), kq_width=8, kq_depth=2, kq_out=6,
-                value_width=8, value_depth=3, attn_dim=5, coord_scale=2.0, max_ray_distance=0.6,
-                bkg_colour=(0.2, 0.5, 0.9))
+    base = dict(
+        K=4,
+        feature_dim=3,
+        pe_key=(2, 1, 2),
+        pe_query=2,
+        pe_value=(1, 2),
+        kq_width=8,
+        kq_depth=2,
+        kq_out=6,
+        value_width=8,
+        value_depth=3,
+        attn_dim=5,
+        coord_scale=2.0,
+        max_ray_distance=0.6,
+        bkg_colour=(0.2, 0.5, 0.9),
+    )
     base.update(kw)
     return RendererSettings(**base)
 
@@ -46,7 +65,7 @@ def np_pe(x, L):
     for c in x:
         out.append(c)
         for i in range(L):
-            out += [math.sin(2.0 ** i * c), math.cos(2.0 ** i * c)]
+            out += [math.sin(2.0**i * c), math.cos(2.0**i * c)]
     return np.array(out)
 
 
@@ -56,7 +75,10 @@ def np_act(x, kind):
 
 def np_mlp(W, name, x, depth, act, skip=None, ln=False, eps=1e-6):
     def norm(y, key):
-        return W[f"{name}.{key}.weight"] * (y - y.mean()) / (y.std(ddof=1) + eps) + W[f"{name}.{key}.bias"]
+        return (
+            W[f"{name}.{key}.weight"] * (y - y.mean()) / (y.std(ddof=1) + eps)
+            + W[f"{name}.{key}.bias"]
+        )
 
     if ln:
         x = norm(x, "in_norm")
@@ -88,7 +110,9 @@ def np_render(r, P, F, T, o, d, idx, fwd):
             v = P[i] * cs - o[j] * cs
             sv = dn * (v @ dn) / (dn @ dn + eps)
             tv = v - sv
-            kin = np.concatenate([np_pe(P[i] * cs, s.pe_key[0]), np_pe(sv, s.pe_key[1]), np_pe(tv, s.pe_key[2])])
+            kin = np.concatenate(
+                [np_pe(P[i] * cs, s.pe_key[0]), np_pe(sv, s.pe_key[1]), np_pe(tv, s.pe_key[2])]
+            )
             k = np_mlp(W, "key", kin, s.kq_depth, s.activation, ln=s.kq_layernorm)
             k = W["w_k.weight"] @ k + W["w_k.bias"]
             sc = np_act(np.array(q @ k / math.sqrt(s.attn_dim)), s.score_activation)
@@ -130,7 +154,9 @@ def test_matches_numpy_twin(kw):
     idx = res.indices.numpy()
     if kw.get("max_ray_distance", 0.6) is not None:
         assert (idx < 0).all(1).any() and (idx >= 0).all(1).any()  # background rays and full rays
-    rgb, alpha, depth, w = np_render(r, P.numpy(), F.numpy(), T.numpy(), o.numpy(), d.numpy(), idx, fwd.numpy())
+    rgb, alpha, depth, w = np_render(
+        r, P.numpy(), F.numpy(), T.numpy(), o.numpy(), d.numpy(), idx, fwd.numpy()
+    )
     np.testing.assert_allclose(res.rgb.detach().numpy(), rgb, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(res.alpha.detach().numpy(), alpha, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(res.depth.detach().numpy(), depth, rtol=1e-10, atol=1e-12)
@@ -146,13 +172,19 @@ def test_depth_is_z_depth_of_a_plane():
     g = torch.Generator().manual_seed(1)
     xy = (torch.rand(4000, 2, generator=g, dtype=torch.float64) * 2 - 1) * 2.0
     P = torch.cat([xy, torch.full((4000, 1), -5.0, dtype=torch.float64)], 1)
-    r = randomize(PAPRRenderer(tiny_settings(max_ray_distance=0.3, K=6)).double())  # 0.15 world units
-    img = r.render_image(P, torch.randn(4000, 3, dtype=torch.float64), torch.ones(4000, dtype=torch.float64), cam)
+    r = randomize(
+        PAPRRenderer(tiny_settings(max_ray_distance=0.3, K=6)).double()
+    )  # 0.15 world units
+    img = r.render_image(
+        P, torch.randn(4000, 3, dtype=torch.float64), torch.ones(4000, dtype=torch.float64), cam
+    )
     assert (img.alpha > 0).all()
     # feet of points <= 0.15 off a ray at <= 0.3 rad from the axis: |z - 5| <= 0.15 sin(0.3) < 0.045
     np.testing.assert_allclose(img.depth.detach().numpy(), 5.0, atol=0.045)
     assert abs(img.depth.mean().item() - 5.0) < 5e-3
-    assert abs(img.depth[8, 8].item() - 5.0) < 1e-3  # near the axis the plane is perpendicular to the ray
+    assert (
+        abs(img.depth[8, 8].item() - 5.0) < 1e-3
+    )  # near the axis the plane is perpendicular to the ray
 
 
 def test_gradients_match_finite_differences():
@@ -251,7 +283,11 @@ def test_state_round_trip_is_bit_identical(tmp_path):
     cam = camera(16, 12)
     with torch.no_grad():
         a, b = r.render_image(P, F, T, cam), r2.render_image(P, F, T, cam)
-    assert torch.equal(a.rgb, b.rgb) and torch.equal(a.depth, b.depth) and torch.equal(a.alpha, b.alpha)
+    assert (
+        torch.equal(a.rgb, b.rgb)
+        and torch.equal(a.depth, b.depth)
+        and torch.equal(a.alpha, b.alpha)
+    )
 
 
 def test_from_state_is_strict():
@@ -262,7 +298,9 @@ def test_from_state_is_strict():
     with pytest.raises(AssetError, match="renderer.weights.extra"):
         PAPRRenderer.from_state(settings, {**weights, "extra": np.zeros(1, np.float32)})
     with pytest.raises(AssetError, match="key.layers.0.weight.*shape"):
-        PAPRRenderer.from_state(settings, {**weights, "key.layers.0.weight": np.zeros((2, 2), np.float32)})
+        PAPRRenderer.from_state(
+            settings, {**weights, "key.layers.0.weight": np.zeros((2, 2), np.float32)}
+        )
     with pytest.raises(AssetError, match="renderer.settings.K"):
         PAPRRenderer.from_state({k: v for k, v in settings.items() if k != "K"}, weights)
 
@@ -271,7 +309,12 @@ def test_settings_presets_and_strict_dict():
     paper = RendererSettings.preset("paper")
     n = sum(p.numel() for p in PAPRRenderer(paper).parameters())
     assert 1.0e6 < n < 1.3e6  # "roughly 1.1 M parameters"
-    assert paper.value_skip == 5 and paper.kq_depth == 5 and paper.value_depth == 8 and paper.attn_dim == 256
+    assert (
+        paper.value_skip == 5
+        and paper.kq_depth == 5
+        and paper.value_depth == 8
+        and paper.attn_dim == 256
+    )
     cpu = RendererSettings.preset("cpu")
     assert sum(p.numel() for p in PAPRRenderer(cpu).parameters()) < n / 10
     for s in (paper, cpu, RendererSettings.preset("official")):
@@ -356,7 +399,10 @@ def test_official_layernorm_matches_the_official_formula():
     off = ln.reference(x_off)
     (g_off,) = torch.autograd.grad((off * g.float()).sum(), x_off)
     r64, gr64 = ref.detach().numpy()[1:], gref.numpy()[1:]
-    err, err_off = np.abs(out.detach().numpy()[1:] - r64).max(), np.abs(off.detach().numpy()[1:] - r64).max()
+    err, err_off = (
+        np.abs(out.detach().numpy()[1:] - r64).max(),
+        np.abs(off.detach().numpy()[1:] - r64).max(),
+    )
     gerr, gerr_off = np.abs(gout.numpy()[1:] - gr64).max(), np.abs(g_off.numpy()[1:] - gr64).max()
     assert err <= 2 * err_off + 1e-6 and err < 1e-4, (err, err_off)
     assert gerr <= 2 * gerr_off + 1e-6 * np.abs(gr64).max(), (gerr, gerr_off)
@@ -374,7 +420,9 @@ def test_official_layernorm_closed_form_gradient_is_the_exact_gradient():
         ln.weight.copy_(torch.randn(7))
         ln.bias.copy_(torch.randn(7))
     x = (torch.randn(3, 5, 7, dtype=torch.float64) * 2 + 0.5).requires_grad_(True)
-    assert torch.autograd.gradcheck(lambda x, w, b: type(ln).forward(_with(ln, w, b), x), (x, ln.weight, ln.bias))
+    assert torch.autograd.gradcheck(
+        lambda x, w, b: type(ln).forward(_with(ln, w, b), x), (x, ln.weight, ln.bias)
+    )
     g = torch.randn(3, 5, 7, dtype=torch.float64)
     out = ln(x)
     gx, gw, gb = torch.autograd.grad((out * g).sum(), (x, ln.weight, ln.bias))
@@ -464,11 +512,20 @@ def test_process_tuning_happens_only_when_asked():
     if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
         pytest.skip("glibc only")
     out = {}
-    for mode, arg, extra in (("untouched", "no", {}), ("tuned", "tune", {}),
-                             ("user_default", "tune", {"RIGPAPR_MALLOC": "default"})):
-        env = {k: v for k, v in os.environ.items() if not k.startswith(("MALLOC_", "NUMBA_THREADING", "RIGPAPR_MALLOC"))}
+    for mode, arg, extra in (
+        ("untouched", "no", {}),
+        ("tuned", "tune", {}),
+        ("user_default", "tune", {"RIGPAPR_MALLOC": "default"}),
+    ):
+        env = {
+            k: v
+            for k, v in os.environ.items()
+            if not k.startswith(("MALLOC_", "NUMBA_THREADING", "RIGPAPR_MALLOC"))
+        }
         env.update(extra)
-        r = subprocess.run([sys.executable, "-c", _PROCESS_PROBE, arg], capture_output=True, text=True, env=env)
+        r = subprocess.run(
+            [sys.executable, "-c", _PROCESS_PROBE, arg], capture_output=True, text=True, env=env
+        )
         assert r.returncode == 0, r.stderr[-2000:]
         applied, config_layer, layer, env_layer, faults = r.stdout.split()
         out[mode] = (applied, config_layer, layer, env_layer, int(faults))

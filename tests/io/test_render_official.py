@@ -1,5 +1,4 @@
 """Importer of official PAPR checkpoints, against renders made by the official code."""
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,15 +19,27 @@ def render(ck, ref, cam):
     o = torch.from_numpy(ref[f"rays_o_{cam}"].reshape(-1, 3)) / 10.0  # checkpoint units -> world
     d = torch.from_numpy(ref[f"rays_d_{cam}"].reshape(-1, 3))
     with torch.no_grad():
-        return ck.renderer.render_rays(torch.from_numpy(ck.points), torch.from_numpy(ck.features),
-                                       torch.from_numpy(ck.influence), o, d)
+        return ck.renderer.render_rays(
+            torch.from_numpy(ck.points),
+            torch.from_numpy(ck.features),
+            torch.from_numpy(ck.influence),
+            o,
+            d,
+        )
 
 
 @pytest.mark.parametrize("cam", ["front", "side"])
 def test_reproduces_official_renders(official, cam):
     ck, ref = official
     s = ck.renderer.settings
-    assert (s.K, s.feature_dim, s.kq_depth, s.value_depth, s.value_skip, s.max_ray_distance) == (20, 64, 5, 8, None, None)
+    assert (s.K, s.feature_dim, s.kq_depth, s.value_depth, s.value_skip, s.max_ray_distance) == (
+        20,
+        64,
+        5,
+        8,
+        None,
+        None,
+    )
     raw = torch.load(FIX / "model.pth", weights_only=True)["0"]["points"].numpy()
     np.testing.assert_allclose(ck.points * 10.0, raw, rtol=1e-6)  # returned in world units
     res = render(ck, ref, cam)
@@ -39,9 +50,13 @@ def test_reproduces_official_renders(official, cam):
     assert all(set(a) == set(b) for a, b in zip(idx, want))
     attn = ref[f"attn_{cam}"].reshape(-1, 21)
     np.testing.assert_allclose(1.0 - res.alpha.numpy(), attn[:, 20], rtol=0, atol=2e-5)
-    for j in range(len(idx)):  # point weights, matched by point index (official slots are unordered)
+    for j in range(
+        len(idx)
+    ):  # point weights, matched by point index (official slots are unordered)
         by_index = dict(zip(want[j].tolist(), attn[j, :20]))
-        np.testing.assert_allclose(res.weights[j].numpy(), [by_index[i] for i in idx[j].tolist()], rtol=0, atol=2e-5)
+        np.testing.assert_allclose(
+            res.weights[j].numpy(), [by_index[i] for i in idx[j].tolist()], rtol=0, atol=2e-5
+        )
 
 
 def test_old_transformer_layout_loads_identically(official, tmp_path):

@@ -1,5 +1,6 @@
 """Top-K selection: the accelerated (numba, binned) path against the brute-force oracle,
 and the oracle against the definition evaluated independently in numpy."""
+
 import math
 
 import numpy as np
@@ -52,10 +53,15 @@ def scene(seed, n=3000):
     cam = Camera.from_fov(Camera.look_at([0.3, 0.5, 4.0], [0, 0, 0]), 48, 40, 0.7)
     o, d = cam.rays(dtype=torch.float64)
     ray = d[777]
-    cluster = o[0] + ray * torch.linspace(1.0, 6.0, 60, dtype=torch.float64)[:, None] \
+    cluster = (
+        o[0]
+        + ray * torch.linspace(1.0, 6.0, 60, dtype=torch.float64)[:, None]
         + 1e-3 * torch.randn(60, 3, generator=g, dtype=torch.float64)
+    )
     behind = o[0] - d[:100] * 2.0  # mirrored behind the camera (on the rays' lines, s < 0)
-    outside = torch.randn(200, 3, generator=g, dtype=torch.float64) * 3 + torch.tensor([8.0, 0, 0], dtype=torch.float64)
+    outside = torch.randn(200, 3, generator=g, dtype=torch.float64) * 3 + torch.tensor(
+        [8.0, 0, 0], dtype=torch.float64
+    )
     P = torch.cat([P, cluster, behind, outside])
     return P, o, d, cam
 
@@ -90,7 +96,9 @@ def test_rays_in_all_directions_and_points_near_origin():
     d = torch.randn(3000, 3, generator=g, dtype=torch.float64)  # a full sphere of directions
     o = torch.zeros(3000, 3, dtype=torch.float64)
     for r in (0.1, 0.5, None):
-        assert_same_selection(select_topk_numba(P, o, d, 12, r), select_topk_bruteforce(P, o, d, 12, r))
+        assert_same_selection(
+            select_topk_numba(P, o, d, 12, r), select_topk_bruteforce(P, o, d, 12, r)
+        )
 
 
 def test_several_and_many_origins():
@@ -102,7 +110,9 @@ def test_several_and_many_origins():
     o_many = torch.randn(600, 3, generator=g, dtype=torch.float64) * 3  # every ray its own origin
     for o in (o_few, o_many):
         for r in (0.15, None):
-            assert_same_selection(select_topk_numba(P, o, d, 10, r), select_topk_bruteforce(P, o, d, 10, r))
+            assert_same_selection(
+                select_topk_numba(P, o, d, 10, r), select_topk_bruteforce(P, o, d, 10, r)
+            )
 
 
 def test_fewer_points_than_k_and_float32_inputs():
@@ -112,7 +122,9 @@ def test_fewer_points_than_k_and_float32_inputs():
     a = select_topk(P, o, d, 4, None)
     assert a.indices.tolist() == [[0, 1, -1, -1], [2, -1, -1, -1]]
     assert a.distances.dtype == torch.float32
-    assert math.isclose(a.distances[0, 1].item(), 0.1, rel_tol=1e-6) and math.isinf(a.distances[0, 2].item())
+    assert math.isclose(a.distances[0, 1].item(), 0.1, rel_tol=1e-6) and math.isinf(
+        a.distances[0, 2].item()
+    )
     b = select_topk_bruteforce(P, o, d, 4, None)
     assert b.indices.tolist() == a.indices.tolist()
 

@@ -1,4 +1,5 @@
 """Retargeting by joint names, in world space relative to a reference pose."""
+
 import numpy as np
 import torch
 
@@ -12,12 +13,19 @@ def _rest_is_bind(a):
     """The same asset with a rest pose equal to its bind pose (as fits and rigs are written)."""
     sk = a.skeleton
     bind = sk.bind_matrices
-    local = np.stack([bind[j] if sk.parents[j] < 0 else np.linalg.inv(bind[sk.parents[j]]) @ bind[j]
-                      for j in range(sk.num_joints)])
+    local = np.stack(
+        [
+            bind[j] if sk.parents[j] < 0 else np.linalg.inv(bind[sk.parents[j]]) @ bind[j]
+            for j in range(sk.num_joints)
+        ]
+    )
     from rigpapr_io.kinematics import matrix_to_quat
+
     q = matrix_to_quat(torch.tensor(local[:, :3, :3])).numpy().astype(np.float32)
     skel = Skeleton(sk.names, sk.parents, local[:, :3, 3], q, np.ones((sk.num_joints, 3)), bind)
-    return RiggedPointAsset(a.points, skel, a.skin, a.animations, a.renderer, a.cameras, a.provenance, a.name)
+    return RiggedPointAsset(
+        a.points, skel, a.skin, a.animations, a.renderer, a.cameras, a.provenance, a.name
+    )
 
 
 def test_retarget_onto_itself_reproduces_the_clip():
@@ -36,10 +44,16 @@ def test_retarget_ignores_how_local_frames_are_oriented():
     spin = axis_angle_to_quat(torch.tensor(rng.normal(size=(sk.num_joints, 3)))).numpy()
     bind2 = sk.bind_matrices.copy()
     from rigpapr_io.kinematics import quat_to_matrix
+
     bind2[:, :3, :3] = sk.bind_matrices[:, :3, :3] @ quat_to_matrix(torch.tensor(spin)).numpy()
-    local2 = np.stack([bind2[j] if sk.parents[j] < 0 else np.linalg.inv(bind2[sk.parents[j]]) @ bind2[j]
-                       for j in range(sk.num_joints)])
+    local2 = np.stack(
+        [
+            bind2[j] if sk.parents[j] < 0 else np.linalg.inv(bind2[sk.parents[j]]) @ bind2[j]
+            for j in range(sk.num_joints)
+        ]
+    )
     from rigpapr_io.kinematics import matrix_to_quat
+
     q2 = matrix_to_quat(torch.tensor(local2[:, :3, :3])).numpy().astype(np.float32)
     sk2 = Skeleton(sk.names, sk.parents, local2[:, :3, 3], q2, np.ones((sk.num_joints, 3)), bind2)
     target = RiggedPointAsset(a.points, sk2, a.skin, [])

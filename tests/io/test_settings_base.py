@@ -1,5 +1,6 @@
 """rigpapr_io.settings_base: checks declared on the fields, one resolution rule, the same conventions for
 the glTF and the USD writer."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -26,12 +27,14 @@ class _S:
 def test_checks_come_from_the_field_declarations():
     _S()
     _S(offset=-2.0, count=None, mode="b")
-    for kw, msg in ((dict(offset=-2.5), r"_S\.offset: must be >= -2\.0, got -2\.5"),
-                    (dict(offset=float("nan")), r"_S\.offset: must be a finite number"),
-                    (dict(count=0), r"_S\.count: must be >= 1 or None, got 0"),
-                    (dict(count=2.5), r"_S\.count: must be a whole number"),
-                    (dict(mode="c"), r"_S\.mode: expected one of \['a', 'b'\], got 'c'"),
-                    (dict(count="3"), r"_S\.count: must be a finite number")):
+    for kw, msg in (
+        (dict(offset=-2.5), r"_S\.offset: must be >= -2\.0, got -2\.5"),
+        (dict(offset=float("nan")), r"_S\.offset: must be a finite number"),
+        (dict(count=0), r"_S\.count: must be >= 1 or None, got 0"),
+        (dict(count=2.5), r"_S\.count: must be a whole number"),
+        (dict(mode="c"), r"_S\.mode: expected one of \['a', 'b'\], got 'c'"),
+        (dict(count="3"), r"_S\.count: must be a finite number"),
+    ):
         with pytest.raises(InputError, match=msg):
             _S(**kw)
 
@@ -53,7 +56,10 @@ def test_resolve_presets_instances_and_overrides():
 
 def test_the_two_writers_take_the_same_options_and_raise_the_same_error(tmp_path):
     a = random_asset(n=30)
-    for mod, suffix, preset, bad in ((gltf, ".glb", "no_proxy", "proxy_scale"), (usd, ".usdc", "dcc", "proxy_scale")):
+    for mod, suffix, preset, bad in (
+        (gltf, ".glb", "no_proxy", "proxy_scale"),
+        (usd, ".usdc", "dcc", "proxy_scale"),
+    ):
         p = mod.save(a, tmp_path / f"a{suffix}", preset)  # a preset by name, positionally
         assert mod.load(p).differences(a, weight_tol=1e-6) == []
         mod.save(a, tmp_path / f"b{suffix}", settings=mod.PRESETS[preset])

@@ -1,5 +1,6 @@
 """rigpapr_io.transforms (the numpy side of rotations and TRS) against independent evaluations:
 scipy's Rotation/Slerp, the torch kinematics, and matrices built by hand."""
+
 import numpy as np
 import pytest
 import torch

@@ -2,6 +2,7 @@
 allocating, the single-field mutations that used to escape as tracebacks are refused naming the field,
 the independent check never counts a NaN as 0 nor skips sparse accessors, and a .gltf + .bin pair
 written by two processes at once is never seen half-formed."""
+
 from __future__ import annotations
 
 import base64
@@ -31,8 +32,11 @@ def seed(tmp_path_factory):
     d = tmp_path_factory.mktemp("gltfseed")
     a = random_asset(n=30, k=2, b=4, frames=3, clips=1, d=4, seed=2)
     rigpapr_io.save(a, d / "ours.gltf", gltf_buffer="embed", proxy=False)
-    return {"ours": json.loads((d / "ours.gltf").read_text()), "simple": json.loads(SIMPLE_SKIN.read_text()),
-            "asset": a}
+    return {
+        "ours": json.loads((d / "ours.gltf").read_text()),
+        "simple": json.loads(SIMPLE_SKIN.read_text()),
+        "asset": a,
+    }
 
 
 def _write(folder: Path, doc: dict, name="m.gltf") -> Path:
@@ -45,21 +49,38 @@ def _simple_with_bin(folder: Path, seed) -> dict:
     """SimpleSkin with its data-URI buffer written to a file beside it; returns the document."""
     doc = json.loads(json.dumps(seed["simple"]))
     uri = doc["buffers"][0]["uri"]
-    data = base64.b64decode(uri.split(",", 1)[1]) if uri.startswith("data:") else (SIMPLE_SKIN.parent / uri).read_bytes()
+    data = (
+        base64.b64decode(uri.split(",", 1)[1])
+        if uri.startswith("data:")
+        else (SIMPLE_SKIN.parent / uri).read_bytes()
+    )
     (folder / "simple.bin").write_bytes(data)
     doc["buffers"][0]["uri"] = "simple.bin"
     return doc
 
 
 # ----------------------------------------------------------------------------- URIs
-@pytest.mark.parametrize("uri", ["../secret.bin", "sub/../../secret.bin", "%2e%2e/secret.bin", "..%2fsecret.bin",
-                                 "/etc/passwd", "file:///etc/passwd", "http://example.invalid/a.bin",
-                                 "C:/Windows/win.ini", "//host/share/a.bin"])
+@pytest.mark.parametrize(
+    "uri",
+    [
+        "../secret.bin",
+        "sub/../../secret.bin",
+        "%2e%2e/secret.bin",
+        "..%2fsecret.bin",
+        "/etc/passwd",
+        "file:///etc/passwd",
+        "http://example.invalid/a.bin",
+        "C:/Windows/win.ini",
+        "//host/share/a.bin",
+    ],
+)
 def test_buffer_uris_stay_inside_the_folder(seed, tmp_path, uri):
     inner = tmp_path / "inner"
     inner.mkdir()
     doc = _simple_with_bin(inner, seed)
-    (tmp_path / "secret.bin").write_bytes((inner / "simple.bin").read_bytes())  # a readable target outside
+    (tmp_path / "secret.bin").write_bytes(
+        (inner / "simple.bin").read_bytes()
+    )  # a readable target outside
     doc["buffers"][0]["uri"] = uri
     p = _write(inner, doc)
     with pytest.raises(FormatError) as e:
@@ -78,7 +99,9 @@ def test_synth_and_the_rig_reference_follow_the_same_uri_rule(seed, tmp_path, ur
     inner = tmp_path / "inner"
     inner.mkdir()
     doc = _simple_with_bin(inner, seed)
-    assert pose_gltf(_write(inner, doc, "ok.gltf")) is not None  # the same file inside the folder reads
+    assert (
+        pose_gltf(_write(inner, doc, "ok.gltf")) is not None
+    )  # the same file inside the folder reads
     (tmp_path / "secret.bin").write_bytes((inner / "simple.bin").read_bytes())
     doc["buffers"][0]["uri"] = uri
     p = _write(inner, doc)
@@ -128,7 +151,9 @@ def test_a_buffer_naming_the_zero_device_or_a_fifo(seed, tmp_path, monkeypatch):
     doc = _simple_with_bin(tmp_path, seed)
     os.mkfifo(tmp_path / "fifo.bin")
     (tmp_path / "zero.bin").symlink_to("/dev/zero")
-    monkeypatch.setenv("RIGPAPR_ALLOW_EXTERNAL_URIS", "1")  # even when following links out is allowed
+    monkeypatch.setenv(
+        "RIGPAPR_ALLOW_EXTERNAL_URIS", "1"
+    )  # even when following links out is allowed
     for name, kind in (("fifo.bin", "FIFO"), ("zero.bin", "character device")):
         doc["buffers"][0]["uri"] = name
         with pytest.raises(FormatError, match=kind):
@@ -138,10 +163,15 @@ def test_a_buffer_naming_the_zero_device_or_a_fifo(seed, tmp_path, monkeypatch):
 # ----------------------------------------------------------------------------- memory bombs
 def test_an_accessor_without_a_buffer_declaring_3e9_elements(seed, tmp_path):
     doc = json.loads(json.dumps(seed["simple"]))
-    for acc in doc["meshes"][0]["primitives"][0]["attributes"].values():  # every attribute: counts agree
+    for acc in doc["meshes"][0]["primitives"][0][
+        "attributes"
+    ].values():  # every attribute: counts agree
         doc["accessors"][acc].pop("bufferView", None)
         doc["accessors"][acc]["count"] = 3_000_000_000
-    with pytest.raises(FormatError, match=r"without a bufferView declares 3000000000 x \d+ bytes.*max_unbacked_bytes"):
+    with pytest.raises(
+        FormatError,
+        match=r"without a bufferView declares 3000000000 x \d+ bytes.*max_unbacked_bytes",
+    ):
         rigpapr_io.load(_write(tmp_path, doc))
 
 
@@ -164,7 +194,9 @@ def test_a_huge_texture_is_refused_from_its_header(tmp_path, monkeypatch):
     (tmp_path / "fox.bin").write_bytes(bytes(c.buffers[0]))
     doc["buffers"] = [{"byteLength": len(c.buffers[0]), "uri": "fox.bin"}]
     p = _write(tmp_path, doc, "fox.gltf")
-    with pytest.raises(FormatError, match=r"9000x9000 pixels, more than ReadLimits.max_image_pixels"):
+    with pytest.raises(
+        FormatError, match=r"9000x9000 pixels, more than ReadLimits.max_image_pixels"
+    ):
         rigpapr_io.load(p)
     monkeypatch.setenv("RIGPAPR_MAX_IMAGE_PIXELS", str(9000 * 9000))  # overridable
     assert rigpapr_io.load(p).num_points > 0
@@ -174,9 +206,11 @@ def test_extras_shapes_that_overflow_or_are_negative(seed, tmp_path):
     doc = json.loads(json.dumps(seed["ours"]))
     ext = doc["extras"]["RIGPAPR_point_cloud"]
     target = ext["bindMatrices"]
-    for shape in ([-16, -8], [2 ** 62, 2 ** 62, 4], [2 ** 64, 1], [3, "4"], 7):
+    for shape in ([-16, -8], [2**62, 2**62, 4], [2**64, 1], [3, "4"], 7):
         target["shape"] = shape
-        with pytest.raises(FormatError, match="shape") as e:  # the extension schema or the size check
+        with pytest.raises(
+            FormatError, match="shape"
+        ) as e:  # the extension schema or the size check
             rigpapr_io.load(_write(tmp_path, doc))
         assert "bindMatrices" in str(e.value) and not isinstance(e.value, ReaderBug), str(e.value)
     target["shape"] = [4, 4, 4]
@@ -216,7 +250,9 @@ MUTATIONS = [
 
 
 @pytest.mark.parametrize("which,path,value,field", MUTATIONS)
-def test_single_field_mutations_are_refused_naming_the_field(seed, tmp_path, which, path, value, field):
+def test_single_field_mutations_are_refused_naming_the_field(
+    seed, tmp_path, which, path, value, field
+):
     p = _write(tmp_path, _mutate(seed[which], path, value))
     with pytest.raises(FormatError) as e:
         rigpapr_io.load(p)
@@ -258,20 +294,30 @@ def _sparse_simple(seed, tmp_path, wrong: bool) -> Path:
         key1 = [0.0, 0.0, 0.0, 1.0] if abs(key1[3]) < 0.99 else [0.0, 0.0, 0.7071068, 0.7071068]
     idx_off = len(data)
     data += struct.pack("<I", 1) + struct.pack("<4f", *key1)
-    doc["bufferViews"] += [{"buffer": bi, "byteOffset": idx_off, "byteLength": 4},
-                           {"buffer": bi, "byteOffset": idx_off + 4, "byteLength": 16}]
+    doc["bufferViews"] += [
+        {"buffer": bi, "byteOffset": idx_off, "byteLength": 4},
+        {"buffer": bi, "byteOffset": idx_off + 4, "byteLength": 16},
+    ]
     nv = len(doc["bufferViews"])
-    acc["sparse"] = {"count": 1, "indices": {"bufferView": nv - 2, "componentType": 5125},
-                     "values": {"bufferView": nv - 1}}
-    doc["buffers"][bi] = {"byteLength": len(data),
-                         "uri": "data:application/octet-stream;base64," + base64.b64encode(bytes(data)).decode()}
+    acc["sparse"] = {
+        "count": 1,
+        "indices": {"bufferView": nv - 2, "componentType": 5125},
+        "values": {"bufferView": nv - 1},
+    }
+    doc["buffers"][bi] = {
+        "byteLength": len(data),
+        "uri": "data:application/octet-stream;base64," + base64.b64encode(bytes(data)).decode(),
+    }
     return _write(tmp_path, doc, "sparse_wrong.gltf" if wrong else "sparse.gltf")
 
 
 def test_sparse_accessors_are_checked_not_skipped(seed, tmp_path):
     good = gltf_validate(_sparse_simple(seed, tmp_path, wrong=False), khronos=False)
     assert good.ok, [str(p) for p in good.problems]
-    assert good.checks.get("independent.max_rel_err") is not None and good.checks["independent.max_rel_err"] <= 1e-5
+    assert (
+        good.checks.get("independent.max_rel_err") is not None
+        and good.checks["independent.max_rel_err"] <= 1e-5
+    )
     assert not any("skipped" in str(p) for p in good.problems)
     # the reader and the check read the same (wrong) sparse value: still consistent; the value matters
     # only in that both must apply it -- the check reports a figure, never a skip
@@ -294,8 +340,10 @@ def test_two_writers_and_a_reader_never_see_a_torn_pair(tmp_path):
     target = tmp_path / "shared.gltf"
     rigpapr_io.save(random_asset(n=400, k=2, b=4, frames=3, seed=100), target, proxy=False)
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    writers = [subprocess.Popen([sys.executable, "-c", WRITER, str(target), str(s), "25"], env=env)
-               for s in (1, 11)]
+    writers = [
+        subprocess.Popen([sys.executable, "-c", WRITER, str(target), str(s), "25"], env=env)
+        for s in (1, 11)
+    ]
     reads, failures = 0, []
     while any(w.poll() is None for w in writers):
         try:
@@ -317,7 +365,9 @@ def test_two_writers_and_a_reader_never_see_a_torn_pair(tmp_path):
 def test_an_orphan_sidecar_of_a_killed_writer_is_removed_by_the_next_write(tmp_path):
     target = tmp_path / "a.gltf"
     rigpapr_io.save(random_asset(n=50, k=2, b=4, frames=2, seed=1), target, proxy=False)
-    orphan = tmp_path / "a.0123456789abcdef.bin"  # a complete .bin whose .gltf never replaced the old one
+    orphan = (
+        tmp_path / "a.0123456789abcdef.bin"
+    )  # a complete .bin whose .gltf never replaced the old one
     orphan.write_bytes(b"\0" * 64)
     keep = tmp_path / "b.0123456789abcdef.bin"  # another target's sidecar
     keep.write_bytes(b"\0" * 64)

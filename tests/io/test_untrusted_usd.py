@@ -1,5 +1,6 @@
 """USD files read as untrusted: a numFrames of 1e9 and renderer weight shapes that are negative or
 overflow int64 are refused naming the attribute, before anything is sized by them."""
+
 from __future__ import annotations
 
 import pytest
@@ -29,11 +30,24 @@ def _load_with(tmp_path, text, old, new):
 
 @pytest.mark.parametrize("value", ["1000000000", "-1", "0", "4"])
 def test_num_frames_must_match_the_samples(usda, tmp_path, value):
-    msg = _load_with(tmp_path, usda, "int rigpapr:numFrames = 3", f"int rigpapr:numFrames = {value}")
-    assert "rigpapr:numFrames" in msg and f"numFrames {value}" in msg and "3 authored time samples" in msg
+    msg = _load_with(
+        tmp_path, usda, "int rigpapr:numFrames = 3", f"int rigpapr:numFrames = {value}"
+    )
+    assert (
+        "rigpapr:numFrames" in msg
+        and f"numFrames {value}" in msg
+        and "3 authored time samples" in msg
+    )
 
 
-@pytest.mark.parametrize("shape", ["[-16, -8]", "[9223372036854775807, 9223372036854775807]", "[16, 8, 0]"])
+@pytest.mark.parametrize(
+    "shape", ["[-16, -8]", "[9223372036854775807, 9223372036854775807]", "[16, 8, 0]"]
+)
 def test_renderer_shapes(usda, tmp_path, shape):
-    msg = _load_with(tmp_path, usda, "rigpapr:renderer:w0000:shape = [16, 8]", f"rigpapr:renderer:w0000:shape = {shape}")
+    msg = _load_with(
+        tmp_path,
+        usda,
+        "rigpapr:renderer:w0000:shape = [16, 8]",
+        f"rigpapr:renderer:w0000:shape = {shape}",
+    )
     assert "w0000" in msg and ("negative dimension" in msg or "values for shape" in msg), msg

@@ -1,5 +1,6 @@
 """USD (UsdSkel) writer / reader / validator: exact round trips, UsdSkel's own skinning vs our LBS,
 UsdValidation, the mesh proxy, cameras through Gf.Camera, foreign files, bad input, atomic writes."""
+
 import os
 import warnings
 
@@ -12,8 +13,15 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, UsdValidation, Vt  # noqa: E402
 
 import rigpapr_io  # noqa: E402
 from rigpapr_io import usd  # noqa: E402
-from rigpapr_io.asset import (Animation, PointCloud, Provenance, RendererState, RiggedPointAsset,  # noqa: E402
-                              Skeleton, static_asset)
+from rigpapr_io.asset import (  # noqa: E402
+    Animation,
+    PointCloud,
+    Provenance,
+    RendererState,
+    RiggedPointAsset,  # noqa: E402
+    Skeleton,
+    static_asset,
+)
 from rigpapr_io.camera import Camera  # noqa: E402
 from rigpapr_io.errors import AssetError, FormatError, InputError  # noqa: E402
 from rigpapr_io.kinematics import axis_angle_to_quat, compose_trs, forward_kinematics, lbs  # noqa: E402
@@ -35,29 +43,80 @@ def rich_asset(k=4, n=300, seed=1, binding=True, half_scales=False):
     b = sk.num_joints
     names = [f"j.{i} {'x' if i % 2 else '1st'}" for i in range(b)]
     names[3] = "j_2_1st"  # sanitises to the same identifier as names[2] ("j.2 1st"): made unique
-    hq = (lambda x: x.astype(np.float16).astype(np.float32)) if half_scales else (lambda x: x.astype(np.float32))
-    skel = Skeleton(names, sk.parents, sk.rest_translations, sk.rest_rotations, hq(1 + 0.2 * rng.random((b, 3))),
-                    sk.bind_matrices)
+    hq = (
+        (lambda x: x.astype(np.float16).astype(np.float32))
+        if half_scales
+        else (lambda x: x.astype(np.float32))
+    )
+    skel = Skeleton(
+        names,
+        sk.parents,
+        sk.rest_translations,
+        sk.rest_rotations,
+        hq(1 + 0.2 * rng.random((b, 3))),
+        sk.bind_matrices,
+    )
     anims = []
     for c in a.animations:
         sc = hq(1 + 0.1 * rng.normal(size=c.scales.shape))
         anims.append(Animation(c.name, c.fps, c.rotations, c.translations, sc, None))
     if binding:  # a "fit" clip: frame 0 is the rest pose and the bind is FK(rest)
         rest_world = skel.rest_world()
-        skel = Skeleton(skel.names, skel.parents, skel.rest_translations, skel.rest_rotations, skel.rest_scales, rest_world)
+        skel = Skeleton(
+            skel.names,
+            skel.parents,
+            skel.rest_translations,
+            skel.rest_rotations,
+            skel.rest_scales,
+            rest_world,
+        )
         t = 4
         rot = np.repeat(skel.rest_rotations[None], t, 0)
-        rot[1:] = axis_angle_to_quat(torch.tensor(rng.normal(size=(t - 1, b, 3)) * 0.4)).numpy().astype(np.float32)
+        rot[1:] = (
+            axis_angle_to_quat(torch.tensor(rng.normal(size=(t - 1, b, 3)) * 0.4))
+            .numpy()
+            .astype(np.float32)
+        )
         rot /= np.linalg.norm(rot, axis=-1, keepdims=True)
-        root = np.repeat(skel.rest_translations[:1], t, 0) + np.r_[[[0, 0, 0]], rng.normal(size=(t - 1, 3))].astype(np.float32)
-        anims.insert(0, Animation.from_rotations("fit: main", 30.0, skel, rot, root, binding_frame=0))
-    r = RendererState({"preset": "test", "K": 8, "bg": [1.0, 1.0, 1.0], "nested": {"a": None}},
-                      {**a.renderer.weights, "idx.i64": np.arange(-3, 9, dtype=np.int64).reshape(3, 4),
-                       "mask.u8": rng.integers(0, 255, size=(7,), dtype=np.uint8),
-                       "step.i32": np.array(5, dtype=np.int32), "empty": np.zeros((0, 4), np.float32)})
-    cam2 = Camera(Camera.look_at([3.0, -1.0, 5.0], [0.2, 0.1, 0.0]), 71.3, 80.9, 40.2, 22.7, 90, 50, "side view", 0.05, 500.0)
-    return RiggedPointAsset(a.points, skel, a.skin, anims, r, [a.cameras[0], cam2], a.provenance, name="my asset",
-                            meters_per_unit=0.01)
+        root = np.repeat(skel.rest_translations[:1], t, 0) + np.r_[
+            [[0, 0, 0]], rng.normal(size=(t - 1, 3))
+        ].astype(np.float32)
+        anims.insert(
+            0, Animation.from_rotations("fit: main", 30.0, skel, rot, root, binding_frame=0)
+        )
+    r = RendererState(
+        {"preset": "test", "K": 8, "bg": [1.0, 1.0, 1.0], "nested": {"a": None}},
+        {
+            **a.renderer.weights,
+            "idx.i64": np.arange(-3, 9, dtype=np.int64).reshape(3, 4),
+            "mask.u8": rng.integers(0, 255, size=(7,), dtype=np.uint8),
+            "step.i32": np.array(5, dtype=np.int32),
+            "empty": np.zeros((0, 4), np.float32),
+        },
+    )
+    cam2 = Camera(
+        Camera.look_at([3.0, -1.0, 5.0], [0.2, 0.1, 0.0]),
+        71.3,
+        80.9,
+        40.2,
+        22.7,
+        90,
+        50,
+        "side view",
+        0.05,
+        500.0,
+    )
+    return RiggedPointAsset(
+        a.points,
+        skel,
+        a.skin,
+        anims,
+        r,
+        [a.cameras[0], cam2],
+        a.provenance,
+        name="my asset",
+        meters_per_unit=0.01,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +162,10 @@ def usdskel_world(path, prim_path, anim_path, times):
 def anim_prims(path):
     stage = Usd.Stage.Open(str(path))
     prims = [p for p in Usd.PrimRange(stage.GetDefaultPrim()) if p.IsA(UsdSkel.Animation)]
-    return [str(p.GetPath()) for p in sorted(prims, key=lambda p: p.GetAttribute("rigpapr:clipIndex").Get())]
+    return [
+        str(p.GetPath())
+        for p in sorted(prims, key=lambda p: p.GetAttribute("rigpapr:clipIndex").Get())
+    ]
 
 
 # ----------------------------------------------------------------------------- round trips
@@ -117,8 +179,12 @@ def test_roundtrip_is_exact(tmp_path, assets, k, suffix):
     b = res.asset
     assert a.differences(b) == []
     # the float32 payloads bit for bit (differences() already requires it; be explicit on the key ones)
-    for x, y in [(a.points.positions, b.points.positions), (a.points.features, b.points.features),
-                 (a.points.influence, b.points.influence), (a.skin.joint_weights, b.skin.joint_weights)]:
+    for x, y in [
+        (a.points.positions, b.points.positions),
+        (a.points.features, b.points.features),
+        (a.points.influence, b.points.influence),
+        (a.skin.joint_weights, b.skin.joint_weights),
+    ]:
         assert x.dtype == y.dtype == np.float32 and x.tobytes() == y.tobytes()
     for ca, cb in zip(a.animations, b.animations):
         for f in ("rotations", "translations", "scales"):
@@ -129,8 +195,12 @@ def test_roundtrip_is_exact(tmp_path, assets, k, suffix):
     assert list(b.renderer.weights) == list(a.renderer.weights)
     assert b.renderer.settings == a.renderer.settings
     # what differences() does not look at
-    assert [(c.name, c.near, c.far) for c in b.cameras] == [(c.name, c.near, c.far) for c in a.cameras]
-    assert b.skeleton.names == a.skeleton.names and b.name == "my asset" and b.meters_per_unit == 0.01
+    assert [(c.name, c.near, c.far) for c in b.cameras] == [
+        (c.name, c.near, c.far) for c in a.cameras
+    ]
+    assert (
+        b.skeleton.names == a.skeleton.names and b.name == "my asset" and b.meters_per_unit == 0.01
+    )
     assert [c.binding_frame for c in b.animations] == [0, None, None]
 
 
@@ -139,11 +209,17 @@ def test_usd_stores_what_the_issue_asks(tmp_path, assets):
     p = usd.save(a, tmp_path / "a.usda")
     stage = Usd.Stage.Open(str(p))
     assert UsdGeom.GetStageUpAxis(stage) == "Y" and UsdGeom.GetStageMetersPerUnit(stage) == 0.01
-    assert stage.GetTimeCodesPerSecond() == 30.0 and stage.GetStartTimeCode() == 0 and stage.GetEndTimeCode() == 3
+    assert (
+        stage.GetTimeCodesPerSecond() == 30.0
+        and stage.GetStartTimeCode() == 0
+        and stage.GetEndTimeCode() == 3
+    )
     root = stage.GetDefaultPrim()
     assert root.IsA(UsdSkel.Root) and root.GetName() == "my_asset"
     skel = UsdSkel.Skeleton(root.GetChild("Skel"))
-    assert np.array_equal(np.array(UsdGeom.Xformable(skel).ComputeLocalToWorldTransform(0)), np.eye(4))
+    assert np.array_equal(
+        np.array(UsdGeom.Xformable(skel).ComputeLocalToWorldTransform(0)), np.eye(4)
+    )
     toks = list(skel.GetJointsAttr().Get())
     assert toks[0] == "j_0_1st" and all(Sdf.Path.IsValidIdentifier(t.split("/")[-1]) for t in toks)
     assert len(set(toks)) == len(toks)
@@ -152,8 +228,11 @@ def test_usd_stores_what_the_issue_asks(tmp_path, assets):
     assert np.array_equal(bind, a.skeleton.bind_matrices.transpose(0, 2, 1))
     rest = np.array(skel.GetRestTransformsAttr().Get())
     sk = a.skeleton
-    ref = compose_trs(torch.tensor(sk.rest_translations, dtype=torch.float64), torch.tensor(sk.rest_rotations, dtype=torch.float64),
-                      torch.tensor(sk.rest_scales, dtype=torch.float64)).numpy()
+    ref = compose_trs(
+        torch.tensor(sk.rest_translations, dtype=torch.float64),
+        torch.tensor(sk.rest_rotations, dtype=torch.float64),
+        torch.tensor(sk.rest_scales, dtype=torch.float64),
+    ).numpy()
     assert np.abs(rest - ref.transpose(0, 2, 1)).max() < 1e-12
     # the primary clip is bound; every clip authors all three arrays at every frame
     src = UsdSkel.BindingAPI(skel.GetPrim()).GetAnimationSourceRel().GetTargets()
@@ -169,20 +248,31 @@ def test_usd_stores_what_the_issue_asks(tmp_path, assets):
     cloud = root.GetChild("Cloud")
     pv = UsdGeom.PrimvarsAPI(cloud)
     f = pv.GetPrimvar("rigpapr:features")
-    assert f.GetElementSize() == 32 and f.GetInterpolation() == "vertex" and len(f.Get()) == 300 * 32
+    assert (
+        f.GetElementSize() == 32 and f.GetInterpolation() == "vertex" and len(f.Get()) == 300 * 32
+    )
     assert pv.GetPrimvar("rigpapr:influence").GetElementSize() == 1
     pts = UsdGeom.Points(cloud)
-    assert pts.GetWidthsInterpolation() == "constant" and np.isclose(pts.GetWidthsAttr().Get()[0], 2 * a.points.radius)
+    assert pts.GetWidthsInterpolation() == "constant" and np.isclose(
+        pts.GetWidthsAttr().Get()[0], 2 * a.points.radius
+    )
     assert np.array_equal(np.array(pts.GetIdsAttr().Get()), np.arange(300))
     bnd = UsdSkel.BindingAPI(cloud)
-    assert bnd.GetJointIndicesPrimvar().GetElementSize() == bnd.GetJointWeightsPrimvar().GetElementSize() == 8
+    assert (
+        bnd.GetJointIndicesPrimvar().GetElementSize()
+        == bnd.GetJointWeightsPrimvar().GetElementSize()
+        == 8
+    )
     assert np.array_equal(np.array(bnd.GetGeomBindTransformAttr().Get()), np.eye(4))
     assert np.array_equal(np.array(pts.GetDisplayColorPrimvar().Get()), a.points.colors)
     # cameras: transform is cam_to_world transposed
     cam = stage.GetPrimAtPath("/Cameras/side_view")  # beside the SkelRoot, not inside the model
     m = np.array(UsdGeom.Camera(cam).ComputeLocalToWorldTransform(0))
     assert np.array_equal(m.T, a.cameras[1].cam_to_world)
-    assert root.GetChild("Renderer").GetAttribute("rigpapr:renderer:weightNames").Get()[0] == "key.0.weight"
+    assert (
+        root.GetChild("Renderer").GetAttribute("rigpapr:renderer:weightNames").Get()[0]
+        == "key.0.weight"
+    )
 
 
 def test_static_minimal_asset_roundtrip(tmp_path):
@@ -218,7 +308,9 @@ def test_validate_explains_half_precision_scales(tmp_path, assets):
     assert rep.ok, [str(x) for x in rep.problems]
     assert rep.checks["usdskel_max_rel_error"] > 1e-5  # the honest figure against our exact LBS
     assert rep.checks["usdskel_max_rel_error_half_scales"] <= 1e-5
-    assert rep.problems and all(x.severity == "warning" and "half3" in x.message for x in rep.problems)
+    assert rep.problems and all(
+        x.severity == "warning" and "half3" in x.message for x in rep.problems
+    )
 
 
 # ----------------------------------------------------------------------------- UsdSkel vs our LBS
@@ -238,11 +330,18 @@ def test_usdskel_skinning_matches_asset_pose(tmp_path, hassets, k):
     assert np.abs(helper - usdskel_world(p, "/my_asset/Cloud", anim_prims(p)[1], [0, 3])).max() == 0
     # the check is sharp: convention slips (bind not inverted; row/column vectors mixed) are far off
     good = a.skinning_matrices(2, 0)
-    slips = [a.joint_world(2, 0) @ a.skeleton.bind_matrices, np.linalg.inv(a.skeleton.bind_matrices) @ a.joint_world(2, 0)]
+    slips = [
+        a.joint_world(2, 0) @ a.skeleton.bind_matrices,
+        np.linalg.inv(a.skeleton.bind_matrices) @ a.joint_world(2, 0),
+    ]
     ref = usdskel_world(p, "/my_asset/Cloud", anim_prims(p)[0], [2])[0]
     for m in [good] + slips:
-        got = lbs(torch.tensor(a.points.positions, dtype=torch.float64), torch.tensor(a.skin.joint_indices),
-                  torch.tensor(a.skin.joint_weights), torch.tensor(m)).numpy()
+        got = lbs(
+            torch.tensor(a.points.positions, dtype=torch.float64),
+            torch.tensor(a.skin.joint_indices),
+            torch.tensor(a.skin.joint_weights),
+            torch.tensor(m),
+        ).numpy()
         err = np.abs(ref - got).max() / dg
         assert (err <= 1e-5) if m is good else (err > 1e-2), err
 
@@ -252,14 +351,18 @@ def test_validate_reports_zero_errors_and_the_measured_error(tmp_path, hassets, 
     p = usd.save(hassets[k], tmp_path / f"a{suffix}", mesh_proxy=True)
     stage = Usd.Stage.Open(str(p))
     validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
-    errs = [e for e in UsdValidation.ValidationContext(validators).Validate(stage) if not e.HasNoError()]
+    errs = [
+        e for e in UsdValidation.ValidationContext(validators).Validate(stage) if not e.HasNoError()
+    ]
     assert len(validators) >= 20 and errs == [], [e.GetMessage() for e in errs]
     rep = usd.validate(p)
     assert rep.ok and rep.problems == [], [str(x) for x in rep.problems]
     assert rep.checks["usd_validators"] == len(validators)
     assert 0 <= rep.checks["usdskel_max_rel_error"] <= 1e-5
     assert rep.checks["usdskel_frames_checked"] >= 3 * 3
-    assert set(rep.checks["usdskel_max_rel_error_per_clip"]) == {c.name for c in hassets[k].animations}
+    assert set(rep.checks["usdskel_max_rel_error_per_clip"]) == {
+        c.name for c in hassets[k].animations
+    }
     assert rep.checks["proxy_centroid_max_rel_error"] <= 1e-5
 
 
@@ -278,7 +381,9 @@ def test_validate_catches_a_wrong_skinning(tmp_path, hassets):
     stage.GetRootLayer().Export(str(bad))
     rep = usd.validate(bad)
     assert not rep.ok
-    assert any("frame 0" in x.where and "UsdSkel" in x.message for x in rep.problems), [str(x) for x in rep.problems]
+    assert any("frame 0" in x.where and "UsdSkel" in x.message for x in rep.problems), [
+        str(x) for x in rep.problems
+    ]
     assert rep.checks["usdskel_max_rel_error"] > 1e-3
 
 
@@ -290,7 +395,10 @@ def test_mesh_proxy_skinned_centroids_equal_skinned_points(tmp_path, hassets, k)
     stage = Usd.Stage.Open(str(p))
     mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/my_asset/Proxy"))
     n = a.num_points
-    assert len(mesh.GetPointsAttr().Get()) == 6 * n and len(mesh.GetFaceVertexCountsAttr().Get()) == 8 * n
+    assert (
+        len(mesh.GetPointsAttr().Get()) == 6 * n
+        and len(mesh.GetFaceVertexCountsAttr().Get()) == 8 * n
+    )
     assert len(mesh.GetDisplayColorPrimvar().Get()) == 6 * n
     dg = diag(a)
     for ci, ap in enumerate(anim_prims(p)):
@@ -300,7 +408,9 @@ def test_mesh_proxy_skinned_centroids_equal_skinned_points(tmp_path, hassets, k)
             assert np.abs(got[i] - a.pose(f, ci)).max() / dg <= 1e-5
     # the octahedra are closed, outward-facing, radius-sized
     v = np.array(mesh.GetPointsAttr().Get(), dtype=np.float64).reshape(n, 6, 3)
-    assert np.allclose(np.linalg.norm(v - a.points.positions[:, None], axis=-1), a.points.radius, rtol=1e-5)
+    assert np.allclose(
+        np.linalg.norm(v - a.points.positions[:, None], axis=-1), a.points.radius, rtol=1e-5
+    )
     tri = np.array(mesh.GetFaceVertexIndicesAttr().Get()).reshape(-1, 3)[:8]
     pv = v[0]
     normals = np.cross(pv[tri[:, 1]] - pv[tri[:, 0]], pv[tri[:, 2]] - pv[tri[:, 0]])
@@ -347,7 +457,10 @@ def test_camera_lens_projects_like_our_camera(tmp_path, assets):
     for c, d in zip(a.cameras, b.cameras):
         for k in ("fx", "fy", "cx", "cy"):
             assert abs(getattr(c, k) - getattr(d, k)) <= 1e-5 * max(1, abs(getattr(c, k)))
-        assert np.array_equal(c.cam_to_world, d.cam_to_world) and (c.width, c.height) == (d.width, d.height)
+        assert np.array_equal(c.cam_to_world, d.cam_to_world) and (c.width, c.height) == (
+            d.width,
+            d.height,
+        )
 
 
 # ----------------------------------------------------------------------------- exact copies vs native edits
@@ -367,15 +480,24 @@ def test_native_edits_win_over_exact_copies_with_a_warning(tmp_path, assets):
     edited = tmp_path / "edited.usda"
     stage.GetRootLayer().Export(str(edited))
     res = usd.read(edited)
-    assert any("scales differ" in w for w in res.warnings) and any("restTransforms differ" in w for w in res.warnings)
+    assert any("scales differ" in w for w in res.warnings) and any(
+        "restTransforms differ" in w for w in res.warnings
+    )
     clip = res.asset.animations[1]
     assert np.array_equal(clip.scales[1, 0], [2, 2, 2])
-    assert np.abs(clip.scales[1, 1:] - a.animations[1].scales[1, 1:]).max() <= 1e-3 * 2  # half precision
-    assert abs(res.asset.skeleton.rest_translations[2, 0] - a.skeleton.rest_translations[2, 0] - 0.5) < 1e-6
+    assert (
+        np.abs(clip.scales[1, 1:] - a.animations[1].scales[1, 1:]).max() <= 1e-3 * 2
+    )  # half precision
+    assert (
+        abs(res.asset.skeleton.rest_translations[2, 0] - a.skeleton.rest_translations[2, 0] - 0.5)
+        < 1e-6
+    )
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
         usd.load(edited)
-    assert sorted(str(w.message).split(": ", 1)[1][:40] for w in rec) == sorted(x[:40] for x in res.warnings)
+    assert sorted(str(w.message).split(": ", 1)[1][:40] for w in rec) == sorted(
+        x[:40] for x in res.warnings
+    )
 
 
 def test_pure_usdskel_file_without_exact_copies(tmp_path, assets):
@@ -385,7 +507,9 @@ def test_pure_usdskel_file_without_exact_copies(tmp_path, assets):
     diffs = a.differences(b)
     # only the natively-lossy fields may differ, and only by their type's precision
     lossy = (".scales:", "rest_rotations:", "rest_translations:", "rest_scales:")
-    assert diffs and all(any(x in d for x in lossy) or d.startswith("camera[") for d in diffs), diffs
+    assert diffs and all(any(x in d for x in lossy) or d.startswith("camera[") for d in diffs), (
+        diffs
+    )
     for f in (0, 2):
         assert np.abs(b.pose(f, 1) - a.pose(f, 1)).max() / diag(a) < 2e-3
 
@@ -402,8 +526,10 @@ def write_foreign(path):
     root = UsdSkel.Root.Define(stage, "/Char")
     stage.SetDefaultPrim(root.GetPrim())
     skel = UsdSkel.Skeleton.Define(stage, "/Char/Rig")
-    UsdGeom.Xformable(skel).AddTransformOp().Set(Gf.Matrix4d().SetTranslate(Gf.Vec3d(1, 2, 3)) *
-                                                 Gf.Matrix4d().SetRotate(Gf.Rotation(Gf.Vec3d(0, 1, 0), 30)))
+    UsdGeom.Xformable(skel).AddTransformOp().Set(
+        Gf.Matrix4d().SetTranslate(Gf.Vec3d(1, 2, 3))
+        * Gf.Matrix4d().SetRotate(Gf.Rotation(Gf.Vec3d(0, 1, 0), 30))
+    )
     joints = ["hips", "hips/spine", "hips/spine/head", "hips/leg"]
     skel.CreateJointsAttr(joints)
     b = len(joints)
@@ -419,9 +545,15 @@ def write_foreign(path):
     anim = UsdSkel.Animation.Define(stage, "/Char/Rig/Walk")
     anim.CreateJointsAttr(["hips", "hips/spine", "hips/spine/head"])  # sparse: leg not animated
     for f in range(3):
-        qa = axis_angle_to_quat(torch.tensor(rng.normal(size=(3, 3)) * 0.4)).numpy().astype(np.float32)
+        qa = (
+            axis_angle_to_quat(torch.tensor(rng.normal(size=(3, 3)) * 0.4))
+            .numpy()
+            .astype(np.float32)
+        )
         anim.CreateRotationsAttr().Set(Vt.QuatfArray.FromNumpy(qa[:, [1, 2, 3, 0]].copy()), 101 + f)
-        anim.CreateTranslationsAttr().Set(Vt.Vec3fArray.FromNumpy((t[:3] + 0.1 * f).astype(np.float32)), 101 + f)
+        anim.CreateTranslationsAttr().Set(
+            Vt.Vec3fArray.FromNumpy((t[:3] + 0.1 * f).astype(np.float32)), 101 + f
+        )
         anim.CreateScalesAttr().Set(Vt.Vec3hArray.FromNumpy(np.ones((3, 3), np.float16)), 101 + f)
     UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
     mesh = UsdGeom.Mesh.Define(stage, "/Char/Body")
@@ -437,7 +569,10 @@ def write_foreign(path):
     w /= w.sum(1, keepdims=True)
     bapi.CreateJointIndicesPrimvar(False, 2).Set(Vt.IntArray.FromNumpy(idx.ravel()))
     bapi.CreateJointWeightsPrimvar(False, 2).Set(Vt.FloatArray.FromNumpy(w.ravel()))
-    bapi.CreateGeomBindTransformAttr(Gf.Matrix4d().SetScale(Gf.Vec3d(1.5, 1.5, 1.5)) * Gf.Matrix4d().SetTranslate(Gf.Vec3d(0, 0.5, 0)))
+    bapi.CreateGeomBindTransformAttr(
+        Gf.Matrix4d().SetScale(Gf.Vec3d(1.5, 1.5, 1.5))
+        * Gf.Matrix4d().SetTranslate(Gf.Vec3d(0, 0.5, 0))
+    )
     stage.GetRootLayer().Save()
     return path
 
@@ -446,8 +581,15 @@ def test_foreign_usdskel_file_loads_and_poses_like_usdskel(tmp_path):
     p = write_foreign(tmp_path / "dcc.usda")
     res = usd.read(p)
     a = res.asset
-    assert res.foreign and res.points_prim == "/Char/Body" and a.num_points == 40 and a.num_joints == 4
-    assert a.skeleton.names == ["hips", "spine", "head", "leg"] and list(a.skeleton.parents) == [-1, 0, 1, 0]
+    assert (
+        res.foreign and res.points_prim == "/Char/Body" and a.num_points == 40 and a.num_joints == 4
+    )
+    assert a.skeleton.names == ["hips", "spine", "head", "leg"] and list(a.skeleton.parents) == [
+        -1,
+        0,
+        1,
+        0,
+    ]
     assert a.points.feature_dim == 0 and a.renderer is None and np.all(a.points.influence == 0)
     assert len(a.animations) == 1 and a.animations[0].num_frames == 3 and a.animations[0].fps == 25
     assert any("3 of 4 joints" in w for w in res.warnings)
@@ -475,11 +617,15 @@ def good_usda(tmp_path_factory, assets):
 
 
 def _set_elsize(stage):
-    UsdGeom.Primvar(stage.GetPrimAtPath("/my_asset/Cloud").GetAttribute("primvars:skel:jointWeights")).SetElementSize(3)
+    UsdGeom.Primvar(
+        stage.GetPrimAtPath("/my_asset/Cloud").GetAttribute("primvars:skel:jointWeights")
+    ).SetElementSize(3)
 
 
 def _feature_elsize(stage):
-    UsdGeom.Primvar(stage.GetPrimAtPath("/my_asset/Cloud").GetAttribute("primvars:rigpapr:features")).SetElementSize(31)
+    UsdGeom.Primvar(
+        stage.GetPrimAtPath("/my_asset/Cloud").GetAttribute("primvars:rigpapr:features")
+    ).SetElementSize(31)
 
 
 def _nan_point(stage):
@@ -534,11 +680,18 @@ def _unnormalized(stage):
     a.Set(Vt.FloatArray.FromNumpy(w))
 
 
-BAD_EDITS = {"element sizes": (_set_elsize, "elementSize"), "feature element size": (_feature_elsize, "features"),
-             "nan": (_nan_point, "not finite"), "no skeleton": (_no_skeleton, "skeleton"),
-             "cycle": (_cycle, "parent"), "repeated joint": (_repeat_joint, "repeat"),
-             "fewer anim joints": (_fewer_anim_joints, "animates"), "missing scales": (_missing_scales, "scales"),
-             "missing frame": (_missing_frame, "every frame"), "unnormalized": (_unnormalized, "sum to 1")}
+BAD_EDITS = {
+    "element sizes": (_set_elsize, "elementSize"),
+    "feature element size": (_feature_elsize, "features"),
+    "nan": (_nan_point, "not finite"),
+    "no skeleton": (_no_skeleton, "skeleton"),
+    "cycle": (_cycle, "parent"),
+    "repeated joint": (_repeat_joint, "repeat"),
+    "fewer anim joints": (_fewer_anim_joints, "animates"),
+    "missing scales": (_missing_scales, "scales"),
+    "missing frame": (_missing_frame, "every frame"),
+    "unnormalized": (_unnormalized, "sum to 1"),
+}
 
 
 @pytest.mark.parametrize("case", sorted(BAD_EDITS))
@@ -557,8 +710,13 @@ def test_truncated_and_random_files(tmp_path, assets, suffix):
     good = usd.save(assets[4], tmp_path / f"g{suffix}")
     data = good.read_bytes()
     rng = np.random.default_rng(0)
-    cases = {"half": data[: len(data) // 2], "tail": data[: len(data) - 100], "head": data[:64],
-             "random": rng.integers(0, 256, size=5000, dtype=np.uint8).tobytes(), "empty": b""}
+    cases = {
+        "half": data[: len(data) // 2],
+        "tail": data[: len(data) - 100],
+        "head": data[:64],
+        "random": rng.integers(0, 256, size=5000, dtype=np.uint8).tobytes(),
+        "empty": b"",
+    }
     for nm, blob in cases.items():
         p = tmp_path / f"{nm}{suffix}"
         p.write_bytes(blob)
@@ -600,7 +758,9 @@ def test_bad_assets_are_refused_before_writing(tmp_path, assets):
 
 # ----------------------------------------------------------------------------- atomic writes
 @pytest.mark.parametrize("suffix", SUFFIXES)
-def test_failing_save_leaves_old_file_intact_and_no_temp_files(tmp_path, assets, monkeypatch, suffix):
+def test_failing_save_leaves_old_file_intact_and_no_temp_files(
+    tmp_path, assets, monkeypatch, suffix
+):
     target = tmp_path / f"a{suffix}"
     usd.save(assets[4], target)
     before = target.read_bytes()

@@ -1,6 +1,7 @@
 """USD files as pipeline tools see them: bounds a BBoxCache can trust at every frame, a model kind,
 the mesh proxy as the proxy purpose of the render Points, cameras outside the model with a clipping
 range around the subject, a rest pose that is not a zero-length clip; all UsdValidation-clean."""
+
 import numpy as np
 import pytest
 
@@ -44,7 +45,9 @@ def test_one_bbox_cache_bounds_every_frame_of_the_clip(tmp_path, fox, mesh_proxy
         assert np.allclose(np.array(box.GetMin()), pts.min(0) - r, atol=1e-3)
         if not mesh_proxy:
             assert np.allclose(np.array(box.GetMax()), pts.max(0) + r, atol=1e-3)
-    if mesh_proxy:  # the proxy's vertices, skinned by UsdSkel itself, lie inside their purpose's box
+    if (
+        mesh_proxy
+    ):  # the proxy's vertices, skinned by UsdSkel itself, lie inside their purpose's box
         cloud, proxy = root.GetChild("Cloud"), root.GetChild("Proxy")
         assert UsdGeom.Imageable(proxy).GetPurposeAttr().Get() == UsdGeom.Tokens.proxy
         assert UsdGeom.Imageable(cloud).GetPurposeAttr().Get() == UsdGeom.Tokens.render
@@ -62,9 +65,13 @@ def test_one_bbox_cache_bounds_every_frame_of_the_clip(tmp_path, fox, mesh_proxy
             xf = skq.ComputeSkinningTransforms(t)
             assert sq.ComputeSkinnedPoints(xf, verts, t)
             proxy_only.SetTime(t)
-            assert _inside(np.array(verts), proxy_only.ComputeWorldBound(root).ComputeAlignedRange()).all()
+            assert _inside(
+                np.array(verts), proxy_only.ComputeWorldBound(root).ComputeAlignedRange()
+            ).all()
     report = usd.validate(p)
-    assert report.ok and not [q for q in report.problems if q.severity in ("error", "warning")], report.problems
+    assert report.ok and not [q for q in report.problems if q.severity in ("error", "warning")], (
+        report.problems
+    )
 
 
 def test_dcc_preset_proxy_is_default_purpose_and_bounded(tmp_path, fox):
@@ -93,7 +100,9 @@ def test_cameras_sit_beside_the_model_with_a_clipping_range_around_the_subject(t
         near, far = UsdGeom.Camera(q).GetClippingRangeAttr().Get()
         c = cloud.cameras[q.GetAttribute("rigpapr:index").Get()]
         depth = -(np.c_[pts, np.ones(len(pts))] @ np.linalg.inv(c.cam_to_world).T)[:, 2]
-        assert 0 < near < depth.min() - cloud.points.radius and far > depth.max() + cloud.points.radius
+        assert (
+            0 < near < depth.min() - cloud.points.radius and far > depth.max() + cloud.points.radius
+        )
         assert far / near < 1e3  # not 1e-3..1e6
     back = usd.load(p)
     assert cloud.differences(back) == []  # the cameras' own near/far survive in the exact copies
@@ -107,7 +116,10 @@ def test_a_rest_pose_is_not_a_zero_length_clip(tmp_path):
     stage = Usd.Stage.Open(str(p))
     assert not stage.HasAuthoredTimeCodeRange()
     anim = next(q for q in stage.Traverse() if q.IsA(UsdSkel.Animation))
-    for attr in UsdSkel.Animation(anim).GetTranslationsAttr(), UsdSkel.Animation(anim).GetRotationsAttr():
+    for attr in (
+        UsdSkel.Animation(anim).GetTranslationsAttr(),
+        UsdSkel.Animation(anim).GetRotationsAttr(),
+    ):
         assert attr.HasAuthoredValue() and attr.GetNumTimeSamples() == 0
     assert UsdGeom.ModelAPI(stage.GetDefaultPrim()).GetExtentsHintAttr().GetNumTimeSamples() == 0
     back = usd.load(p)

@@ -6,12 +6,11 @@ rasterization of the proxy read from the file and skinned in float64 (tests/inte
 A deliberately broken export (proxy JOINTS_0 rotated by one joint) must fail the same comparison.
 Set RIGPAPR_TEST_DUMP=DIR to keep the side-by-side images (page | reference) for a person.
 """
+
 from __future__ import annotations
 
 import json
 import os
-import shutil
-import subprocess
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -45,7 +44,9 @@ def _dump(name: str, shot, ref) -> None:
 def _asset():
     a = random_asset(n=80, k=4, b=8, frames=4, clips=2, d=8, seed=3)
     rng = np.random.default_rng(7)
-    a.points.colors = rng.uniform(0.05, 0.75, size=(a.num_points, 3)).astype(np.float32)  # none near the white background
+    a.points.colors = rng.uniform(0.05, 0.75, size=(a.num_points, 3)).astype(
+        np.float32
+    )  # none near the white background
     return a
 
 
@@ -58,14 +59,28 @@ def case(tmp_path_factory):
     bad = d / "broken.glb"
     R.corrupt_proxy_joints(glb, bad)
     center = asset.points.positions.mean(0)
-    cam = Camera.from_fov(Camera.look_at(center + [1.0, 1.5, 12.0], center), 160, 120, 0.8, name="test")
+    cam = Camera.from_fov(
+        Camera.look_at(center + [1.0, 1.5, 12.0], center), 160, 120, 0.8, name="test"
+    )
     save_camera(cam, d / "cam.json")
-    return {"dir": d, "asset": asset, "glb": glb, "bad": bad, "camera": cam, "proxy": R.read_proxy(glb)}
+    return {
+        "dir": d,
+        "asset": asset,
+        "glb": glb,
+        "bad": bad,
+        "camera": cam,
+        "proxy": R.read_proxy(glb),
+    }
 
 
 def _reference(case, frame, clip=0):
     px = case["proxy"]  # COLOR_0 is linear; the page shows it sRGB-encoded
-    return R.rasterize(R.proxy_at(case["asset"], px, frame, clip), px.faces, linear_to_srgb(px.colors), case["camera"])
+    return R.rasterize(
+        R.proxy_at(case["asset"], px, frame, clip),
+        px.faces,
+        linear_to_srgb(px.colors),
+        case["camera"],
+    )
 
 
 # ----------------------------------------------------------------------------- no browser
@@ -81,13 +96,18 @@ def test_three_dir_precedence(tmp_path, monkeypatch):
     monkeypatch.setenv("RIGPAPR_THREE_DIR", str(b))
     assert view.resolve_three_dir(a) == a.resolve()  # --three wins over the environment
     assert view.resolve_three_dir(None) == b.resolve()
-    assert view.resolve_three_dir(tmp_path / "a") == a.resolve()  # a node_modules-like parent is accepted
+    assert (
+        view.resolve_three_dir(tmp_path / "a") == a.resolve()
+    )  # a node_modules-like parent is accepted
     with pytest.raises(InputError, match="three.module.js"):
         view.resolve_three_dir(tmp_path / "nothing")
     monkeypatch.delenv("RIGPAPR_THREE_DIR")
     cache = tmp_path / "cache"
     _fake_three(cache / "node_modules" / "three")
-    assert view.resolve_three_dir(None, cache_dir=cache, search_source=False) == cache / "node_modules" / "three"
+    assert (
+        view.resolve_three_dir(None, cache_dir=cache, search_source=False)
+        == cache / "node_modules" / "three"
+    )
 
 
 def test_three_missing_without_npm_is_a_clear_error(tmp_path, monkeypatch):
@@ -96,7 +116,9 @@ def test_three_missing_without_npm_is_a_clear_error(tmp_path, monkeypatch):
     with pytest.raises(InputError, match="'npm' is not on PATH"):
         view.resolve_three_dir(None, cache_dir=tmp_path / "cache", search_source=False)
     with pytest.raises(InputError, match="three.js not found"):
-        view.resolve_three_dir(None, cache_dir=tmp_path / "cache", search_source=False, install=False)
+        view.resolve_three_dir(
+            None, cache_dir=tmp_path / "cache", search_source=False, install=False
+        )
 
 
 def test_camera_param_is_row_major_cam_to_world(case):
@@ -123,14 +145,21 @@ def test_server_routes_and_confinement(case, tmp_path):
         assert srv.httpd.server_address[0] == "127.0.0.1"
         base = srv.base_url
         code, body = _get(base)
-        assert code == 200 and b'type="importmap"' in body and b"/three/build/three.module.js" in body
+        assert (
+            code == 200 and b'type="importmap"' in body and b"/three/build/three.module.js" in body
+        )
         assert _get(base + "viewer.js")[0] == 200
         assert _get(base + "asset.glb") == (200, case["glb"].read_bytes())
         code, body = _get(base + "camera.json")
         assert json.loads(body) == view.camera_param(case["camera"])
         assert _get(base + "three/build/three.module.js")[0] == 200
-        for evil in ("three/../secret.js", "three/%2e%2e/secret.js", "three/..%2fsecret.js", "etc/passwd",
-                     "three/build/../../secret.js"):
+        for evil in (
+            "three/../secret.js",
+            "three/%2e%2e/secret.js",
+            "three/..%2fsecret.js",
+            "etc/passwd",
+            "three/build/../../secret.js",
+        ):
             assert _get(base + evil)[0] == 404, evil
 
 
@@ -141,10 +170,16 @@ def test_cli_refuses_bad_input_before_launching_anything(case, tmp_path, capsys)
     junk.write_bytes(b"not a glb at all")
     assert cli_main(["view", str(junk), "--frame-png", str(tmp_path / "x.png")]) == 1
     assert "junk.glb" in capsys.readouterr().err
-    assert cli_main(["view", str(case["glb"]), "--frame-png", str(tmp_path / "x.png"), "--frame", "9"]) == 1
+    assert (
+        cli_main(["view", str(case["glb"]), "--frame-png", str(tmp_path / "x.png"), "--frame", "9"])
+        == 1
+    )
     err = capsys.readouterr().err
     assert "--frame 9" in err and "0..3" in err
-    assert cli_main(["view", str(case["glb"]), "--frame-png", str(tmp_path / "x.png"), "--clip", "5"]) == 1
+    assert (
+        cli_main(["view", str(case["glb"]), "--frame-png", str(tmp_path / "x.png"), "--clip", "5"])
+        == 1
+    )
     assert "--clip 5" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()
     with pytest.raises(FormatError):
@@ -176,14 +211,32 @@ def shots(case):
     asset at the same frames, and the interactive page driven through its controls."""
     d = case["dir"]
     three = view.resolve_three_dir()
-    with view.ViewerServer(case["glb"], three) as good, view.ViewerServer(case["bad"], three) as bad:
+    with (
+        view.ViewerServer(case["glb"], three) as good,
+        view.ViewerServer(case["bad"], three) as bad,
+    ):
         opts = dict(camera=case["camera"], exact=True, skeleton=False)
-        job = {"chromium": R.chromium_path(), "pages": [
-            {"url": good.url(**opts), "frames": [1, 3], "out": str(d / "good")},
-            {"url": good.url(**opts, clip=1), "clip": 1, "frames": [2], "out": str(d / "good_clip1")},
-            {"url": bad.url(**opts), "frames": [1, 3], "out": str(d / "bad")},
-            {"url": good.url(frame=0), "frames": [], "out": str(d / "ui"), "ui": True, "width": 900, "height": 700},
-        ]}
+        job = {
+            "chromium": R.chromium_path(),
+            "pages": [
+                {"url": good.url(**opts), "frames": [1, 3], "out": str(d / "good")},
+                {
+                    "url": good.url(**opts, clip=1),
+                    "clip": 1,
+                    "frames": [2],
+                    "out": str(d / "good_clip1"),
+                },
+                {"url": bad.url(**opts), "frames": [1, 3], "out": str(d / "bad")},
+                {
+                    "url": good.url(frame=0),
+                    "frames": [],
+                    "out": str(d / "ui"),
+                    "ui": True,
+                    "width": 900,
+                    "height": 700,
+                },
+            ],
+        }
         (d / "job.json").write_text(json.dumps(job))
         out = R.run_node("view_shot.mjs", d / "job.json")
     for p in out["pages"]:
@@ -237,7 +290,9 @@ def test_page_controls(case, shots):
     nb = case["asset"].num_joints
     before = ui["before"]
     assert before["skinnedMeshes"] == 1 and before["points"] == 1
-    assert before["bones"] == nb and before["skeletonHelperBones"] == nb and before["skeletonVisible"]
+    assert (
+        before["bones"] == nb and before["skeletonHelperBones"] == nb and before["skeletonVisible"]
+    )
     assert before["playing"] is False and before["frame"] == 0
     assert [c["name"] for c in before["clips"]] == ["clip0", "clip1"] and before["clipOptions"] == 2
     assert before["slider"]["max"] == 3
@@ -251,8 +306,18 @@ def test_page_controls(case, shots):
 @needs_browser
 def test_frame_png_command(case, tmp_path):
     out = tmp_path / "frame2.png"
-    code = cli_main(["view", str(case["glb"]), "--frame-png", str(out), "--frame", "2",
-                     "--camera", str(case["dir"] / "cam.json")])
+    code = cli_main(
+        [
+            "view",
+            str(case["glb"]),
+            "--frame-png",
+            str(out),
+            "--frame",
+            "2",
+            "--camera",
+            str(case["dir"] / "cam.json"),
+        ]
+    )
     assert code == 0 and out.is_file()
     shot = R.load_png(out)
     assert shot.shape == (120, 160, 3)
@@ -267,8 +332,21 @@ def test_frame_png_from_usd_converts(case, tmp_path):
     usd = tmp_path / "asset.usdc"
     save(case["asset"], usd)
     out = tmp_path / "usd_frame1.png"
-    assert cli_main(["view", str(usd), "--frame-png", str(out), "--frame", "1",
-                     "--camera", str(case["dir"] / "cam.json")]) == 0
+    assert (
+        cli_main(
+            [
+                "view",
+                str(usd),
+                "--frame-png",
+                str(out),
+                "--frame",
+                "1",
+                "--camera",
+                str(case["dir"] / "cam.json"),
+            ]
+        )
+        == 0
+    )
     c = R.compare(R.load_png(out), *_reference(case, 1))
     assert c.iou >= MIN_IOU, c
 
@@ -279,8 +357,16 @@ def _fox_view(camera_index: int, scale: int = 2):
 
     cloud = load(SAMPLE_CLOUD)
     c = cloud.cameras[camera_index]
-    return cloud, Camera(c.cam_to_world, c.fx * scale, c.fy * scale, c.cx * scale, c.cy * scale, c.width * scale,
-                         c.height * scale, f"view{camera_index}")
+    return cloud, Camera(
+        c.cam_to_world,
+        c.fx * scale,
+        c.fy * scale,
+        c.cx * scale,
+        c.cy * scale,
+        c.width * scale,
+        c.height * scale,
+        f"view{camera_index}",
+    )
 
 
 def _papr_render(cloud, cam) -> np.ndarray:
@@ -290,8 +376,13 @@ def _papr_render(cloud, cam) -> np.ndarray:
 
     r = renderer_from_asset_state(cloud.renderer)
     with torch.no_grad():
-        im = r.render_image(*(torch.as_tensor(x) for x in (cloud.points.positions, cloud.points.features,
-                                                           cloud.points.influence)), cam)
+        im = r.render_image(
+            *(
+                torch.as_tensor(x)
+                for x in (cloud.points.positions, cloud.points.features, cloud.points.influence)
+            ),
+            cam,
+        )
     return im.rgb.double().numpy()
 
 
@@ -316,9 +407,23 @@ def test_pretrained_cloud_with_baked_colours_shows_the_subject(tmp_path):
         save_camera(cam, tmp_path / "cam.json")
         ref = _papr_render(cloud, cam)
         got = {}
-        for name, path in (("baked", glb), ("plain", plain), ("grey", grey)) if ci == 42 else (("baked", glb),):
+        for name, path in (
+            (("baked", glb), ("plain", plain), ("grey", grey)) if ci == 42 else (("baked", glb),)
+        ):
             out = tmp_path / f"{name}{ci}.png"
-            assert cli_main(["view", str(path), "--frame-png", str(out), "--camera", str(tmp_path / "cam.json")]) == 0
+            assert (
+                cli_main(
+                    [
+                        "view",
+                        str(path),
+                        "--frame-png",
+                        str(out),
+                        "--camera",
+                        str(tmp_path / "cam.json"),
+                    ]
+                )
+                == 0
+            )
             got[name] = R.load_png(out)
         _dump(f"view_fox_baked_cam{ci}.png", got["baked"], ref)
         mr, ms = R.image_mask(ref), R.image_mask(got["baked"])
@@ -328,7 +433,9 @@ def test_pretrained_cloud_with_baked_colours_shows_the_subject(tmp_path):
         maes.append(float(np.abs(got["baked"][both] - ref[both]).mean()))
         mean_ds.append(float(np.abs(got["baked"][both].mean(0) - ref[both].mean(0)).max()))
         if ci == 42:
-            assert R.image_mask(got["plain"]).sum() < 0.02 * mr.sum()  # the blank page of a cloud without colours
+            assert (
+                R.image_mask(got["plain"]).sum() < 0.02 * mr.sum()
+            )  # the blank page of a cloud without colours
             mg = R.image_mask(got["grey"]) & mr
             assert np.abs(got["grey"][mg].mean(0) - ref[mg].mean(0)).max() > 0.25
     assert min(ious) >= 0.6 and np.mean(ious) >= 0.75, ious

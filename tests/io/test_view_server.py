@@ -1,5 +1,6 @@
 """`rigpapr view`'s server against hostile requests, over real HTTP: foreign Host headers (DNS
 rebinding), bad Content-Length, out-of-range ports, and SIGTERM leaving no temporary folder."""
+
 from __future__ import annotations
 
 import http.client
@@ -54,11 +55,21 @@ def test_foreign_host_headers_are_refused(glb, tmp_path):
         p = srv.port
         assert _request(p, "GET", "/asset.glb", f"127.0.0.1:{p}")[0] == 200
         assert _request(p, "GET", "/", f"localhost:{p}")[0] == 200
-        for host in ("evil.example", f"evil.example:{p}", "127.0.0.1", f"127.0.0.1:{p + 1}", "", None,
-                     f"127.0.0.1:{p}.evil.example"):
+        for host in (
+            "evil.example",
+            f"evil.example:{p}",
+            "127.0.0.1",
+            f"127.0.0.1:{p + 1}",
+            "",
+            None,
+            f"127.0.0.1:{p}.evil.example",
+        ):
             code, body = _request(p, "GET", "/asset.glb", host)
             assert code == 403 and b"glTF" not in body, host
-        assert _request(p, "POST", "/capture", "evil.example", [("Content-Length", "3")], b"abc")[0] == 403
+        assert (
+            _request(p, "POST", "/capture", "evil.example", [("Content-Length", "3")], b"abc")[0]
+            == 403
+        )
         assert srv.capture_png is None
 
 
@@ -68,13 +79,19 @@ def test_bad_content_length_is_400_without_a_traceback(glb, tmp_path):
 import sys, time
 from pathlib import Path
 from rigpapr_io.commands import view
-srv = view.ViewerServer(Path({str(glb / 'a.glb')!r}), Path({str(three)!r}), quiet=False).start()
+srv = view.ViewerServer(Path({str(glb / "a.glb")!r}), Path({str(three)!r}), quiet=False).start()
 print(srv.port, flush=True)
 sys.stdin.read()
 srv.stop()
 """
-    proc = subprocess.Popen([sys.executable, "-c", script], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
     try:
         port = int(proc.stdout.readline())
         h = f"127.0.0.1:{port}"
@@ -106,12 +123,28 @@ def test_sigterm_leaves_no_temporary_folder(glb, tmp_path):
     tmpdir.mkdir()
     three = _fake_three(tmp_path / "three")
     env = {**os.environ, "PYTHONPATH": str(ROOT), "TMPDIR": str(tmpdir)}
-    proc = subprocess.Popen([sys.executable, "-m", "rigpapr_fit.cli", "view", str(glb / "a.gltf"), "--no-browser",
-                             "--three", str(three)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "rigpapr_fit.cli",
+            "view",
+            str(glb / "a.gltf"),
+            "--no-browser",
+            "--three",
+            str(three),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     try:
         line = proc.stdout.readline()
         assert "serving" in line, proc.stderr.read()
-        assert any(p.name.startswith("rigpapr-view-") for p in tmpdir.iterdir())  # the converted .glb is there
+        assert any(
+            p.name.startswith("rigpapr-view-") for p in tmpdir.iterdir()
+        )  # the converted .glb is there
         port = int(line.split("127.0.0.1:")[1].split("/")[0])
         assert _request(port, "GET", "/asset.glb", f"127.0.0.1:{port}")[0] == 200
         proc.send_signal(signal.SIGTERM)
